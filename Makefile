@@ -1,0 +1,21 @@
+# make run   - set everything up (.venv) and run the main job
+# make test  - set everything up and run the whole test suite
+# make bench - the benchmarks (figures to docs/)
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+.PHONY: setup run test bench clean
+setup:
+	@./scripts/bootstrap.sh
+
+run: setup
+	$(PY) -m ballcup_ros demo
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

@@ -1,0 +1,28 @@
+"""ballcup_ros: robot ball-in-a-cup learning (Kober & Peters) on ROS 2 Jazzy.
+
+The algorithm core (``sim``, ``dynamics``, ``dmp``, ``power``, ``reward``, ``episode``)
+imports without rclpy; the ROS 2 nodes live in ``ballcup_ros.nodes``.
+Heavy submodules are imported lazily, so ``import ballcup_ros`` stays cheap.
+"""
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    # name -> module that defines it
+    "BallCupSim": "ballcup_ros.sim",
+    "InverseDynamics": "ballcup_ros.dynamics",
+}
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ballcup_ros' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

@@ -1,0 +1,34 @@
+"""``python -m ballcup_ros <executable> [args] [--ros-args ...]``.
+
+Runs the same function as ``ros2 run ballcup_ros <executable>`` after a colcon build.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+from .executables import EXECUTABLES
+
+
+def _usage() -> str:
+    names = "\n".join(f"  {name}" for name in sorted(EXECUTABLES))
+    return f"usage: python -m ballcup_ros <executable> [args] [--ros-args ...]\nexecutables:\n{names}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    target = EXECUTABLES.get(name)
+    if target is None:
+        print(f"ballcup_ros: unknown executable {name!r}\n{_usage()}", file=sys.stderr)
+        return 2
+    module, func = target.split(":")
+    sys.argv = [name, *rest]
+    return int(getattr(importlib.import_module(module), func)(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

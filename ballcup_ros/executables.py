@@ -1,0 +1,12 @@
+"""The package's executables: name -> ``module:function``.
+
+The single list read by ``setup.py`` (console scripts installed to
+``lib/ballcup_ros/<name>``, where ``ros2 run ballcup_ros <name>`` finds them) and by
+``python -m ballcup_ros <name>``, so both run the very same function. Each function
+takes ``argv`` (list of str, without the program name) and returns an exit status.
+This file must stay importable without any dependency (setup.py reads it).
+"""
+
+EXECUTABLES = {
+    "demo": "ballcup_ros.nodes.demo:main",
+}

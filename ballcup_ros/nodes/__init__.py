@@ -1,0 +1,1 @@
+"""Executables: thin shells around the core (ROS 2 nodes and command-line tools)."""
