@@ -17,6 +17,7 @@ rest, an approximation while it swings, which the feedback absorbs.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import numpy as np
@@ -113,14 +114,18 @@ class InverseDynamics:
 
     def string_load(self, q) -> np.ndarray:
         """Torques (7,) N m that hold the hanging ball's weight at the string anchor."""
-        jac = pin.computeFrameJacobian(self.model, self.data, _vec(q, "q"), self._anchor_frame,
+        return self._string_load(_vec(q, "q"))
+
+    def _string_load(self, q: np.ndarray) -> np.ndarray:
+        # J^T [0, 0, m g, 0, 0, 0]: the vertical row of the anchor's Jacobian, scaled
+        jac = pin.computeFrameJacobian(self.model, self.data, q, self._anchor_frame,
                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return jac.T @ self._load
+        return jac[2] * self.ball_weight
 
     def gravity(self, q) -> np.ndarray:
         """Torques (7,) N m that hold the arm, the cup and the hanging ball at rest at ``q``."""
         q = _vec(q, "q")
-        return pin.computeGeneralizedGravity(self.model, self.data, q).copy() + self.string_load(q)
+        return pin.computeGeneralizedGravity(self.model, self.data, q) + self._string_load(q)
 
     # -- control ---------------------------------------------------------------------------
 
@@ -136,24 +141,37 @@ class InverseDynamics:
         ValueError
             An input is not 7 finite numbers.
         """
-        q, qd = _vec(q, "q"), _vec(qd, "qd")
-        q_ref, qd_ref, qdd_ref = _vec(q_ref, "q_ref"), _vec(qd_ref, "qd_ref"), _vec(qdd_ref, "qdd_ref")
-        tau = pin.rnea(self.model, self.data, q, qd, qdd_ref) + self.damping * qd
-        tau += self.string_load(q)
-        tau += self.kp * (q_ref - q) + self.kd * (qd_ref - qd)
-        return self.saturate(tau)[0] if saturate else tau
+        args = {"q": q, "qd": qd, "q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref}
+        q, qd, q_ref, qd_ref, qdd_ref = (_shaped(v, k) for k, v in args.items())
+        tau = pin.rnea(self.model, self.data, q, qd, qdd_ref) + self._string_load(q)
+        tau += self.damping * qd + self.kp * (q_ref - q) + self.kd * (qd_ref - qd)
+        if not math.isfinite(tau.sum()):    # find the culprit only on the slow path
+            for name, value in args.items():
+                _vec(value, name)
+            raise ValueError(f"computed torque is not finite: {tau.tolist()}")
+        if saturate:
+            np.minimum(tau, self.torque_limits, out=tau)
+            np.maximum(tau, -self.torque_limits, out=tau)
+        return tau
 
     def saturate(self, tau) -> tuple[np.ndarray, int]:
         """Clip torques at the limits; returns the clipped (7,) array and how many were clipped."""
         tau = np.asarray(tau, dtype=float)
-        clipped = np.clip(tau, -self.torque_limits, self.torque_limits)
+        clipped = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
         return clipped, int(np.count_nonzero(clipped != tau))
+
+
+def _shaped(x, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (N_JOINTS,):
+        raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
+    return arr
 
 
 def _vec(x, name: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.shape != (N_JOINTS,):
         raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(arr.sum()):        # any nan or inf makes the sum non-finite
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr

@@ -14,6 +14,7 @@ Example
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Any, Mapping
 
@@ -80,7 +81,10 @@ class BallCupSim:
         self._rim_site = m.site("cup_rim").id
         self._cup_body = m.body("cup").id
         self._string = m.tendon("string").id
-        self._badqacc = mujoco.mjtWarning.mjWARN_BADQACC
+        self._noisy = self._pert["enabled"] and (self._pert["joint_position_noise_std"] > 0
+                                                 or self._pert["joint_velocity_noise_std"] > 0)
+        self._q_noise = np.zeros(N_JOINTS)
+        self._qd_noise = np.zeros(N_JOINTS)
         self._nominal = dict(length=cfg["string"]["length"], mass=cfg["ball"]["mass"],
                              inertia=m.body_inertia[self._ball_body].copy())
         self._delay: deque = deque()
@@ -112,8 +116,8 @@ class BallCupSim:
         self.set_ball(anchor + down, np.zeros(3))
         self._delay.clear()
         self.steps = 0
-        self._warnings0 = d.warning[self._badqacc].number
-        self._refresh_measurement()
+        if self._noisy:
+            self._draw_sensor_noise()
 
     def _apply_episode_perturbations(self) -> None:
         m, p, nom = self.model, self._pert, self._nominal
@@ -152,12 +156,15 @@ class BallCupSim:
             self._delay.append(tau)
             tau = self._delay.popleft() if len(self._delay) > self._delay_steps else self._delay[0]
         d.ctrl[:] = tau
+        t_before = d.time
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         self.steps += 1
         self._kinematics_stale = True
-        if d.warning[self._badqacc].number != self._warnings0:
-            raise SimulationDiverged(f"MuJoCo bad acceleration at t = {d.time:.4f} s")
-        self._refresh_measurement()
+        # on a bad acceleration MuJoCo resets the data itself, so time runs backwards
+        if d.time <= t_before:
+            raise SimulationDiverged(f"MuJoCo bad acceleration (diverged) after t = {t_before:.4f} s")
+        if self._noisy:
+            self._draw_sensor_noise()
 
     def set_ball(self, pos, vel) -> None:
         """Place the ball centre at ``pos`` (3,) m with velocity ``vel`` (3,) m/s, world frame."""
@@ -179,12 +186,12 @@ class BallCupSim:
     @property
     def q(self) -> np.ndarray:
         """Measured joint positions (7,) rad (with sensing noise when perturbations are on)."""
-        return self._q_meas.copy()
+        return self.data.qpos[:N_JOINTS] + self._q_noise
 
     @property
     def qd(self) -> np.ndarray:
         """Measured joint velocities (7,) rad/s."""
-        return self._qd_meas.copy()
+        return self.data.qvel[:N_JOINTS] + self._qd_noise
 
     @property
     def effort(self) -> np.ndarray:
@@ -256,21 +263,16 @@ class BallCupSim:
             mujoco.mj_kinematics(self.model, self.data)
             self._kinematics_stale = False
 
-    def _refresh_measurement(self) -> None:
-        d = self.data
-        self._q_meas = d.qpos[:N_JOINTS].copy()
-        self._qd_meas = d.qvel[:N_JOINTS].copy()
-        if self._pert["enabled"]:
-            if self._pert["joint_position_noise_std"] > 0:
-                self._q_meas += self.rng.normal(0.0, self._pert["joint_position_noise_std"], N_JOINTS)
-            if self._pert["joint_velocity_noise_std"] > 0:
-                self._qd_meas += self.rng.normal(0.0, self._pert["joint_velocity_noise_std"], N_JOINTS)
+    def _draw_sensor_noise(self) -> None:
+        p = self._pert
+        self._q_noise = self.rng.normal(0.0, p["joint_position_noise_std"], N_JOINTS)
+        self._qd_noise = self.rng.normal(0.0, p["joint_velocity_noise_std"], N_JOINTS)
 
     @staticmethod
     def _check_vector(x, name: str, n: int = N_JOINTS) -> np.ndarray:
-        arr = np.asarray(x, dtype=float)
+        arr = np.array(x, dtype=float)          # a copy: the caller may reuse its buffer
         if arr.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
+        if not math.isfinite(arr.sum()):        # any nan or inf makes the sum non-finite
             raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-        return arr.copy()
+        return arr
