@@ -32,6 +32,7 @@ __all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config"]
 
 TORQUE_SCHEMA = [
     Param("mode", str, "computed or gravity_comp", one_of("computed", "gravity_comp")),
+    Param("timing", str, "lockstep or realtime (torque node)", one_of("lockstep", "realtime")),
     Param("kp", "float[]", "N m/rad, 7 position gains", vector(N_JOINTS, positive)),
     Param("kd", "float[]", "N m s/rad, 7 velocity gains", vector(N_JOINTS, positive)),
     Param("watchdog_timeout", float, "s without a reference before holding", positive),

@@ -9,4 +9,8 @@ This file must stay importable without any dependency (setup.py reads it).
 
 EXECUTABLES = {
     "demo": "ballcup_ros.nodes.demo:main",
+    "sim": "ballcup_ros.nodes.sim_node:main",
+    "torque": "ballcup_ros.nodes.torque_node:main",
+    "dmp": "ballcup_ros.nodes.dmp_node:main",
+    "control_graph": "ballcup_ros.nodes.control_graph:main",
 }

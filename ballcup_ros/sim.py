@@ -186,12 +186,14 @@ class BallCupSim:
     @property
     def q(self) -> np.ndarray:
         """Measured joint positions (7,) rad (with sensing noise when perturbations are on)."""
-        return self.data.qpos[:N_JOINTS] + self._q_noise
+        q = self.data.qpos[:N_JOINTS]
+        return q + self._q_noise if self._noisy else q.copy()
 
     @property
     def qd(self) -> np.ndarray:
         """Measured joint velocities (7,) rad/s."""
-        return self.data.qvel[:N_JOINTS] + self._qd_noise
+        qd = self.data.qvel[:N_JOINTS]
+        return qd + self._qd_noise if self._noisy else qd.copy()
 
     @property
     def effort(self) -> np.ndarray:

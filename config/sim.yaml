@@ -5,7 +5,7 @@ sim:
     mode: lockstep              # lockstep | realtime (node only)
     seed: 0                     # seeds the perturbations below (when enabled)
     control_period: 0.002       # s, one command per period (500 Hz)
-    physics_timestep: 0.001     # s, control_period must be a whole multiple
+    physics_timestep: 0.001     # s, control_period must be a whole multiple (2 ms is unstable with the stiff string)
     joint_names: [wam_j1, wam_j2, wam_j3, wam_j4, wam_j5, wam_j6, wam_j7]
     start_posture: [0.0, 0.5876, 0.0, 1.36, 0.0, -0.3207, -1.57]   # rad
     armature: [0.1, 0.1, 0.05, 0.05, 0.002, 0.002, 0.0005]        # kg m^2, reflected motor inertia

@@ -1,0 +1,34 @@
+"""Joint states by name: map a JointState's (name, position, velocity) onto a fixed joint
+order, as a real driver may list its joints in any order (no rclpy)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["JointStateMapper"]
+
+
+class JointStateMapper:
+    """Maps JointState messages onto a fixed joint order, by name (no rclpy)."""
+
+    def __init__(self, joint_names):
+        self.joint_names = list(joint_names)
+        self._names, self._index = None, None
+
+    def __call__(self, msg_names, position, velocity):
+        """Return ``(q, qd)`` arrays (7,) or raise ValueError naming the fault."""
+        names = list(msg_names)
+        if names != self._names:
+            missing = [n for n in self.joint_names if n not in names]
+            if missing:
+                raise ValueError(f"joints {missing} missing (message has {names})")
+            self._index = np.array([names.index(n) for n in self.joint_names])
+            self._names = names
+        pos, vel = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        if pos.shape != (len(names),) or vel.shape != (len(names),):
+            raise ValueError(f"{len(names)} names but {pos.size} positions and {vel.size} velocities")
+        q, qd = pos[self._index], vel[self._index]
+        if not (math.isfinite(q.sum()) and math.isfinite(qd.sum())):
+            raise ValueError("non-finite position or velocity")
+        return q, qd

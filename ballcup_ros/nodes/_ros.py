@@ -1,0 +1,176 @@
+"""What every rclpy shell of the project shares: start-up, parameters, QoS, spinning, shutdown.
+
+* :func:`run` - the ``main`` of every node executable: DDS defaults (loopback), ``--help``,
+  rclpy start-up without rclpy's own signal handlers, parameter validation (a bad value
+  exits with status 2 before anything runs), an EventsExecutor driven by ``spin_once``
+  (the fastest here, see shared/facts/stack.md), SIGINT/SIGTERM handled explicitly so
+  every node exits within a few seconds, clean destruction.
+* :func:`declare_and_validate` - declares a node's parameters from its schema with the
+  shipped YAML values as defaults, rejects unknown overrides, validates.
+* QoS profiles of the graph's topics (documented in the README).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+from ..params import Param, ParameterError, load_defaults, validate
+from ..ros_env import apply_dds_defaults
+
+__all__ = ["run", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp"]
+
+
+def qos(kind: str):
+    """QoS profile by role.
+
+    'state'   reliable, keep last 10 - control inputs (a late sample is useless)
+    'stream'  reliable, keep last 1000 (2 s at 500 Hz) - publishers of the streamed topics and
+              recording subscribers, so a slower recorder in another process loses nothing
+    'latched' reliable, transient local, keep last 1 - /dmp/weights
+    'sensor'  best effort, keep last 10 - motion capture drivers on a real robot
+    """
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+    if kind == "state":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    if kind == "stream":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    if kind == "latched":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    if kind == "sensor":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.BEST_EFFORT)
+    raise ValueError(f"unknown QoS kind {kind!r}")
+
+
+def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
+                         extra_checks: Callable[[dict], None] | None = None) -> dict[str, Any]:
+    """Declare ``schema`` on ``node`` (defaults: ``config/<defaults_of>.yaml``), validate.
+
+    Returns the flat validated mapping. Raises ParameterError on a bad or unknown value.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    defaults = load_defaults(defaults_of)
+    values = {}
+    for p in schema:
+        desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
+        values[p.name] = node.declare_parameter(p.name, defaults.get(p.name), desc).value
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    known = {p.name for p in schema} | {"use_sim_time"}
+    for name in overrides:
+        if name not in known:
+            raise ParameterError(name, overrides[name].value,
+                                 "a parameter of node '" + node.get_name() + "': " + ", ".join(sorted(known - {"use_sim_time"})))
+    out = validate(schema, values)
+    if extra_checks:
+        extra_checks(out)
+    return out
+
+
+class Throttle:
+    """Let a message through at most once per ``period`` seconds (wall clock), counting all."""
+
+    def __init__(self, period: float = 1.0):
+        self.period, self._last, self.count = period, -float("inf"), 0
+
+    def __call__(self) -> bool:
+        self.count += 1
+        now = time.monotonic()
+        if now - self._last >= self.period:
+            self._last = now
+            return True
+        return False
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns: int, out=None):
+    """Integer nanoseconds -> builtin_interfaces/Time (filled into ``out`` when given)."""
+    if out is None:
+        from builtin_interfaces.msg import Time
+        out = Time()
+    out.sec, out.nanosec = divmod(int(ns), 1_000_000_000)
+    return out
+
+
+def _wants_help(argv: Sequence[str]) -> bool:
+    head = list(argv)[: list(argv).index("--ros-args")] if "--ros-args" in argv else list(argv)
+    return "-h" in head or "--help" in head
+
+
+def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Sequence[str] | None,
+        *, poll: Callable[[], bool] | None = None) -> int:
+    """Run nodes made by ``factories`` in one process until SIGINT/SIGTERM.
+
+    Parameters
+    ----------
+    prog, doc : str
+        Executable name and its documentation (printed by ``--help``).
+    factories : callables
+        Each returns a started rclpy Node (they may raise ParameterError).
+    argv : list of str
+        Command-line arguments (``--ros-args ...`` included).
+    poll : callable, optional
+        Called after every executor turn; return False to stop (used by tools that end).
+
+    Returns
+    -------
+    int
+        0 on a clean stop, 2 for bad parameters, 1 for other start-up errors.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if _wants_help(argv):
+        print(doc)
+        return 0
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        stop["flag"] = True
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    nodes, executor, status = [], None, 0
+    try:
+        try:
+            for make in factories:
+                nodes.append(make())
+        except ParameterError as exc:
+            print(f"[{prog}] error: {exc}", file=sys.stderr)
+            return 2
+        executor = EventsExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        while not stop["flag"]:
+            executor.spin_once(timeout_sec=0.1)
+            if poll is not None and not poll():
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - report, then clean up
+        print(f"[{prog}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        for node in nodes:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return status

@@ -1,0 +1,274 @@
+"""RosRobot - the episode over ROS 2 topics: the transport twin of ``episode.DirectRobot``.
+
+It talks to whatever robot graph is running: the project's ``sim``/``dmp``/``torque`` nodes
+(composed in the same process or not) or a real arm's driver plus motion capture plus the
+``dmp`` and ``torque`` nodes. It is not a node itself: it adds its subscriptions, publisher
+and clients to a node it is given and drives the executor it is given with ``spin_once``,
+so a learner can run episodes as plain sequential code without threads.
+
+Uses
+  /joint_states, /ball/pose, /cup/pose, /dmp/reference (subscribed, QoS stream), /dmp/done (QoS state)
+  /dmp/weights (published, QoS latched), /sim/reset (optional), /dmp/start, /dmp/goto_start
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..episode import EpisodeRecord
+from ..joint_map import JointStateMapper
+from ..reward import quaternion_z_axis
+from ._ros import qos, stamp_to_ns
+
+__all__ = ["RosRobot", "RobotTimeout", "RobotError"]
+
+
+class RobotTimeout(RuntimeError):
+    """The robot did not answer within the timeout (no joint states, no service, no done)."""
+
+
+class RobotError(RuntimeError):
+    """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
+
+
+class RosRobot:
+    """Run episodes over topics.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node to attach the subscriptions, publisher and clients to.
+    executor : rclpy executor
+        Spun with ``spin_once`` while waiting (it must contain ``node``).
+    joint_names : list of str
+        The arm's joints, in the order of the recorded arrays.
+    n_basis : int
+        Basis functions per joint of the DMP the ``dmp`` node runs.
+    dt : float
+        Control period (s), to know the stamp of the final state.
+    confirm_reset : callable, optional
+        Called (no arguments) on a robot without ``/sim/reset`` after ``goto_start``: ask
+        the operator to untangle and settle the ball; must return when done.
+    """
+
+    def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
+                 confirm_reset: Optional[Callable[[], None]] = None, on_message=None):
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+        from std_srvs.srv import Trigger
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.node, self.executor = node, executor
+        self.joint_names = list(joint_names)
+        self.n_basis = n_basis
+        self.dt_ns = int(round(dt * 1e9))
+        self.confirm_reset = confirm_reset
+        self.on_message = on_message            # called as on_message(topic, msg) for recording
+        self._mapper = JointStateMapper(self.joint_names)
+        self._buf: dict[str, dict[int, object]] = {k: {} for k in ("js", "ball", "cup", "ref")}
+        self._done: list[dict] = []
+        self.latest_js_ns: Optional[int] = None
+        self._trigger = Trigger
+        node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
+                                 qos("stream"))
+        # poses and references are kept as CDR bytes during the episode (no Python message
+        # objects in the control loop) and decoded afterwards
+        self._raw: dict[str, list] = {"ball": [], "cup": [], "ref": []}
+        self._types = {"ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
+        for topic, key in (("/ball/pose", "ball"), ("/cup/pose", "cup"), ("/dmp/reference", "ref")):
+            node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
+                                     qos("stream"), raw=True)
+        node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
+        self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
+        self._weights_msg = Float64MultiArray()
+        self._weights_msg.layout.dim = [
+            MultiArrayDimension(label="joints", size=len(self.joint_names), stride=len(self.joint_names) * n_basis),
+            MultiArrayDimension(label="basis", size=n_basis, stride=n_basis)]
+        self.reset_client = node.create_client(Trigger, "/sim/reset")
+        self.start_client = node.create_client(Trigger, "/dmp/start")
+        self.goto_client = node.create_client(Trigger, "/dmp/goto_start")
+
+    # -- plumbing ------------------------------------------------------------------------
+    def _keeper(self, topic, key):
+        buf = self._buf[key]
+
+        def keep(msg):
+            ns = stamp_to_ns(msg.header.stamp)
+            buf[ns] = msg
+            if key == "js":
+                self.latest_js_ns = ns
+            if self.on_message is not None:
+                self.on_message(topic, msg)
+        return keep
+
+    def _raw_keeper(self, topic, key):
+        buf = self._raw[key]
+
+        def keep(data: bytes):
+            buf.append(data)
+            if self.on_message is not None:
+                self.on_message(topic, data)
+        return keep
+
+    def _decode_raw(self) -> None:
+        from rclpy.serialization import deserialize_message
+        for key, chunks in self._raw.items():
+            typ, buf = self._types[key], self._buf[key]
+            for data in chunks:
+                msg = deserialize_message(data, typ)
+                buf[stamp_to_ns(msg.header.stamp)] = msg
+            chunks.clear()
+
+    def _on_done(self, msg):
+        self._done.append(json.loads(msg.data))
+        if self.on_message is not None:
+            self.on_message("/dmp/done", msg)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, timeout: float = 5.0):
+        """Call a Trigger service and spin until its response."""
+        if not client.wait_for_service(timeout_sec=0.0):
+            self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
+        future = client.call_async(self._trigger.Request())
+        self.spin_until(future.done, timeout, f"the response of {client.srv_name}")
+        return future.result()
+
+    # -- the robot -------------------------------------------------------------------------
+    def wait_for_robot(self, timeout: float = 10.0) -> None:
+        """Wait for the first /joint_states and the dmp services; RobotTimeout if absent.
+
+        A lockstep sim publishes only after a reset or a step, so where /sim/reset exists
+        and no state came within a moment, it is reset (which publishes the state)."""
+        try:
+            self.spin_until(lambda: self.latest_js_ns is not None, min(timeout, 0.5), "/joint_states")
+        except RobotTimeout:
+            if self._wait_service(self.reset_client, timeout):
+                self.reset(timeout)
+        self.spin_until(lambda: self.latest_js_ns is not None, timeout, "/joint_states")
+        for client in (self.start_client, self.goto_client):
+            self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
+
+    @property
+    def has_sim_reset(self) -> bool:
+        return self.reset_client.service_is_ready()
+
+    def reset(self, timeout: float = 30.0) -> dict:
+        """Bring the robot to the start: /sim/reset where it exists, else goto_start and the
+        operator's confirmation. Returns the reset's facts (JSON of the sim's reply)."""
+        for buf in self._buf.values():
+            buf.clear()
+        for chunks in self._raw.values():
+            chunks.clear()
+        if self.has_sim_reset or self._wait_service(self.reset_client, 0.2):
+            reply = self.call(self.reset_client)
+            if not reply.success:
+                raise RobotError(f"/sim/reset failed: {reply.message}")
+            info = json.loads(reply.message)
+            start = info["episode_start_ns"]
+            self.spin_until(lambda: start in self._buf["js"], timeout, "the state after /sim/reset")
+            return info
+        reply = self.call(self.goto_client)
+        if not reply.success:
+            raise RobotError(f"/dmp/goto_start failed: {reply.message}")
+        motion = json.loads(reply.message)["motion_id"]
+        self._wait_done(motion, timeout + json.loads(reply.message)["duration"])
+        if self.confirm_reset is not None:
+            self.confirm_reset()
+        return {"goto_start": json.loads(reply.message)}
+
+    def _wait_service(self, client, seconds: float) -> bool:
+        try:
+            self.spin_until(client.service_is_ready, seconds, client.srv_name)
+            return True
+        except RobotTimeout:
+            return False
+
+    def _wait_done(self, motion_id: int, timeout: float) -> dict:
+        def found():
+            return any(d["motion_id"] == motion_id for d in self._done)
+        self.spin_until(found, timeout, f"/dmp/done of motion {motion_id}")
+        done = next(d for d in self._done if d["motion_id"] == motion_id)
+        self._done = [d for d in self._done if d["motion_id"] != motion_id]
+        return done
+
+    def send_weights(self, weights: np.ndarray) -> str:
+        """Publish the weights (n_joints, n_basis); returns their hash as the dmp node computes it."""
+        from .dmp_node import weights_hash
+        w = np.ascontiguousarray(weights, dtype=np.float64)
+        if w.shape != (len(self.joint_names), self.n_basis):
+            raise ValueError(f"weights must have shape ({len(self.joint_names)}, {self.n_basis}), got {w.shape}")
+        self._weights_msg.data = w.ravel().tolist()
+        self.weights_pub.publish(self._weights_msg)
+        return weights_hash(w)
+
+    def run(self, weights: np.ndarray, timeout: float = 60.0) -> EpisodeRecord:
+        """One episode with ``weights``: reset, send, start, collect until done."""
+        reset_info = self.reset()
+        digest = self.send_weights(weights)
+        start_info = self._start_with(digest, timeout=5.0)
+        done = self._wait_done(start_info["motion_id"], timeout)
+        last = done["last_stamp_ns"] + self.dt_ns
+        self.spin_until(lambda: last in self._buf["js"] or (self.latest_js_ns or 0) >= last,
+                        5.0, "the final state of the episode")
+        self._decode_raw()
+        return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+
+    def _start_with(self, digest: str, timeout: float) -> dict:
+        """Call /dmp/start until the dmp node runs the weights with ``digest`` (not stale ones)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            # let the latched weights arrive before asking
+            self.executor.spin_once(timeout_sec=0.0)
+            reply = self.call(self.start_client)
+            if not reply.success:
+                raise RobotError(f"/dmp/start failed: {reply.message}")
+            info = json.loads(reply.message)
+            if info["weights_hash"] == digest:
+                return info
+            # stale: the dmp node started the previous weights; wait for that motion to end
+            self._wait_done(info["motion_id"], 60.0)
+            if time.monotonic() > deadline:
+                raise RobotError(f"/dmp/start runs weights {info['weights_hash']}, not {digest}")
+
+    def _record(self, first_ns: int, last_ns: int, info: dict) -> EpisodeRecord:
+        stamps = list(range(first_ns, last_ns + 1, self.dt_ns))
+        js, ball, cup, ref = (self._buf[k] for k in ("js", "ball", "cup", "ref"))
+        gaps = {k: sum(1 for s in stamps if s not in b) for k, b in (("joint_states", js), ("ball", ball), ("cup", cup))}
+        keep = [s for s in stamps if s in js and s in ball and s in cup]
+        if not keep:
+            raise RobotError("no complete samples were received for the episode")
+        q, qd, eff = [], [], []
+        for s in keep:
+            m = js[s]
+            a, b = self._mapper(m.name, m.position, m.velocity)
+            q.append(a)
+            qd.append(b)
+            e = np.asarray(m.effort, dtype=float)
+            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(7, np.nan))
+        ball_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                             for p in (ball[s] for s in keep)])
+        cups = [cup[s] for s in keep]
+        cup_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in cups])
+        quats = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                           p.pose.orientation.w] for p in cups])
+        q_ref = []
+        last_ref = None
+        for s in keep:
+            if s in ref:
+                last_ref = np.asarray(ref[s].points[0].positions, dtype=float)
+            q_ref.append(last_ref if last_ref is not None else np.full(7, np.nan))
+        info.update(gaps=gaps, transport="ros", first_stamp_ns=first_ns)
+        return EpisodeRecord(t=(np.array(keep) - first_ns) * 1e-9, q=np.array(q), qd=np.array(qd),
+                             effort=np.array(eff), q_ref=np.array(q_ref), ball_pos=ball_pos,
+                             cup_pos=cup_pos, cup_axis=quaternion_z_axis(quats), info=info)
