@@ -38,6 +38,5 @@ setup(
     maintainer_email="maintainers@ballcup-ros.org",
     description="Ball-in-a-cup learning (DMP + PoWER) on ROS 2 Jazzy with MuJoCo and Pinocchio",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
 )

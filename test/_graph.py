@@ -1,0 +1,68 @@
+"""Test helpers: the control graph composed in the test process, DMP files for tests."""
+from __future__ import annotations
+
+import numpy as np
+
+from ballcup_ros.dmp import DMP
+from ballcup_ros.sim_config import load_sim_config
+
+
+def swing_dmp(amplitude=None, duration=3.0, n_basis=31) -> DMP:
+    """A smooth swing out and back from the start posture, fitted as a DMP."""
+    q0 = np.array(load_sim_config()["start_posture"])
+    amp = np.array([0.3, 0.2, 0.3, -0.4, 0.3, 0.3, 0.4]) if amplitude is None else np.asarray(amplitude)
+    t = np.arange(0, duration + 1e-9, 0.002)
+    s = (1 - np.cos(2 * np.pi * t / duration)) / 2 * np.sin(np.pi * t / duration)
+    q = q0 + s[:, None] * amp
+    return DMP(7, n_basis, duration, 0.002).fit(t, q)
+
+
+class ComposedGraph:
+    """sim + torque + dmp (or other factories) and a RosRobot client in one rclpy context."""
+
+    def __init__(self, ros_args=(), factories=None, n_basis=31, domain_id=None):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from ballcup_ros.nodes import control_graph
+        from ballcup_ros.nodes.ros_robot import RosRobot
+
+        self.rclpy = rclpy
+        self.ctx = Context()
+        rclpy.init(args=["test", "--ros-args", *ros_args], context=self.ctx, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        factories = control_graph.factories() if factories is None else factories
+        self.nodes = [make(context=self.ctx) for make in factories]
+        self.client = rclpy.create_node("episode_client", context=self.ctx)
+        self.executor = EventsExecutor(context=self.ctx)
+        for node in [*self.nodes, self.client]:
+            self.executor.add_node(node)
+        names = load_sim_config()["joint_names"]
+        self.robot = RosRobot(self.client, self.executor, names, n_basis)
+        self._clients = {}
+
+    def status(self, service: str) -> dict:
+        """JSON counters of a Trigger status service (e.g. /sim/status)."""
+        import json
+
+        from std_srvs.srv import Trigger
+        client = self._clients.get(service) or self.client.create_client(Trigger, service)
+        self._clients[service] = client
+        return json.loads(self.robot.call(client).message)
+
+    def node(self, name):
+        return next(n for n in self.nodes if n.get_name() == name)
+
+    def spin(self, seconds):
+        import time
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self):
+        for node in [*self.nodes, self.client]:
+            node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        self.rclpy.try_shutdown(context=self.ctx)
