@@ -25,6 +25,9 @@ def main(argv: list[str] | None = None) -> int:
     if target is None:
         print(f"ballcup_ros: unknown executable {name!r}\n{_usage()}", file=sys.stderr)
         return 2
+    from .ros_env import apply_dds_defaults
+    if not ({"-h", "--help"} & set(rest[: rest.index("--ros-args")] if "--ros-args" in rest else rest)):
+        apply_dds_defaults()        # before anything imports rclpy; children inherit it
     module, func = target.split(":")
     sys.argv = [name, *rest]
     return int(getattr(importlib.import_module(module), func)(rest) or 0)

@@ -64,50 +64,10 @@ STOP_GRACE = 5.0
 # --------------------------------------------------------------------------------------------
 # ROS domain ids, claimed per session on this machine
 # --------------------------------------------------------------------------------------------
-_LOCK_DIR = Path(tempfile.gettempdir()) / "ballcup_ros-domain-locks"
-_DOMAINS = range(1, 101)          # the range ballcup_ros.ros_env.pick_domain_id draws from
-_held: dict[int, int] = {}       # domain id -> fd holding its lock
-
-
-def claim_domain_id(exclude: Iterable[int] = ()) -> int:
-    """A ROS domain id in 1..100 that no other session holding these locks uses.
-
-    The lock is an exclusive, non-blocking ``flock`` on a file per id; the kernel releases it
-    when this process ends (the fd is not inherited by children). Falls back to a random id
-    when the lock directory cannot be used.
-    """
-    skip = set(exclude) | set(_held)
-    candidates = [d for d in _DOMAINS if d not in skip]
-    random.Random(os.getpid() ^ time.time_ns()).shuffle(candidates)
-    try:
-        import fcntl
-        _LOCK_DIR.mkdir(exist_ok=True)
-        try:
-            os.chmod(_LOCK_DIR, 0o1777)   # shared between users, like /tmp
-        except OSError:
-            pass
-    except (ImportError, OSError):
-        return candidates[0]
-    for domain in candidates:
-        try:
-            fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError:
-            continue
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _held[domain] = fd
-        return domain
-    raise RuntimeError("all ROS domain ids 1..100 are claimed by other test sessions")
-
-
-def release_domain_id(domain: int) -> None:
-    """Give back a domain id claimed by :func:`claim_domain_id`."""
-    fd = _held.pop(domain, None)
-    if fd is not None:
-        os.close(fd)
+# the claim lives in ballcup_ros.ros_env, so entry points and test sessions share one registry
+claim_domain_id = _ros_env.claim_domain_id
+release_domain_id = _ros_env.release_domain_id
+_held = _ros_env._held
 
 
 # --------------------------------------------------------------------------------------------

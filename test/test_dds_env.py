@@ -111,10 +111,20 @@ def test_default_environ_is_os_environ(monkeypatch):
     assert all(os.environ[k] == v for k, v in changed.items())
 
 
-def test_pick_domain_id_stays_in_1_to_100():
-    ids = {pick_domain_id() for _ in range(2000)}
+def test_pick_domain_id_stays_in_1_to_100_and_claims_it():
+    from ballcup_ros.ros_env import release_domain_id
+    ids = []
+    for _ in range(200):
+        domain = pick_domain_id()
+        ids.append(domain)
+        release_domain_id(domain)
     assert min(ids) >= 1 and max(ids) <= 100
-    assert len(ids) > 50           # random, not a constant
+    assert len(set(ids)) > 50      # random, not a constant
+    a = pick_domain_id()
+    b = pick_domain_id()           # held ids are not handed out twice
+    assert a != b
+    release_domain_id(a)
+    release_domain_id(b)
 
 
 def test_the_switch_is_documented():
