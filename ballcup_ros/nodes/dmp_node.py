@@ -104,12 +104,12 @@ def make_node(**node_kwargs):
         def __init__(self):
             super().__init__("dmp", **node_kwargs)
             p = declare_and_validate(self, SCHEMA, "dmp")
-            self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
-            self.settle_ticks = int(round(p["settle_time"] / self.dmp.dt))
             self.joint_names = list(p["joint_names"])
             limits = joint_limits()
             if list(limits.names) != self.joint_names:
                 raise ParameterError("joint_names", self.joint_names, f"the URDF's joints {list(limits.names)}")
+            self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
+            self.settle_ticks = int(round(p["settle_time"] / self.dmp.dt))
             self.v_goto = limits.velocity * p["goto_velocity_fraction"]
             self.goto_min = p["goto_min_duration"]
             self.mapper = JointStateMapper(self.joint_names)

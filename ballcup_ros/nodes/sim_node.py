@@ -85,7 +85,7 @@ def make_node(**node_kwargs):
             self._ball.pose.orientation.w = 1.0
             self._cup = PoseStamped()
             self._cup.header.frame_id = "world"
-            self._clock = Clock()
+            self._clock_msg = Clock()
             self._clock_wanted = True
             if self.mode == "realtime":
                 self.create_timer(self.sim.dt, self._on_tick)
@@ -190,8 +190,8 @@ def make_node(**node_kwargs):
             o = cup.pose.orientation
             o.x, o.y, o.z, o.w = _quat_xyzw(sim.cup_orientation)
             if self._clock_listeners(sim.steps):
-                self._clock.clock = stamp
-                self.clock_pub.publish(self._clock)
+                self._clock_msg.clock = stamp
+                self.clock_pub.publish(self._clock_msg)
             self.ball_pub.publish(ball)
             self.cup_pub.publish(cup)
             self.js_pub.publish(js)                         # last: it triggers the next tick
