@@ -13,4 +13,5 @@ EXECUTABLES = {
     "torque": "ballcup_ros.nodes.torque_node:main",
     "dmp": "ballcup_ros.nodes.dmp_node:main",
     "control_graph": "ballcup_ros.nodes.control_graph:main",
+    "learner": "ballcup_ros.nodes.learner:main",
 }

@@ -23,7 +23,7 @@ from ..joint_map import JointStateMapper
 from ..reward import quaternion_z_axis
 from ._ros import qos, stamp_to_ns
 
-__all__ = ["RosRobot", "RobotTimeout", "RobotError"]
+__all__ = ["RosRobot", "RobotTimeout", "RobotError", "Interrupted"]
 
 
 class RobotTimeout(RuntimeError):
@@ -32,6 +32,10 @@ class RobotTimeout(RuntimeError):
 
 class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
+
+
+class Interrupted(Exception):
+    """``should_stop()`` became true while waiting (SIGINT/SIGTERM in the learner)."""
 
 
 class RosRobot:
@@ -68,6 +72,7 @@ class RosRobot:
         self.dt_ns = int(round(dt * 1e9))
         self.confirm_reset = confirm_reset
         self.on_message = on_message            # called as on_message(topic, msg) for recording
+        self.should_stop: Optional[Callable[[], bool]] = None   # checked while waiting
         self._mapper = JointStateMapper(self.joint_names)
         self._buf: dict[str, dict[int, object]] = {k: {} for k in ("js", "ball", "cup", "ref")}
         self._done: list[dict] = []
@@ -132,6 +137,8 @@ class RosRobot:
         """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s."""
         deadline = time.monotonic() + timeout
         while not condition():
+            if self.should_stop is not None and self.should_stop():
+                raise Interrupted(f"interrupted while waiting for {what}")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
             self.executor.spin_once(timeout_sec=0.05)

@@ -1,0 +1,247 @@
+"""Episodic policy search on the DMP weights: the loop that orchestrates and logs.
+
+dmpbbo-style roles: the *task* scores a rollout (:func:`ballcup_ros.episode.evaluate`, the
+rim reward), the *task solver* turns parameters into a rollout (a robot transport: the
+direct :class:`~ballcup_ros.episode.DirectRobot` or the ROS ``RosRobot``), the *updater* is an
+:class:`~ballcup_ros.policy_search.EpisodicOptimizer` (PoWER and the baselines). The
+:class:`LearningLoop` here only connects them, retries aborted episodes with the same
+parameters (never fed to the optimizer) and reports each episode to callbacks (recording,
+progress, plots). :func:`learn` runs it on the direct path for scripts and benchmarks.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from .dmp import DMP
+from .episode import EpisodeResult, evaluate
+from .policy_search import EpisodicOptimizer, make_optimizer
+
+__all__ = ["EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
+           "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS"]
+
+#: default options per algorithm (the learner node's config/learner.yaml mirrors these)
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "power": {"sigma": 20.0, "n_best": 10},
+}
+
+
+class EpisodeAborted(RuntimeError):
+    """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
+
+
+@dataclass
+class EpisodeLog:
+    """One episode as the loop saw it.
+
+    Attributes
+    ----------
+    index : int
+        0-based count of episodes fed to the optimizer (or -1 for evaluations).
+    params : ndarray, (n_params,)
+        The explored DMP weights (flat, joint after joint).
+    reward, success, t_c, miss_distance :
+        From :func:`ballcup_ros.episode.evaluate`.
+    kind : str
+        "explore" (fed to the optimizer) or "evaluate" (the mean, no exploration).
+    attempts : int
+        1 + the number of aborted tries before this one.
+    wall_time : float
+        s spent on the episode (all attempts).
+    result : EpisodeResult
+    """
+
+    index: int
+    params: np.ndarray
+    reward: float
+    success: bool
+    t_c: Optional[float]
+    miss_distance: Optional[float]
+    kind: str
+    attempts: int
+    wall_time: float
+    result: EpisodeResult = field(repr=False)
+
+
+@dataclass
+class History:
+    """What a learning run produced.
+
+    Attributes
+    ----------
+    returns : ndarray, (n,)
+        Return of each learning episode, in order.
+    successes : ndarray of bool, (n,)
+    weights : ndarray, (n_joints, n_basis)
+        The final mean policy.
+    episodes : list of EpisodeLog
+    evaluation : EpisodeLog or None
+        The final run of the mean policy without exploration.
+    seed : int or None
+    algorithm : str
+    options : dict
+    """
+
+    returns: np.ndarray
+    successes: np.ndarray
+    weights: np.ndarray
+    episodes: list
+    evaluation: Optional[EpisodeLog]
+    seed: Optional[int]
+    algorithm: str
+    options: dict
+
+    @property
+    def first_catch(self) -> Optional[int]:
+        """1-based number of the first episode that caught the ball, or None."""
+        return first_catch_index(self.successes)
+
+    @property
+    def regular_success(self) -> Optional[int]:
+        """1-based number of the last episode of the first window of 10 with >= 8 catches."""
+        return regular_success_index(self.successes)
+
+
+def first_catch_index(successes) -> Optional[int]:
+    """1-based index of the first True, or None."""
+    hits = np.flatnonzero(np.asarray(successes, dtype=bool))
+    return int(hits[0]) + 1 if hits.size else None
+
+
+def regular_success_index(successes, window: int = 10, required: int = 8) -> Optional[int]:
+    """1-based index of the last episode of the first ``window`` consecutive episodes with at
+    least ``required`` successes, or None."""
+    s = np.asarray(successes, dtype=int)
+    if s.size < window:
+        return None
+    counts = np.convolve(s, np.ones(window, dtype=int), mode="valid")
+    hits = np.flatnonzero(counts >= required)
+    return int(hits[0]) + window if hits.size else None
+
+
+class LearningLoop:
+    """Ask, run, score, tell - one episode at a time.
+
+    Parameters
+    ----------
+    robot : object
+        A transport with ``run(dmp) -> EpisodeRecord`` (DirectRobot) or ``run(weights) ->
+        EpisodeRecord`` (RosRobot; see ``weights_only``) that raises :class:`EpisodeAborted`
+        (or RobotError) when an episode's data is unusable.
+    dmp : DMP
+        The policy; its weights are replaced by the optimizer's parameters per episode.
+    optimizer : EpisodicOptimizer
+        Over ``dmp.weights_flat``.
+    cup : CupGeometry
+        For scoring.
+    on_episode : callable, optional
+        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode.
+    on_abort : callable, optional
+        ``on_abort(params, error, attempt)`` after an aborted try.
+    max_attempts : int
+        Tries per episode before giving up (the error is re-raised).
+    weights_only : bool
+        True when ``robot.run`` takes the (n_joints, n_basis) weights instead of a DMP.
+    """
+
+    def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
+                 on_episode: Callable | None = None, on_abort: Callable | None = None,
+                 max_attempts: int = 5, weights_only: bool = False):
+        if optimizer.n_params != dmp.n_weights:
+            raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
+        self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
+        self.on_episode, self.on_abort = on_episode, on_abort
+        self.max_attempts, self.weights_only = max_attempts, weights_only
+        self.logs: list[EpisodeLog] = []
+
+    def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
+        self.dmp.weights_flat = params
+        t0 = time.perf_counter()
+        for attempt in range(1, self.max_attempts + 1):
+            try:
+                record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
+                result = evaluate(record, self.cup)
+                break
+            except EpisodeAborted as exc:
+                if self.on_abort is not None:
+                    self.on_abort(params, exc, attempt)
+                if attempt == self.max_attempts:
+                    raise
+        log = EpisodeLog(index=index, params=params.copy(), reward=result.reward,
+                         success=result.success, t_c=result.t_c, miss_distance=result.miss_distance,
+                         kind=kind, attempts=attempt, wall_time=time.perf_counter() - t0,
+                         result=result)
+        if self.on_episode is not None:
+            self.on_episode(log, record)
+        return log
+
+    def step(self) -> EpisodeLog:
+        """One learning episode: ask, run (retrying aborts), score, tell."""
+        params = self.optimizer.ask()
+        log = self._run(params, len(self.logs), "explore")
+        self.optimizer.tell(params, max(log.reward, 0.0))
+        self.logs.append(log)
+        return log
+
+    def evaluate_mean(self) -> EpisodeLog:
+        """Run the current mean policy without exploration (not fed to the optimizer)."""
+        return self._run(self.optimizer.mean, -1, "evaluate")
+
+    def history(self, evaluation: EpisodeLog | None, seed, algorithm: str, options: dict) -> History:
+        self.dmp.weights_flat = self.optimizer.mean
+        return History(returns=np.array([l.reward for l in self.logs]),
+                       successes=np.array([l.success for l in self.logs], dtype=bool),
+                       weights=self.dmp.weights.copy(), episodes=list(self.logs),
+                       evaluation=evaluation, seed=seed, algorithm=algorithm, options=dict(options))
+
+
+def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
+          dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
+          on_episode: Callable | None = None, **options) -> History:
+    """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
+
+    Runs the same episodes as the learner node: the same initial DMP, reward, settle time
+    and optimizer, one seeded numpy Generator (``numpy.random.default_rng(seed)``) for the
+    optimizer's exploration.
+
+    Parameters
+    ----------
+    episodes : int
+        Learning episodes (each fed to the optimizer), >= 1.
+    seed : int or None
+        Seed of the run's Generator (recorded in the history).
+    algorithm : str
+        A registered optimizer (``ballcup_ros.policy_search.available_optimizers()``).
+    dmp : DMP, optional
+        Initial policy; default the shipped imitated demonstration.
+    sim : BallCupSim, optional
+        Default: the shipped configuration (deterministic).
+    evaluate_final : bool
+        Run the final mean policy once without exploration.
+    on_episode : callable, optional
+        ``on_episode(log, record)`` after every episode (progress, recording).
+    **options
+        Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``).
+
+    Returns
+    -------
+    History
+        ``.returns``, ``.successes`` (one per episode, in order), ``.weights`` (final mean,
+        (n_joints, n_basis)), ``.first_catch``, ``.regular_success``, ``.evaluation``.
+    """
+    from .episode import DirectRobot, default_dmp
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    dmp = default_dmp() if dmp is None else dmp
+    robot = DirectRobot(sim)
+    opts = {**DEFAULT_OPTIONS.get(algorithm, {}), **options}
+    rng = np.random.default_rng(seed)
+    optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
+    loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode)
+    for _ in range(episodes):
+        loop.step()
+    evaluation = loop.evaluate_mean() if evaluate_final else None
+    return loop.history(evaluation, seed, algorithm, opts)

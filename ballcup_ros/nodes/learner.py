@@ -1,0 +1,333 @@
+"""``learner`` - learns ball-in-a-cup: PoWER episodes over topics, recorded to MCAP.
+
+With ``use_sim:=true`` (default) it brings up the simulated robot - the ``sim``, ``torque``
+and ``dmp`` nodes - in its own process (one EventsExecutor), so one command does
+everything; with ``use_sim:=false`` it works with whatever robot graph is running (a real
+arm's driver + motion capture + ``torque`` + ``dmp``).
+
+Per episode: reset the robot (``/sim/reset``; on a real arm ``/dmp/goto_start`` and the
+operator's confirmation on the console), ask the optimizer for explored DMP weights, publish
+them on ``/dmp/weights``, call ``/dmp/start`` and check that its reply names those weights,
+collect ``/joint_states``, ``/ball/pose``, ``/cup/pose`` until ``/dmp/done`` (movement + settle
+time), score the rim reward and success, tell the optimizer. An episode whose data has gaps is
+recorded as aborted and retried with the same weights; it is never fed to the optimizer. At the
+end the mean policy runs once without exploration.
+
+Publishes
+  /dmp/weights        std_msgs/Float64MultiArray   explored weights, joints x basis (QoS latched)
+  /learner/episode    std_msgs/String              JSON record of each finished episode (QoS state)
+Subscribes
+  /joint_states, /ball/pose, /cup/pose, /dmp/reference, /dmp/done (see ros_robot.py) and, for
+  the bag, /effort_controller/commands
+Calls
+  /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
+Parameters (config/learner.yaml)
+  episodes, seed, output_dir, use_sim, dmp_file, algorithm, power.sigma, power.n_best,
+  power.exploration, evaluate_final, robot_timeout, record
+Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
+  episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
+                       record ``episode`` per episode and one ``run`` record
+  learning_curve.png   return and catches against episode
+  best_episode.png     ball and rim paths of the best episode
+  summary.txt, history.json
+
+Exit status: 0 when the run ends or is stopped by SIGINT/SIGTERM (the bag and plots are
+written), 1 when the robot is absent at start-up or lost for longer than robot_timeout,
+2 for a bad parameter.
+
+usage: ros2 run ballcup_ros learner [--ros-args -p episodes:=100 -p seed:=0 ...]
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..params import Param, ParameterError, in_range, non_negative, one_of, positive
+from ._ros import _wants_help, declare_and_validate
+
+SCHEMA = [
+    Param("episodes", int, "learning episodes", in_range(1, 100000)),
+    Param("seed", int, "seed of the run's Generator", non_negative),
+    Param("output_dir", str, "folder for the run's folders"),
+    Param("use_sim", bool, "bring up the simulated robot in this process"),
+    Param("dmp_file", str, "initial DMP file, '' = shipped"),
+    Param("algorithm", str, "the learning algorithm", one_of("power")),
+    Param("power.sigma", float, "exploration std per weight", positive),
+    Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
+    Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
+    Param("evaluate_final", bool, "run the mean policy at the end"),
+    Param("robot_timeout", float, "s", positive),
+    Param("record", bool, "write the MCAP bag"),
+]
+
+#: topics recorded in the bag besides /learner/episode: (topic, type name, python type path)
+RECORDED = [
+    ("/joint_states", "sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    ("/ball/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
+    ("/cup/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
+    ("/dmp/reference", "trajectory_msgs/msg/JointTrajectory", "trajectory_msgs.msg:JointTrajectory"),
+    ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
+    ("/dmp/weights", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
+    ("/dmp/done", "std_msgs/msg/String", "std_msgs.msg:String"),
+    ("/learner/episode", "std_msgs/msg/String", "std_msgs.msg:String"),
+]
+
+
+def _import(path: str):
+    import importlib
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def optimizer_options(params: dict) -> dict:
+    """The optimizer's options from the flat validated parameters (``power.sigma`` -> sigma)."""
+    prefix = params["algorithm"] + "."
+    return {k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)}
+
+
+def episode_record(log, record, seed: int, algorithm: str) -> dict:
+    """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode."""
+    info = record.info
+    return {
+        "index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
+        "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
+        "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
+        "weights_hash": info.get("start", {}).get("weights_hash"),
+        "first_stamp_ns": info.get("first_stamp_ns"),
+        "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
+        "dmp": {k: info.get("start", {}).get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
+        "gaps": info.get("gaps"),
+        "episode_params": info.get("reset", {}).get("episode_params"),
+        "weights": [float(v) for v in log.params],
+    }
+
+
+class _Recorder:
+    """Raw subscriptions on the recorded topics, written as CDR bytes into the bag. Log time is
+    the sim clock as the recorder saw it: the stamp of the latest /joint_states received."""
+
+    def __init__(self, node, writer, clock):
+        from ._ros import qos
+        self.writer, self.clock = writer, clock
+        for topic, type_name, type_path in RECORDED:
+            profile = qos("latched") if topic == "/dmp/weights" else qos("stream")
+            node.create_subscription(_import(type_path), topic, self._writer_for(topic, type_name),
+                                     profile, raw=True)
+
+    def _writer_for(self, topic, type_name):
+        def write(data: bytes):
+            now = self.clock() or 0
+            self.writer.write(topic, type_name, data, now)
+        return write
+
+
+class _Robot:
+    """RosRobot as the learning loop needs it: gaps and lost robots become EpisodeAborted after
+    waiting for the robot to come back (RobotTimeout, fatal, when it does not)."""
+
+    def __init__(self, robot, timeout: float, log):
+        self.robot, self.timeout, self.log = robot, timeout, log
+
+    def run(self, weights):
+        from ..learning import EpisodeAborted
+        from .ros_robot import RobotError, RobotTimeout
+        try:
+            record = self.robot.run(weights)
+        except (RobotTimeout, RobotError) as exc:
+            self.log(f"episode aborted: {exc}; waiting up to {self.timeout:.0f} s for the robot")
+            self.robot.wait_for_robot(self.timeout)
+            raise EpisodeAborted(str(exc)) from None
+        gaps = record.info.get("gaps", {})
+        if any(gaps.values()):
+            raise EpisodeAborted(f"data gaps {gaps}")
+        return record
+
+
+def _confirm_on_console():
+    if sys.stdin is None or not sys.stdin.isatty():
+        print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
+        return
+    input("[learner] untangle the string, let the ball hang still, then press Enter ")
+
+
+def _run_dir(base: str, seed: int) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = Path(base) / f"{stamp}-seed{seed}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(base) / f"{stamp}-seed{seed}-{n}"
+    path.mkdir(parents=True)
+    return path
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if _wants_help(argv):
+        print(__doc__)
+        return 0
+    from ..ros_env import apply_dds_defaults
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import String
+
+    from ..learning import LearningLoop
+    from ..policy_search import make_optimizer
+    from ..sim_config import load_sim_config
+    from ..toy import CupGeometry
+    from . import dmp_node, sim_node, torque_node
+    from ._ros import qos
+    from .ros_robot import Interrupted, RobotTimeout, RosRobot
+
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        if not stop["flag"]:
+            print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
+        stop["flag"] = True
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    rclpy.init(args=["learner", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    nodes, executor, writer = [], None, None
+    status = 0
+    try:
+        node = rclpy.create_node("learner")
+        nodes.append(node)
+        try:
+            params = declare_and_validate(node, SCHEMA, "learner")
+            dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
+            if params["use_sim"]:
+                # the embedded robot runs on the shipped parameters (the command line's -p are
+                # the learner's); for other robot parameters run control_graph and use_sim:=false
+                own = {"use_global_arguments": False}
+                nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
+                          dmp_node.make_node(**own, parameter_overrides=[Parameter("dmp_file", value=dmp_path)])]
+        except ParameterError as exc:
+            print(f"[learner] error: {exc}", file=sys.stderr)
+            return 2
+        log = node.get_logger()
+        executor = EventsExecutor()
+        for n in nodes:
+            executor.add_node(n)
+        cfg = load_sim_config()
+        ros_robot = RosRobot(node, executor, cfg["joint_names"], dmp.n_basis, dmp.dt,
+                             confirm_reset=_confirm_on_console)
+        ros_robot.should_stop = lambda: stop["flag"]
+        try:
+            ros_robot.wait_for_robot(params["robot_timeout"])
+        except RobotTimeout as exc:
+            print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
+                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 1
+
+        run_dir = _run_dir(params["output_dir"], params["seed"])
+        seed, algorithm = params["seed"], params["algorithm"]
+        options = optimizer_options(params)
+        if params["record"]:
+            from ..bag import BagWriter
+            writer = BagWriter(run_dir / "episodes.mcap", metadata={
+                "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
+                "episodes": str(params["episodes"]), "dmp_file": dmp_path, "use_sim": str(params["use_sim"]),
+                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
+            _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
+        episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
+        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed), **options)
+
+        from ..reporting import Progress
+        progress = Progress(params["episodes"])
+        records = {}
+
+        def on_episode(ep, record):
+            data = episode_record(ep, record, seed, algorithm)
+            episode_pub.publish(String(data=json.dumps(data)))
+            executor.spin_once(timeout_sec=0.0)          # let the recorder take it
+            if writer is not None:
+                writer.write_metadata("episode", {k: json.dumps(v) for k, v in data.items()})
+                writer.flush()                          # a kill -9 loses at most the next episode
+            if ep.kind == "explore":
+                print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts), flush=True)
+                best = records.get("best")
+                if best is None or ep.reward > best[0].reward:
+                    records["best"] = (ep, record)
+
+        def on_abort(params_, exc, attempt):
+            log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
+            if writer is not None:
+                writer.write_metadata("aborted", {"attempt": str(attempt), "reason": str(exc)})
+                writer.flush()
+
+        robot = _Robot(ros_robot, params["robot_timeout"], log.error)
+        loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
+                            on_episode=on_episode, on_abort=on_abort, weights_only=True)
+        t0 = time.monotonic()
+        print(f"[learner] {params['episodes']} episodes of {algorithm} {options}, seed {seed}; "
+              f"output {run_dir}", flush=True)
+        evaluation = None
+        try:
+            for _ in range(params["episodes"]):
+                if stop["flag"]:
+                    break
+                loop.step()
+            if params["evaluate_final"] and not stop["flag"]:
+                evaluation = loop.evaluate_mean()
+        except Interrupted:
+            pass
+        except RobotTimeout as exc:
+            print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            status = 1
+        history = loop.history(evaluation, seed, algorithm, options)
+        _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
+        writer = None
+    finally:
+        if writer is not None:
+            writer.close()
+        for n in nodes:
+            try:
+                n.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return status
+
+
+def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
+    """Close the bag, write the plots, the summary and history.json."""
+    from ..reporting import plot_episode_paths, plot_learning_curve, summary_text
+    if writer is not None:
+        writer.write_metadata("run", {"episodes": str(len(history.returns)),
+                                      "first_catch": json.dumps(history.first_catch),
+                                      "regular_success": json.dumps(history.regular_success),
+                                      "final_weights": json.dumps(history.weights.ravel().tolist())})
+        writer.close()
+    plot_learning_curve(history.returns, history.successes, run_dir / "learning_curve.png",
+                        first_catch=history.first_catch, regular=history.regular_success)
+    if best is not None:
+        ep, record = best
+        plot_episode_paths(record, run_dir / "best_episode.png",
+                           title=f"best episode ({ep.index + 1}): return {ep.reward:.3f}",
+                           crossing=ep.result.score.crossing)
+    text = summary_text(history.returns, history.successes, history.first_catch,
+                        history.regular_success, history.evaluation, history.seed, wall_time, run_dir)
+    (run_dir / "summary.txt").write_text(text + "\n")
+    (run_dir / "history.json").write_text(json.dumps({
+        "seed": history.seed, "algorithm": history.algorithm, "options": history.options,
+        "returns": history.returns.tolist(), "successes": history.successes.tolist(),
+        "first_catch": history.first_catch, "regular_success": history.regular_success,
+        "final_weights": history.weights.tolist(),
+        "evaluation": None if history.evaluation is None else {
+            "return": history.evaluation.reward, "success": history.evaluation.success,
+            "miss_distance": history.evaluation.miss_distance}}, indent=1))
+    print("\n" + text, flush=True)

@@ -1,0 +1,16 @@
+# The learner (node `learner`): PoWER episodes over topics, recorded to MCAP.
+learner:
+  ros__parameters:
+    episodes: 100               # learning episodes (each fed to the optimizer), the whole run's total
+    seed: 0                     # seeds the run's numpy Generator (exploration); recorded in the bag
+    output_dir: runs            # a new folder per run: <output_dir>/<date-time>-seed<seed>/
+    use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
+    dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
+    algorithm: power
+    power:
+      sigma: 20.0               # exploration std per DMP weight (weight units)
+      n_best: 10                # rollouts reused by importance sampling
+      exploration: fixed        # fixed | adaptive | decay
+    evaluate_final: true        # run the final mean policy once without exploration
+    robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
+    record: true                # MCAP bag of every episode in the run folder
