@@ -1,0 +1,66 @@
+"""The learning loop on the direct path: seeded determinism, bookkeeping, aborted episodes."""
+import numpy as np
+import pytest
+
+from ballcup_ros.episode import DirectRobot
+from ballcup_ros.learning import (EpisodeAborted, LearningLoop, learn, first_catch_index,
+                                  regular_success_index)
+from ballcup_ros.policy_search import make_optimizer
+
+from _graph import swing_dmp
+
+
+def test_regular_success_is_the_end_of_the_first_window_of_8_in_10():
+    s = [0] * 5 + [1, 1, 0, 1, 1, 1, 1, 0, 1, 1] + [0] * 5
+    assert regular_success_index(s) == 15          # episodes 6..15 hold 8 catches
+    assert regular_success_index([1] * 9) is None   # fewer than 10 episodes
+    assert regular_success_index([1, 0] * 10) is None
+    assert first_catch_index([0, 0, 1]) == 3 and first_catch_index([0, 0]) is None
+
+
+def test_learn_is_deterministic_under_a_seed():
+    dmp = swing_dmp()
+    a = learn(episodes=3, seed=4, dmp=dmp, evaluate_final=False, sigma=5.0)
+    b = learn(episodes=3, seed=4, dmp=dmp, evaluate_final=False, sigma=5.0)
+    c = learn(episodes=3, seed=5, dmp=dmp, evaluate_final=False, sigma=5.0)
+    assert np.array_equal([e.params for e in a.episodes], [e.params for e in b.episodes])
+    assert not np.array_equal([e.params for e in a.episodes], [e.params for e in c.episodes])
+    assert a.weights.shape == (7, 31)
+    assert len(a.returns) == len(a.successes) == 3
+    assert a.seed == 4 and a.algorithm == "power" and a.options["sigma"] == 5.0
+
+
+def test_learn_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="episodes"):
+        learn(episodes=0, dmp=swing_dmp())
+    with pytest.raises(ValueError, match="sigma"):
+        learn(episodes=1, dmp=swing_dmp(), sigma=-1.0)
+
+
+class FlakyRobot:
+    """Aborts the first try of every second episode."""
+
+    def __init__(self):
+        self.inner, self.calls, self.seen = DirectRobot(), 0, []
+
+    def run(self, dmp):
+        self.calls += 1
+        self.seen.append(dmp.weights_flat.copy())
+        if self.calls % 3 == 2:
+            raise EpisodeAborted("made-up gap")
+        return self.inner.run(dmp)
+
+
+def test_aborted_episodes_are_retried_with_the_same_weights_and_not_learned_from():
+    dmp = swing_dmp()
+    robot = FlakyRobot()
+    opt = make_optimizer("power", dmp.weights_flat, np.random.default_rng(0), sigma=5.0)
+    aborts = []
+    loop = LearningLoop(robot, dmp, opt, robot.inner.cup_geometry,
+                        on_abort=lambda p, e, k: aborts.append(k))
+    for _ in range(3):
+        loop.step()
+    assert opt.n_episodes == 3                      # only complete episodes reach the optimizer
+    assert len(aborts) == 1 and robot.calls == 4
+    assert np.array_equal(robot.seen[1], robot.seen[2])   # the retry ran the same weights
+    assert [log.attempts for log in loop.logs] == [1, 2, 1]
