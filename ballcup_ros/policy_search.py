@@ -62,6 +62,11 @@ RngLike = Union[np.random.Generator, int, None]
 # name -> module that registers it when imported (so make_optimizer needs no prior import)
 _BUILTIN_MODULES: Dict[str, str] = {
     "power": "ballcup_ros.power",
+    "reinforce": "ballcup_ros.reinforce",
+    "enac": "ballcup_ros.enac",
+    "erwr": "ballcup_ros.erwr",
+    "fd": "ballcup_ros.finite_differences",
+    "cmaes": "ballcup_ros.cmaes",
 }
 _REGISTRY: Dict[str, Type["EpisodicOptimizer"]] = {}
 
