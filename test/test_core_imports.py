@@ -21,6 +21,22 @@ CORE_MODULES = [
     "ballcup_ros.model",
     "ballcup_ros.sim",
     "ballcup_ros.dynamics",
+    "ballcup_ros.dmp",
+    "ballcup_ros.reward",
+    "ballcup_ros.policy_search",
+    "ballcup_ros.power",
+    "ballcup_ros.reinforce",
+    "ballcup_ros.enac",
+    "ballcup_ros.erwr",
+    "ballcup_ros.finite_differences",
+    "ballcup_ros.cmaes",
+    "ballcup_ros.episode",
+    "ballcup_ros.learning",
+    "ballcup_ros.reporting",
+    "ballcup_ros.bag",
+    "ballcup_ros.goto",
+    "ballcup_ros.joint_map",
+    "ballcup_ros.robot",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"

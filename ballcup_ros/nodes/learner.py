@@ -66,7 +66,8 @@ SCHEMA = [
     Param("record", bool, "write the MCAP bag"),
 ]
 
-#: topics recorded in the bag besides /learner/episode: (topic, type name, python type path)
+#: topics recorded from the graph: (topic, type name, python type path); /learner/episode is
+#: written into the bag directly by the learner
 RECORDED = [
     ("/joint_states", "sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
     ("/ball/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
@@ -75,7 +76,6 @@ RECORDED = [
     ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
     ("/dmp/weights", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
     ("/dmp/done", "std_msgs/msg/String", "std_msgs.msg:String"),
-    ("/learner/episode", "std_msgs/msg/String", "std_msgs.msg:String"),
 ]
 
 
@@ -248,9 +248,10 @@ def main(argv=None) -> int:
 
         def on_episode(ep, record):
             data = episode_record(ep, record, seed, algorithm)
-            episode_pub.publish(String(data=json.dumps(data)))
-            executor.spin_once(timeout_sec=0.0)          # let the recorder take it
+            msg = String(data=json.dumps(data))
+            episode_pub.publish(msg)
             if writer is not None:
+                writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
                 writer.write_metadata("episode", {k: json.dumps(v) for k, v in data.items()})
                 writer.flush()                          # a kill -9 loses at most the next episode
             if ep.kind == "explore":
