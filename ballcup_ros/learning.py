@@ -20,12 +20,19 @@ from .dmp import DMP
 from .episode import EpisodeResult, evaluate
 from .policy_search import EpisodicOptimizer, make_optimizer
 
-__all__ = ["EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
+__all__ = ["DEFAULT_SIGMA", "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
            "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS"]
 
+#: exploration std per DMP weight shared by every algorithm (config/learner.yaml: sigma)
+DEFAULT_SIGMA = 20.0
 #: default options per algorithm (the learner node's config/learner.yaml mirrors these)
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": 20.0, "n_best": 10},
+    "power": {"sigma": DEFAULT_SIGMA, "n_best": 10},
+    "reinforce": {"sigma": DEFAULT_SIGMA},
+    "enac": {"sigma": DEFAULT_SIGMA},
+    "erwr": {"sigma": DEFAULT_SIGMA},
+    "fd": {"sigma": DEFAULT_SIGMA},
+    "cmaes": {"sigma": DEFAULT_SIGMA},
 }
 
 

@@ -6,11 +6,13 @@ learner:
     output_dir: runs            # a new folder per run: <output_dir>/<date-time>-seed<seed>/
     use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
     dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
-    algorithm: power
+    algorithm: power            # power | reinforce | enac | erwr | fd | cmaes
+    sigma: 20.0                 # exploration std per DMP weight (weight units), every algorithm
     power:
-      sigma: 20.0               # exploration std per DMP weight (weight units)
       n_best: 10                # rollouts reused by importance sampling
       exploration: fixed        # fixed | adaptive | decay
+    options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
+                                # (see docs/power.md, docs/baselines.md)
     evaluate_final: true        # run the final mean policy once without exploration
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     record: true                # MCAP bag of every episode in the run folder

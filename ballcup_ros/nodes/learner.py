@@ -22,8 +22,9 @@ Subscribes
 Calls
   /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
 Parameters (config/learner.yaml)
-  episodes, seed, output_dir, use_sim, dmp_file, algorithm, power.sigma, power.n_best,
-  power.exploration, evaluate_final, robot_timeout, record
+  episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
+  cmaes), sigma, power.n_best, power.exploration, options (JSON), evaluate_final,
+  robot_timeout, record
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
@@ -51,16 +52,26 @@ import numpy as np
 from ..params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ._ros import _wants_help, declare_and_validate
 
+def _json_object(text: str):
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return "a JSON object, e.g. '{\"alpha\": 0.3}'"
+    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"alpha\": 0.3}'"
+
+
 SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
     Param("seed", int, "seed of the run's Generator", non_negative),
     Param("output_dir", str, "folder for the run's folders"),
     Param("use_sim", bool, "bring up the simulated robot in this process"),
     Param("dmp_file", str, "initial DMP file, '' = shipped"),
-    Param("algorithm", str, "the learning algorithm", one_of("power")),
-    Param("power.sigma", float, "exploration std per weight", positive),
+    Param("algorithm", str, "the learning algorithm",
+          one_of("power", "reinforce", "enac", "erwr", "fd", "cmaes")),
+    Param("sigma", float, "exploration std per DMP weight", positive),
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
     Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
+    Param("options", str, "JSON object of further options of the algorithm", _json_object),
     Param("evaluate_final", bool, "run the mean policy at the end"),
     Param("robot_timeout", float, "s", positive),
     Param("record", bool, "write the MCAP bag"),
@@ -86,9 +97,13 @@ def _import(path: str):
 
 
 def optimizer_options(params: dict) -> dict:
-    """The optimizer's options from the flat validated parameters (``power.sigma`` -> sigma)."""
+    """The optimizer's options from the flat validated parameters: ``sigma``, the
+    ``<algorithm>.*`` parameters (prefix stripped) and the JSON ``options``."""
     prefix = params["algorithm"] + "."
-    return {k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)}
+    opts = {"sigma": params["sigma"]}
+    opts.update({k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)})
+    opts.update(json.loads(params["options"]))
+    return opts
 
 
 def episode_record(log, record, seed: int, algorithm: str) -> dict:
