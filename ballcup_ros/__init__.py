@@ -14,6 +14,7 @@ _LAZY = {
     # name -> module that defines it
     "BallCupSim": "ballcup_ros.sim",
     "InverseDynamics": "ballcup_ros.dynamics",
+    "rollout": "ballcup_ros.episode",
 }
 
 
