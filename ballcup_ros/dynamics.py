@@ -28,7 +28,7 @@ from .params import Param, load_defaults, one_of, positive, validate, vector
 from .sim_config import N_JOINTS, load_sim_config
 from .toy import CupGeometry, rpy_to_matrix
 
-__all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config"]
+__all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config", "all_finite"]
 
 TORQUE_SCHEMA = [
     Param("mode", str, "computed or gravity_comp", one_of("computed", "gravity_comp")),
@@ -142,24 +142,35 @@ class InverseDynamics:
         ValueError
             An input is not 7 finite numbers.
         """
-        args = {"q": q, "qd": qd, "q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref}
-        q, qd, q_ref, qd_ref, qdd_ref = (_shaped(v, k) for k, v in args.items())
+        args = (q, qd, q_ref, qd_ref, qdd_ref)
+        q, qd, q_ref, qd_ref, qdd_ref = map(_shaped, args, _CT_ARGS)
         tau = pin.rnea(self.model, self.data, q, qd, qdd_ref) + self._string_load(q)
         tau += self.damping * qd + self.kp * (q_ref - q) + self.kd * (qd_ref - qd)
-        if not math.isfinite(tau.sum()):    # find the culprit only on the slow path
-            for name, value in args.items():
+        if not all_finite(tau):             # find the culprit only on the slow path
+            for name, value in zip(_CT_ARGS, args):
                 _vec(value, name)
             raise ValueError(f"computed torque is not finite: {tau.tolist()}")
-        if saturate:
-            np.minimum(tau, self.torque_limits, out=tau)
-            np.maximum(tau, -self.torque_limits, out=tau)
-        return tau
+        return self.saturate(tau)[0] if saturate else tau
 
     def saturate(self, tau) -> tuple[np.ndarray, int]:
         """Clip torques at the limits; returns the clipped (7,) array and how many were clipped."""
         tau = np.asarray(tau, dtype=float)
+        if tau.shape == self.torque_limits.shape and all(
+                -lim <= t <= lim for t, lim in zip(tau.tolist(), self.torque_limits.tolist())):
+            return tau.copy(), 0            # the usual case, without numpy's per-call overhead
         clipped = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
         return clipped, int(np.count_nonzero(clipped != tau))
+
+
+_CT_ARGS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
+
+
+def all_finite(arr: np.ndarray) -> bool:
+    """True when no element of the float array ``arr`` is nan or inf.
+
+    Any nan or inf makes the sum non-finite; Python's sum of the floats is ~5x faster than
+    ``ndarray.sum()`` for a handful of numbers (the control loop checks a few each tick)."""
+    return math.isfinite(sum(arr.tolist()))
 
 
 def _shaped(x, name: str) -> np.ndarray:
@@ -173,6 +184,6 @@ def _vec(x, name: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.shape != (N_JOINTS,):
         raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
-    if not math.isfinite(arr.sum()):        # any nan or inf makes the sum non-finite
+    if not all_finite(arr):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr

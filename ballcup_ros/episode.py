@@ -161,7 +161,8 @@ class DirectRobot:
             else:
                 ref = (hold, zero, zero)
             rec["q_ref"][k] = ref[0]
-            sim.step(ctrl.computed_torque(sim.q, sim.qd, *ref))
+            # the state just stored is sim.q, sim.qd: reuse it rather than read it again
+            sim.step(ctrl.computed_torque(rec["q"][k], rec["qd"][k], *ref))
             _store(rec, k + 1, sim)
         rec["q_ref"][n] = hold
         rec["t"] = np.arange(n + 1) * sim.dt
@@ -180,9 +181,8 @@ def _store(rec: dict, i: int, sim) -> None:
     rec["qd"][i] = sim.qd
     rec["effort"][i] = sim.data.actuator_force
     rec["ball_pos"][i] = sim.ball_pos
-    rot = sim.cup_orientation
     rec["cup_pos"][i] = sim.cup_pos
-    rec["cup_axis"][i] = rot[:, 2]
+    rec["cup_axis"][i] = sim.cup_axis
 
 
 def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None) -> EpisodeResult:

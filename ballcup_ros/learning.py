@@ -24,10 +24,10 @@ __all__ = ["DEFAULT_SIGMA", "EpisodeAborted", "EpisodeLog", "History", "Learning
            "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS"]
 
 #: exploration std per DMP weight shared by every algorithm (config/learner.yaml: sigma)
-DEFAULT_SIGMA = 20.0
+DEFAULT_SIGMA = 60.0
 #: default options per algorithm (the learner node's config/learner.yaml mirrors these)
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": DEFAULT_SIGMA, "n_best": 10},
+    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "adaptive"},
     "reinforce": {"sigma": DEFAULT_SIGMA},
     "enac": {"sigma": DEFAULT_SIGMA},
     "erwr": {"sigma": DEFAULT_SIGMA},

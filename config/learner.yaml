@@ -7,10 +7,10 @@ learner:
     use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
     dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
     algorithm: power            # power | reinforce | enac | erwr | fd | cmaes
-    sigma: 20.0                 # exploration std per DMP weight (weight units), every algorithm
+    sigma: 60.0                 # exploration std per DMP weight (weight units), every algorithm
     power:
-      n_best: 10                # rollouts reused by importance sampling
-      exploration: fixed        # fixed | adaptive | decay
+      n_best: 3                 # rollouts reused by importance sampling (see docs/learning.md)
+      exploration: adaptive     # fixed | adaptive | decay
     options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
                                 # (see docs/power.md, docs/baselines.md)
     evaluate_final: true        # run the final mean policy once without exploration

@@ -2,8 +2,9 @@
 
 * :func:`run` - the ``main`` of every node executable: DDS defaults (loopback), ``--help``,
   rclpy start-up without rclpy's own signal handlers, parameter validation (a bad value
-  exits with status 2 before anything runs), an EventsExecutor driven by ``spin_once``
-  (the fastest here, see shared/facts/stack.md), SIGINT/SIGTERM handled explicitly so
+  exits with status 2 before anything runs), an EventsExecutor (the fastest here, see
+  shared/facts/stack.md) driven in slices of 0.1 s (``spin_until_future_complete`` with a
+  timeout; not ``spin()``, which misbehaved here), SIGINT/SIGTERM handled explicitly so
   every node exits within a few seconds, clean destruction.
 * :func:`declare_and_validate` - declares a node's parameters from its schema with the
   shipped YAML values as defaults, rejects unknown overrides, validates.
@@ -135,6 +136,7 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
 
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = {"flag": False}
@@ -153,10 +155,16 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)
+        never = Future()
         while not stop["flag"]:
-            executor.spin_once(timeout_sec=0.1)
-            if poll is not None and not poll():
-                break
+            if poll is None:
+                # events for up to 0.1 s in C++, not one Python loop turn per event (the
+                # lockstep loop has several events per control step); then look at the flag
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            else:
+                executor.spin_once(timeout_sec=0.1)
+                if not poll():
+                    break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - report, then clean up

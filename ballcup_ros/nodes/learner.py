@@ -130,10 +130,18 @@ class _Recorder:
     def __init__(self, node, writer, clock):
         from ._ros import qos
         self.writer, self.clock = writer, clock
+        self.subscriptions = []
         for topic, type_name, type_path in RECORDED:
             profile = qos("latched") if topic == "/dmp/weights" else qos("stream")
-            node.create_subscription(_import(type_path), topic, self._writer_for(topic, type_name),
-                                     profile, raw=True)
+            self.subscriptions.append(node.create_subscription(
+                _import(type_path), topic, self._writer_for(topic, type_name), profile, raw=True))
+
+    def matched(self) -> bool:
+        """True when every streamed topic's publisher is matched (nothing of episode 1 is lost)."""
+        streamed = {"/joint_states", "/ball/pose", "/cup/pose", "/dmp/reference",
+                    "/effort_controller/commands"}
+        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
+                   if sub.topic_name in streamed)
 
     def _writer_for(self, topic, type_name):
         def write(data: bytes):
@@ -253,7 +261,11 @@ def main(argv=None) -> int:
                 "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
                 "episodes": str(params["episodes"]), "dmp_file": dmp_path, "use_sim": str(params["use_sim"]),
                 "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
-            _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
+            recorder = _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
+            try:
+                ros_robot.spin_until(recorder.matched, params["robot_timeout"], "the recorded topics")
+            except RobotTimeout as exc:
+                log.warn(f"recording may miss the start: {exc}")
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
         optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed), **options)
 
@@ -262,6 +274,8 @@ def main(argv=None) -> int:
         records = {}
 
         def on_episode(ep, record):
+            for _ in range(5):                           # the recorder takes the episode's tail
+                executor.spin_once(timeout_sec=0.002)
             data = episode_record(ep, record, seed, algorithm)
             msg = String(data=json.dumps(data))
             episode_pub.publish(msg)
@@ -301,6 +315,9 @@ def main(argv=None) -> int:
             print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
             status = 1
         history = loop.history(evaluation, seed, algorithm, options)
+        drain_until = time.monotonic() + 0.3       # the recorder takes what is still queued
+        while time.monotonic() < drain_until:
+            executor.spin_once(timeout_sec=0.02)
         _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
         writer = None
     finally:

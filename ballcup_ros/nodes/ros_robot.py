@@ -76,6 +76,7 @@ class RosRobot:
         self._mapper = JointStateMapper(self.joint_names)
         self._buf: dict[str, dict[int, object]] = {k: {} for k in ("js", "ball", "cup", "ref")}
         self._done: list[dict] = []
+        self._done_wake = None                  # Future completed by the next /dmp/done
         self.latest_js_ns: Optional[int] = None
         self._trigger = Trigger
         node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
@@ -130,18 +131,28 @@ class RosRobot:
 
     def _on_done(self, msg):
         self._done.append(json.loads(msg.data))
+        if self._done_wake is not None and not self._done_wake.done():
+            self._done_wake.set_result(True)
         if self.on_message is not None:
             self.on_message("/dmp/done", msg)
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s."""
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str,
+                   wake=None) -> None:
+        """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s.
+
+        ``wake``: optional rclpy Future that a callback completes when ``condition`` may have
+        become true; until then the executor spins in C++ (0.1 s at a time) rather than
+        coming back to Python after every event (~10 % faster over a lockstep episode)."""
         deadline = time.monotonic() + timeout
         while not condition():
             if self.should_stop is not None and self.should_stop():
                 raise Interrupted(f"interrupted while waiting for {what}")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+            if wake is not None and not wake.done():
+                self.executor.spin_until_future_complete(wake, timeout_sec=0.1)
+            else:
+                self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, client, timeout: float = 5.0):
         """Call a Trigger service and spin until its response."""
@@ -204,7 +215,12 @@ class RosRobot:
     def _wait_done(self, motion_id: int, timeout: float) -> dict:
         def found():
             return any(d["motion_id"] == motion_id for d in self._done)
-        self.spin_until(found, timeout, f"/dmp/done of motion {motion_id}")
+        from rclpy.task import Future
+        self._done_wake = Future()              # completed by _on_done
+        try:
+            self.spin_until(found, timeout, f"/dmp/done of motion {motion_id}", wake=self._done_wake)
+        finally:
+            self._done_wake = None
         done = next(d for d in self._done if d["motion_id"] == motion_id)
         self._done = [d for d in self._done if d["motion_id"] != motion_id]
         return done

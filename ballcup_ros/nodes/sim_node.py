@@ -11,7 +11,10 @@ Services
   /sim/reset                  std_srvs/Trigger            arm to the start posture at rest, ball hanging
                                                           at rest; message = JSON {"episode_start_ns"}
   /sim/status                 std_srvs/Trigger            message = JSON counters (steps, commands,
-                                                          rejected, resets, late_ticks)
+                                                          rejected, resets, late_ticks, ticks); in
+                                                          realtime also "period_us": median, p99 and
+                                                          max wall-clock tick period over the last
+                                                          5000 ticks (10 s)
 Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
   mode                        lockstep: one control period per command received (deterministic);
                               realtime: a 500 Hz wall-clock timer, zero-order hold of the last command
@@ -31,6 +34,8 @@ from __future__ import annotations
 
 import json
 import math
+import time
+from collections import deque
 
 import numpy as np
 
@@ -65,7 +70,9 @@ def make_node(**node_kwargs):
             self.dt_ns = int(round(self.sim.dt * 1e9))
             self.offset_ns = 0
             self.stats = dict(steps=0, commands=0, rejected=0, resets=0, late_ticks=0,
-                              diverged=0)
+                              diverged=0, ticks=0)
+            self._periods: deque[int] = deque(maxlen=5000)  # realtime tick periods, ns
+            self._last_tick_ns = None
             self._command = None            # last valid command since the last reset
             self._fresh = False             # a command arrived since the last realtime tick
             self._warn = Throttle(1.0)
@@ -128,6 +135,11 @@ def make_node(**node_kwargs):
             return None
 
         def _on_tick(self):
+            now = time.monotonic_ns()
+            if self._last_tick_ns is not None:
+                self._periods.append(now - self._last_tick_ns)
+            self._last_tick_ns = now
+            self.stats["ticks"] += 1
             if self._command is None:
                 self.offset_ns += self.dt_ns               # braked: time goes on
                 self._publish_state()
@@ -165,8 +177,14 @@ def make_node(**node_kwargs):
             return response
 
         def _on_status(self, _request, response):
+            status = dict(self.stats)
+            if self._periods:
+                periods = np.array(self._periods) * 1e-3
+                status["period_us"] = {"median": float(np.median(periods)),
+                                       "p99": float(np.percentile(periods, 99)),
+                                       "max": float(periods.max()), "n": len(periods)}
             response.success = True
-            response.message = json.dumps(self.stats)
+            response.message = json.dumps(status)
             return response
 
         # -- publishing ----------------------------------------------------------------
