@@ -9,7 +9,7 @@ setup:
 	@./scripts/bootstrap.sh
 
 run: setup
-	$(PY) -m ballcup_ros demo
+	$(PY) -m ballcup_ros learner
 
 test: setup
 	$(PY) -m pytest

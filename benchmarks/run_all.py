@@ -1,0 +1,17 @@
+"""Run every benchmark in turn (figures to docs/): `make bench`. Long: about 10-15 minutes."""
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py"]
+
+if __name__ == "__main__":
+    failed = []
+    for name in BENCHMARKS:
+        print(f"== {name}", flush=True)
+        if subprocess.call([sys.executable, str(HERE / name)]) != 0:
+            failed.append(name)
+    if failed:
+        print("failed: " + ", ".join(failed), file=sys.stderr)
+    sys.exit(1 if failed else 0)
