@@ -20,7 +20,7 @@ from typing import Any, Callable, Sequence
 from ..params import Param, ParameterError, load_defaults, validate
 from ..ros_env import apply_dds_defaults
 
-__all__ = ["run", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp"]
+__all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp"]
 
 
 def qos(kind: str):
@@ -171,14 +171,20 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         print(f"[{prog}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = 1
     finally:
-        for node in nodes:
-            try:
-                node.destroy_node()
-            except Exception:  # noqa: BLE001
-                pass
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        teardown(nodes, executor, previous)
     return status
+
+
+def teardown(nodes, executor, previous_handlers) -> None:
+    """Destroy ``nodes``, shut the executor and rclpy down, restore the signal handlers."""
+    import rclpy
+    for node in nodes:
+        try:
+            node.destroy_node()
+        except Exception:  # noqa: BLE001 - keep tearing down
+            pass
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+    for sig, handler in previous_handlers.items():
+        signal.signal(sig, handler)

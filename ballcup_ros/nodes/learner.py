@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..params import Param, ParameterError, in_range, non_negative, one_of, positive
-from ._ros import _wants_help, declare_and_validate
+from ._ros import _wants_help, declare_and_validate, teardown
 
 def _json_object(text: str):
     try:
@@ -323,16 +323,7 @@ def main(argv=None) -> int:
     finally:
         if writer is not None:
             writer.close()
-        for n in nodes:
-            try:
-                n.destroy_node()
-            except Exception:  # noqa: BLE001
-                pass
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        teardown(nodes, executor, previous)
     return status
 
 
