@@ -20,11 +20,16 @@ from .dmp import DMP
 from .episode import EpisodeResult, evaluate
 from .policy_search import EpisodicOptimizer, make_optimizer
 
-__all__ = ["DEFAULT_SIGMA", "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
+__all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
+           "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
            "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS"]
 
-#: exploration std per DMP weight shared by every algorithm (config/learner.yaml: sigma)
-DEFAULT_SIGMA = 60.0
+#: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
+#: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
+DEFAULT_SIGMA = 15.0
+#: how sigma is spread over the DMP weights: "phase" or "uniform"
+SIGMA_SCALINGS = ("phase", "uniform")
+DEFAULT_SIGMA_SCALING = "phase"
 #: default options per algorithm (the learner node's config/learner.yaml mirrors these)
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "adaptive"},
@@ -34,6 +39,33 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "fd": {"sigma": DEFAULT_SIGMA},
     "cmaes": {"sigma": DEFAULT_SIGMA},
 }
+
+
+def exploration_sigma(dmp: DMP, sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> np.ndarray:
+    """Per-weight exploration std, shape (n_joints * n_basis,), in the weights' flat order.
+
+    "uniform": ``sigma`` for every weight. "phase": ``sigma / c_i`` for basis i (the same for
+    every joint), with ``c_i`` the canonical phase at the basis centre. The forcing term is
+    ``sum psi_i w_i x / sum psi_i``: a weight acts scaled by the phase x, which decays from 1 to
+    ~0.016 over the movement, so uniform noise hardly moves the late part of the movement - the
+    part that places the cup under the falling ball. Dividing by the phase gives every basis a
+    comparable effect on the trajectory (measured: docs/learning.md).
+    """
+    if scaling not in SIGMA_SCALINGS:
+        raise ValueError(f"sigma_scaling: got {scaling!r}; allowed: {list(SIGMA_SCALINGS)}")
+    base = np.broadcast_to(np.asarray(sigma, dtype=float), (dmp.n_weights,)).copy()
+    if scaling == "phase":
+        base /= np.tile(dmp.centers, dmp.n_joints)
+    return base
+
+
+def optimizer_options(algorithm: str, dmp: DMP, options: dict) -> dict:
+    """The optimizer's options: :data:`DEFAULT_OPTIONS` overlaid by ``options``, with
+    ``sigma`` spread over the weights by ``sigma_scaling`` (popped from the options)."""
+    opts = {**DEFAULT_OPTIONS.get(algorithm, {}), **options}
+    scaling = opts.pop("sigma_scaling", DEFAULT_SIGMA_SCALING)
+    opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
+    return opts
 
 
 class EpisodeAborted(RuntimeError):
@@ -231,7 +263,8 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     on_episode : callable, optional
         ``on_episode(log, record)`` after every episode (progress, recording).
     **options
-        Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``).
+        Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``), and
+        ``sigma_scaling`` ("phase", default, or "uniform"; see :func:`exploration_sigma`).
 
     Returns
     -------
@@ -244,11 +277,12 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     dmp = default_dmp() if dmp is None else dmp
     robot = DirectRobot(sim)
-    opts = {**DEFAULT_OPTIONS.get(algorithm, {}), **options}
+    recorded = {**DEFAULT_OPTIONS.get(algorithm, {}), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
+    opts = optimizer_options(algorithm, dmp, options)
     rng = np.random.default_rng(seed)
     optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
     loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode)
     for _ in range(episodes):
         loop.step()
     evaluation = loop.evaluate_mean() if evaluate_final else None
-    return loop.history(evaluation, seed, algorithm, opts)
+    return loop.history(evaluation, seed, algorithm, recorded)

@@ -7,7 +7,8 @@ learner:
     use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
     dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
     algorithm: power            # power | reinforce | enac | erwr | fd | cmaes
-    sigma: 60.0                 # exploration std per DMP weight (weight units), every algorithm
+    sigma: 15.0                 # exploration std (weight units), every algorithm ...
+    sigma_scaling: phase        # ... divided by the phase at each basis centre (phase) or not (uniform)
     power:
       n_best: 3                 # rollouts reused by importance sampling (see docs/learning.md)
       exploration: adaptive     # fixed | adaptive | decay

@@ -64,3 +64,16 @@ def test_aborted_episodes_are_retried_with_the_same_weights_and_not_learned_from
     assert len(aborts) == 1 and robot.calls == 4
     assert np.array_equal(robot.seen[1], robot.seen[2])   # the retry ran the same weights
     assert [log.attempts for log in loop.logs] == [1, 2, 1]
+
+
+def test_phase_scaled_exploration_gives_each_basis_a_comparable_effect():
+    from ballcup_ros.learning import exploration_sigma
+    dmp = swing_dmp()
+    uniform = exploration_sigma(dmp, 2.0, "uniform")
+    phase = exploration_sigma(dmp, 2.0, "phase")
+    assert np.all(uniform == 2.0) and uniform.shape == (7 * 31,)
+    np.testing.assert_allclose(phase.reshape(7, 31), 2.0 / np.tile(dmp.centers, (7, 1)))
+    # the forcing term scales a weight by the phase x ~ the centre: sigma * x stays ~ sigma
+    np.testing.assert_allclose(phase.reshape(7, 31)[0] * dmp.centers, 2.0)
+    with pytest.raises(ValueError, match="sigma_scaling"):
+        exploration_sigma(dmp, 2.0, "log")

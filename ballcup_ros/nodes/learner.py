@@ -23,7 +23,7 @@ Calls
   /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
-  cmaes), sigma, power.n_best, power.exploration, options (JSON), evaluate_final,
+  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), evaluate_final,
   robot_timeout, record
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
@@ -68,7 +68,8 @@ SCHEMA = [
     Param("dmp_file", str, "initial DMP file, '' = shipped"),
     Param("algorithm", str, "the learning algorithm",
           one_of("power", "reinforce", "enac", "erwr", "fd", "cmaes")),
-    Param("sigma", float, "exploration std per DMP weight", positive),
+    Param("sigma", float, "exploration std per DMP weight (before sigma_scaling)", positive),
+    Param("sigma_scaling", str, "phase or uniform", one_of("phase", "uniform")),
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
     Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
     Param("options", str, "JSON object of further options of the algorithm", _json_object),
@@ -97,10 +98,11 @@ def _import(path: str):
 
 
 def optimizer_options(params: dict) -> dict:
-    """The optimizer's options from the flat validated parameters: ``sigma``, the
-    ``<algorithm>.*`` parameters (prefix stripped) and the JSON ``options``."""
+    """The optimizer's options from the flat validated parameters: ``sigma``,
+    ``sigma_scaling``, the ``<algorithm>.*`` parameters (prefix stripped) and the JSON
+    ``options`` (``ballcup_ros.learning.optimizer_options`` resolves them for a DMP)."""
     prefix = params["algorithm"] + "."
-    opts = {"sigma": params["sigma"]}
+    opts = {"sigma": params["sigma"], "sigma_scaling": params["sigma_scaling"]}
     opts.update({k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)})
     opts.update(json.loads(params["options"]))
     return opts
@@ -267,7 +269,9 @@ def main(argv=None) -> int:
             except RobotTimeout as exc:
                 log.warn(f"recording may miss the start: {exc}")
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
-        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed), **options)
+        from ..learning import optimizer_options as resolve
+        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
+                                   **resolve(algorithm, dmp, options))
 
         from ..reporting import Progress
         progress = Progress(params["episodes"])
