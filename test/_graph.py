@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ballcup_ros.dmp import DMP
 from ballcup_ros.sim_config import load_sim_config
@@ -15,6 +16,14 @@ def swing_dmp(amplitude=None, duration=3.0, n_basis=31) -> DMP:
     s = (1 - np.cos(2 * np.pi * t / duration)) / 2 * np.sin(np.pi * t / duration)
     q = q0 + s[:, None] * amp
     return DMP(7, n_basis, duration, 0.002).fit(t, q)
+
+
+@pytest.fixture(scope="module")
+def dmp_file(tmp_path_factory):
+    """The swing DMP saved to a file (for ``-p dmp_file:=...``), once per test module."""
+    path = tmp_path_factory.mktemp("dmp") / "swing.yaml"
+    swing_dmp().save(path)
+    return path
 
 
 class ComposedGraph:

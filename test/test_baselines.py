@@ -26,40 +26,8 @@ from ballcup_ros.reinforce import Reinforce, reinforce_gradient
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# -- the toy 1-D DMP task of test_power.py (copied, not imported) --------------------------------
-
-N_BASIS, DT, T = 10, 0.01, 1.0
-AZ, BZ, AX = 25.0, 25.0 / 4, 25.0 / 3
-CENTRES = np.exp(-AX * np.linspace(0.0, 1.0, N_BASIS))
-WIDTHS = np.append(1.0 / (0.55 * np.diff(CENTRES)) ** 2, 1.0 / (0.55 * (CENTRES[-1] - CENTRES[-2])) ** 2)
-
-
-def dmp_rollout(theta, y0=0.0, goal=1.0):
-    """Euler-integrated 1-D DMP position, (T/DT,)."""
-    y, z, x, ys = y0, 0.0, 1.0, []
-    for _ in range(int(round(T / DT))):
-        psi = np.exp(-0.5 * WIDTHS * (x - CENTRES) ** 2)
-        f = psi @ theta * x / psi.sum()
-        zd = AZ * (BZ * (goal - y) - z) + f
-        y, z, x = y + z * DT, z + zd * DT, x - AX * x * DT
-        ys.append(y)
-    return np.array(ys)
-
-
-_A = dmp_rollout(np.zeros(N_BASIS))
-_B = np.stack([dmp_rollout(e) - _A for e in np.eye(N_BASIS)], axis=1)
-VIA_IDX = [29, 59]                      # t = 0.3 s and 0.6 s
-VIA_Y = np.array([1.3, 0.8])
-C_TASK = 5.0
-
-
-def toy_return(theta):
-    """exp(-c * squared via-point error); its supremum is 1."""
-    e = _A[VIA_IDX] + _B[VIA_IDX] @ theta - VIA_Y
-    return float(np.exp(-C_TASK * e @ e))
-
-
-START = toy_return(np.zeros(N_BASIS))   # ~0.376
+from _toy_task import (C_TASK, N_BASIS, START, VIA_IDX, VIA_Y, _A, _B,  # noqa: E402,F401
+                       dmp_rollout, toy_return)
 
 
 def run(opt, n, f=toy_return):

@@ -5,16 +5,9 @@ import time
 
 import pytest
 
-from _graph import swing_dmp
+from _graph import dmp_file  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture(scope="module")
-def dmp_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("dmp") / "swing.yaml"
-    swing_dmp().save(path)
-    return path
 
 
 def run_dirs(base):

@@ -6,16 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from _graph import ComposedGraph, swing_dmp
+from _graph import ComposedGraph, dmp_file  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture(scope="module")
-def dmp_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("dmp") / "swing.yaml"
-    swing_dmp().save(path)
-    return path
 
 
 @pytest.mark.parametrize("exe, args, name", [

@@ -355,8 +355,8 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    head = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if "-h" in head or "--help" in head:
+    from ._ros import _wants_help
+    if _wants_help(argv):
         print(__doc__)
         return 0
     from ..ros_env import apply_dds_defaults
