@@ -1,6 +1,6 @@
 """ballcup_ros: robot ball-in-a-cup learning (Kober & Peters) on ROS 2 Jazzy.
 
-The algorithm core (``sim``, ``dynamics``, ``dmp``, ``power``, ``reward``, ``episode``)
+The algorithm core (``sim``, ``dynamics``, ``dmp``, ``power``, ``reward``, ``episode``, ``learning``)
 imports without rclpy; the ROS 2 nodes live in ``ballcup_ros.nodes``.
 Heavy submodules are imported lazily, so ``import ballcup_ros`` stays cheap.
 """
@@ -15,6 +15,7 @@ _LAZY = {
     "BallCupSim": "ballcup_ros.sim",
     "InverseDynamics": "ballcup_ros.dynamics",
     "rollout": "ballcup_ros.episode",
+    "learn": "ballcup_ros.learning",
 }
 
 

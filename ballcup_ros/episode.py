@@ -16,6 +16,7 @@ back from an MCAP bag - into an :class:`EpisodeResult`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Optional
 
 import numpy as np
@@ -25,7 +26,7 @@ from .reward import EpisodeScore, score_episode
 from .toy import CupGeometry
 
 __all__ = ["EpisodeRecord", "EpisodeResult", "DirectRobot", "evaluate", "rollout",
-           "default_dmp", "default_settle_time"]
+           "default_dmp", "default_settle_time", "default_crossing_offset"]
 
 
 @dataclass
@@ -96,9 +97,17 @@ class EpisodeResult:
         return self.record.cup_pos
 
 
-def evaluate(record: EpisodeRecord, cup: CupGeometry) -> EpisodeResult:
-    """Score a recorded episode from its poses alone (rim reward, success)."""
-    score = score_episode(record.t, record.ball_pos, record.cup_pos, record.cup_axis, cup)
+def evaluate(record: EpisodeRecord, cup: CupGeometry,
+             crossing_offset: float | None = None) -> EpisodeResult:
+    """Score a recorded episode from its poses alone (rim reward, success).
+
+    ``crossing_offset`` (m): height of the crossing plane above the rim plane (see
+    :func:`ballcup_ros.reward.rim_reward`); None = :func:`default_crossing_offset`.
+    """
+    if crossing_offset is None:
+        crossing_offset = default_crossing_offset()
+    score = score_episode(record.t, record.ball_pos, record.cup_pos, record.cup_axis, cup,
+                          crossing_offset=crossing_offset)
     c = score.crossing
     return EpisodeResult(reward=float(score.reward), success=bool(score.success), t_c=c.t_c,
                          miss_distance=c.miss_distance, record=record, score=score)
@@ -108,6 +117,15 @@ def default_settle_time() -> float:
     """The shipped settle time (s) after a movement (``config/dmp.yaml``)."""
     from .params import load_defaults
     return float(load_defaults("dmp")["settle_time"])
+
+
+@lru_cache(maxsize=1)
+def default_crossing_offset() -> float:
+    """The shipped height (m) of the reward's crossing plane above the rim plane
+    (``config/learner.yaml``: ``crossing_offset``, the ball radius: the ball passes the rim
+    when its lowest point does)."""
+    from .params import load_defaults
+    return float(load_defaults("learner")["crossing_offset"])
 
 
 def default_dmp() -> DMP:

@@ -122,6 +122,8 @@ class History:
     seed : int or None
     algorithm : str
     options : dict
+    crossing_offset : float or None
+        m, the reward's crossing plane above the rim plane (see :mod:`ballcup_ros.reward`).
     """
 
     returns: np.ndarray
@@ -132,6 +134,7 @@ class History:
     seed: Optional[int]
     algorithm: str
     options: dict
+    crossing_offset: Optional[float] = None
 
     @property
     def first_catch(self) -> Optional[int]:
@@ -184,16 +187,23 @@ class LearningLoop:
         Tries per episode before giving up (the error is re-raised).
     weights_only : bool
         True when ``robot.run`` takes the (n_joints, n_basis) weights instead of a DMP.
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane; None = the shipped
+        default (:func:`ballcup_ros.episode.default_crossing_offset`, the ball radius).
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
-                 max_attempts: int = 5, weights_only: bool = False):
+                 max_attempts: int = 5, weights_only: bool = False,
+                 crossing_offset: float | None = None):
         if optimizer.n_params != dmp.n_weights:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
         self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
         self.on_episode, self.on_abort = on_episode, on_abort
         self.max_attempts, self.weights_only = max_attempts, weights_only
+        from .episode import default_crossing_offset
+        self.crossing_offset = (default_crossing_offset() if crossing_offset is None
+                                else float(crossing_offset))
         self.logs: list[EpisodeLog] = []
 
     def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
@@ -202,7 +212,7 @@ class LearningLoop:
         for attempt in range(1, self.max_attempts + 1):
             try:
                 record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
-                result = evaluate(record, self.cup)
+                result = evaluate(record, self.cup, self.crossing_offset)
                 break
             except EpisodeAborted as exc:
                 if self.on_abort is not None:
@@ -234,12 +244,14 @@ class LearningLoop:
         return History(returns=np.array([l.reward for l in self.logs]),
                        successes=np.array([l.success for l in self.logs], dtype=bool),
                        weights=self.dmp.weights.copy(), episodes=list(self.logs),
-                       evaluation=evaluation, seed=seed, algorithm=algorithm, options=dict(options))
+                       evaluation=evaluation, seed=seed, algorithm=algorithm, options=dict(options),
+                       crossing_offset=self.crossing_offset)
 
 
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
-          on_episode: Callable | None = None, **options) -> History:
+          on_episode: Callable | None = None, crossing_offset: float | None = None,
+          **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
     Runs the same episodes as the learner node: the same initial DMP, reward, settle time
@@ -262,6 +274,9 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         Run the final mean policy once without exploration.
     on_episode : callable, optional
         ``on_episode(log, record)`` after every episode (progress, recording).
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane; None = the shipped
+        default (``config/learner.yaml``, the ball radius; see :mod:`ballcup_ros.reward`).
     **options
         Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``), and
         ``sigma_scaling`` ("phase", default, or "uniform"; see :func:`exploration_sigma`).
@@ -281,7 +296,8 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     opts = optimizer_options(algorithm, dmp, options)
     rng = np.random.default_rng(seed)
     optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
-    loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode)
+    loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
+                        crossing_offset=crossing_offset)
     for _ in range(episodes):
         loop.step()
     evaluation = loop.evaluate_mean() if evaluate_final else None

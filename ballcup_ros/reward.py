@@ -18,6 +18,14 @@ Geometry and conventions
   ``h_{k+1} <= 0``. The crossing instant and the in-plane offset there are interpolated
   linearly between the two ticks (ball and cup positions and the axis are interpolated,
   the axis renormalised, and the offset is the part of ``ball - rim`` orthogonal to it).
+* The crossing plane may be raised by ``crossing_offset`` (m) along the axis. The learner
+  uses the ball's radius (``config/learner.yaml``: ``crossing_offset``): the ball "passes
+  the rim" when its *lowest point* does, i.e. its centre crosses the plane one radius above
+  the rim. With the centre plane (offset 0) a ball that lands on the rim lip never gets its
+  centre down to the rim plane there: it bounces off and crosses later, outside the outer
+  wall, so every lip hit scores about the same ``exp(-alpha (r_out + r_ball)^2)`` - a flat
+  plateau the learner cannot climb (docs/learning.md). With the raised plane a lip hit
+  scores where it hit. For a ball falling into the cup both give the same ``d``.
 * Only the **first** downward crossing counts. A ball that rises from below, hits the
   cup's underside and falls never has ``h > 0``, so it scores 0; a ball that goes up
   beside the cup above the rim plane and falls back beside it crosses downward at its
@@ -163,6 +171,16 @@ def _check_positive(value, name: str) -> float:
     return v
 
 
+def _check_offset(value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"crossing_offset: expected a finite number >= 0 (m), got {value!r}") from None
+    if not (np.isfinite(v) and v >= 0):
+        raise ValueError(f"crossing_offset: expected a finite number >= 0 (m), got {value!r}")
+    return v
+
+
 def _n_from(ball_pos) -> int:
     shape = np.shape(ball_pos)
     if len(shape) != 2 or shape[1] != 3:
@@ -228,7 +246,8 @@ def rim_heights(ball_pos, cup_pos, cup_axis) -> np.ndarray:
     return np.einsum("ij,ij->i", b - c, a)
 
 
-def rim_reward(t, ball_pos, cup_pos, cup_axis, alpha: float = DEFAULT_ALPHA) -> RimCrossing:
+def rim_reward(t, ball_pos, cup_pos, cup_axis, alpha: float = DEFAULT_ALPHA,
+               crossing_offset: float = 0.0) -> RimCrossing:
     """The seed's reward at the first downward crossing of the rim plane.
 
     Parameters
@@ -244,6 +263,10 @@ def rim_reward(t, ball_pos, cup_pos, cup_axis, alpha: float = DEFAULT_ALPHA) -> 
         quaternions use :func:`quaternion_z_axis`.
     alpha : float, optional
         Scaling of the squared miss distance (1/m^2), default 100.
+    crossing_offset : float, optional
+        Height (m, >= 0) of the crossing plane above the rim plane along the axis: 0 (the
+        default) tests the ball centre against the rim plane; the ball radius tests the
+        ball's lowest point (what the learner uses, see the module notes).
 
     Returns
     -------
@@ -260,13 +283,14 @@ def rim_reward(t, ball_pos, cup_pos, cup_axis, alpha: float = DEFAULT_ALPHA) -> 
         shape), non-finite values, non-increasing ``t``, a zero axis or a bad ``alpha``.
     """
     alpha = _check_positive(alpha, "alpha")
+    crossing_offset = _check_offset(crossing_offset)
     t = _as_times(t)
     n = t.shape[0]
     b = _as_points(ball_pos, "ball_pos", n, allow_single=False)
     c = _as_points(cup_pos, "cup_pos", n, allow_single=True)
     a = _as_axes(cup_axis, n)
     rel = b - c
-    h = np.einsum("ij,ij->i", rel, a)
+    h = np.einsum("ij,ij->i", rel, a) - crossing_offset
     down = np.nonzero((h[:-1] > 0.0) & (h[1:] <= 0.0))[0]
     if down.size == 0:
         return RimCrossing(reward=0.0)
@@ -362,7 +386,8 @@ def success(t, in_cup, window: float = DEFAULT_SUCCESS_WINDOW) -> bool:
 
 
 def score_episode(t, ball_pos, cup_pos, cup_axis, cup, alpha: float = DEFAULT_ALPHA,
-                  window: float = DEFAULT_SUCCESS_WINDOW) -> EpisodeScore:
+                  window: float = DEFAULT_SUCCESS_WINDOW,
+                  crossing_offset: float = 0.0) -> EpisodeScore:
     """Reward and success of an episode from recorded poses alone.
 
     Parameters
@@ -381,12 +406,15 @@ def score_episode(t, ball_pos, cup_pos, cup_axis, cup, alpha: float = DEFAULT_AL
         1/m^2, default 100.
     window : float, optional
         Success window (s), default 0.5.
+    crossing_offset : float, optional
+        Height (m) of the crossing plane above the rim plane (see :func:`rim_reward`).
 
     Returns
     -------
     EpisodeScore
     """
-    crossing = rim_reward(t, ball_pos, cup_pos, cup_axis, alpha=alpha)
+    crossing = rim_reward(t, ball_pos, cup_pos, cup_axis, alpha=alpha,
+                          crossing_offset=crossing_offset)
     flags = ball_in_cup(ball_pos, cup_pos, cup_axis, cup)
     return EpisodeScore(reward=crossing.reward, success=success(t, flags, window),
                         crossing=crossing, in_cup=flags)

@@ -14,6 +14,8 @@ learner:
       exploration: adaptive     # fixed | adaptive | decay
     options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
                                 # (see docs/power.md, docs/baselines.md)
+    crossing_offset: 0.02       # m: reward's crossing plane above the rim plane; 0.02 = the ball radius
+                                # (the ball passes the rim when its lowest point does); 0 = its centre
     evaluate_final: true        # run the final mean policy once without exploration
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     record: true                # MCAP bag of every episode in the run folder

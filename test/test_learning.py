@@ -30,6 +30,12 @@ def test_learn_is_deterministic_under_a_seed():
     assert a.seed == 4 and a.algorithm == "power" and a.options["sigma"] == 5.0
 
 
+def test_learn_is_importable_from_the_package_top_level():
+    import ballcup_ros
+    from ballcup_ros import learn as top_level_learn
+    assert top_level_learn is learn and "learn" in dir(ballcup_ros)
+
+
 def test_learn_rejects_bad_arguments():
     with pytest.raises(ValueError, match="episodes"):
         learn(episodes=0, dmp=swing_dmp())

@@ -315,3 +315,58 @@ def test_quaternion_axis_matches_simulator_cup_axis():
     mujoco.mju_mat2Quat(wxyz, sim.cup_orientation.reshape(-1))
     xyzw = np.r_[wxyz[1:], wxyz[0]]                     # geometry_msgs order, as on /cup/pose
     np.testing.assert_allclose(quaternion_z_axis(xyzw), sim.cup_axis, atol=1e-12)
+
+
+# -- the raised crossing plane (crossing_offset = ball radius, the learner's default) -----------
+
+R_BALL = 0.02
+
+
+def _lip_bounce():
+    """A ball that lands on the rim lip 3 cm from the axis (its lowest point touches the rim
+    plane), bounces off outward and upward, and falls past the outer wall."""
+    # falls from 0.2 m above the lip contact point with horizontal speed 0: contact when the
+    # centre is one radius above the rim plane, less 1 mm of (soft-contact) penetration
+    drop = 0.2
+    p_contact = RIM + [0.03, 0.0, R_BALL - 0.001]
+    t_fall = math.sqrt(2 * drop / G)
+    first = ballistic(np.arange(0.0, t_fall, DT), p_contact + [0, 0, drop], [0, 0, 0])
+    # after the bounce: 1 m/s outward (+x), 0.5 m/s up
+    second = ballistic(np.arange(0.0, 0.6, DT), p_contact, [1.0, 0.0, 0.5])
+    ball = np.vstack([first, second])
+    return np.arange(ball.shape[0]) * DT, ball
+
+
+def test_raised_crossing_plane_scores_a_lip_hit_where_it_hit():
+    t, ball = _lip_bounce()
+    centre = rim_reward(t, ball, RIM, UP)
+    raised = rim_reward(t, ball, RIM, UP, crossing_offset=R_BALL)
+    # the lowest point reaches the rim plane at the contact, 3 cm out
+    assert raised.miss_distance == pytest.approx(0.03, abs=1e-3)
+    assert raised.reward == pytest.approx(math.exp(-100 * 0.03 ** 2), abs=0.01)
+    # the centre only gets down to the rim plane after the bounce: solve
+    # R + 0.5 t - g t^2 / 2 = 0 for the flight time, 1 m/s outward from 3 cm
+    z0 = R_BALL - 0.001
+    tf = (0.5 + math.sqrt(0.25 + 2 * G * z0)) / G
+    assert centre.miss_distance == pytest.approx(0.03 + 1.0 * tf, abs=2e-3)
+    assert centre.reward < raised.reward
+
+
+def test_raised_crossing_plane_leaves_a_clean_fall_and_the_issue_cases_unchanged():
+    t = np.arange(0.0, 0.5, DT)
+    ball = ballistic(t, RIM + [0.005, 0.0, 0.3], [0, 0, 0])     # straight down, 5 mm off axis
+    raised = rim_reward(t, ball, RIM, UP, crossing_offset=R_BALL)
+    assert raised.miss_distance == pytest.approx(0.005, abs=1e-12)
+    assert raised.t_c == pytest.approx(math.sqrt(2 * (0.3 - R_BALL) / G), abs=1e-5)
+    t = np.arange(0.0, 1.0, DT)
+    beside = ballistic(t, RIM + [0.1, 0.0, -0.3], [0.0, 0.0, 3.0])
+    assert rim_reward(t, beside, RIM, UP, crossing_offset=R_BALL).reward == \
+        pytest.approx(math.exp(-1.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [-0.01, float("nan"), float("inf"), "x"])
+def test_bad_crossing_offset_is_rejected(bad):
+    t = np.arange(0.0, 0.5, DT)
+    ball = ballistic(t, RIM + [0, 0, 0.3], [0, 0, 0])
+    with pytest.raises(ValueError, match="crossing_offset"):
+        rim_reward(t, ball, RIM, UP, crossing_offset=bad)

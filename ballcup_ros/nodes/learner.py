@@ -23,7 +23,7 @@ Calls
   /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
-  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), evaluate_final,
+  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), crossing_offset, evaluate_final,
   robot_timeout, record
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
@@ -73,6 +73,7 @@ SCHEMA = [
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
     Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
     Param("options", str, "JSON object of further options of the algorithm", _json_object),
+    Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
     Param("evaluate_final", bool, "run the mean policy at the end"),
     Param("robot_timeout", float, "s", positive),
     Param("record", bool, "write the MCAP bag"),
@@ -261,7 +262,8 @@ def main(argv=None) -> int:
             from ..bag import BagWriter
             writer = BagWriter(run_dir / "episodes.mcap", metadata={
                 "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
-                "episodes": str(params["episodes"]), "dmp_file": dmp_path, "use_sim": str(params["use_sim"]),
+                "episodes": str(params["episodes"]), "dmp_file": dmp_path,
+                "crossing_offset": str(params["crossing_offset"]), "use_sim": str(params["use_sim"]),
                 "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
             recorder = _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
             try:
@@ -301,7 +303,8 @@ def main(argv=None) -> int:
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error)
         loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
-                            on_episode=on_episode, on_abort=on_abort, weights_only=True)
+                            on_episode=on_episode, on_abort=on_abort, weights_only=True,
+                            crossing_offset=params["crossing_offset"])
         t0 = time.monotonic()
         print(f"[learner] {params['episodes']} episodes of {algorithm} {options}, seed {seed}; "
               f"output {run_dir}", flush=True)
@@ -352,6 +355,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> No
     (run_dir / "summary.txt").write_text(text + "\n")
     (run_dir / "history.json").write_text(json.dumps({
         "seed": history.seed, "algorithm": history.algorithm, "options": history.options,
+        "crossing_offset": history.crossing_offset,
         "returns": history.returns.tolist(), "successes": history.successes.tolist(),
         "first_catch": history.first_catch, "regular_success": history.regular_success,
         "final_weights": history.weights.tolist(),
