@@ -22,7 +22,7 @@ from .policy_search import EpisodicOptimizer, make_optimizer
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
            "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
-           "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS"]
+           "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS", "reward_credit"]
 
 #: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
 #: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
@@ -32,7 +32,7 @@ SIGMA_SCALINGS = ("phase", "uniform")
 DEFAULT_SIGMA_SCALING = "phase"
 #: default options per algorithm (the learner node's config/learner.yaml mirrors these)
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "adaptive"},
+    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "adaptive", "credit": "episode"},
     "reinforce": {"sigma": DEFAULT_SIGMA},
     "enac": {"sigma": DEFAULT_SIGMA},
     "erwr": {"sigma": DEFAULT_SIGMA},
@@ -66,6 +66,36 @@ def optimizer_options(algorithm: str, dmp: DMP, options: dict) -> dict:
     scaling = opts.pop("sigma_scaling", DEFAULT_SIGMA_SCALING)
     opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
     return opts
+
+
+def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
+    """Share of each DMP weight's influence that precedes the reward at ``t_c``.
+
+    Weight i of a joint drives the forcing term through ``phi_i(t) = psi_i x / sum_j psi_j``
+    (:meth:`DMP.features`), so its share before the reward is
+    ``sum_{t <= t_c} phi_i(t) / sum_t phi_i(t)`` over the movement's control ticks: the
+    return-to-go weighting of PoWER's per-time-step update, with a reward only at ``t_c``
+    (Q(t) = r for t <= t_c, 0 after).
+
+    Parameters
+    ----------
+    dmp : DMP
+    t_c : float or None
+        s from the movement start; None (no rim crossing, return 0) gives zeros.
+
+    Returns
+    -------
+    ndarray, shape (n_joints * n_basis,)
+        In [0, 1], in the flat weight order (joint after joint; the same for every joint).
+    """
+    if t_c is None:
+        return np.zeros(dmp.n_weights)
+    t = np.arange(dmp.n_steps + 1) * dmp.dt
+    phi = dmp.features(t)                                   # (n_steps + 1, n_basis)
+    total = phi.sum(axis=0)
+    before = phi[t <= t_c].sum(axis=0)
+    share = np.divide(before, total, out=np.zeros_like(total), where=total > 0)
+    return np.tile(np.clip(share, 0.0, 1.0), dmp.n_joints)
 
 
 class EpisodeAborted(RuntimeError):
@@ -231,7 +261,8 @@ class LearningLoop:
         """One learning episode: ask, run (retrying aborts), score, tell."""
         params = self.optimizer.ask()
         log = self._run(params, len(self.logs), "explore")
-        self.optimizer.tell(params, max(log.reward, 0.0))
+        credit = reward_credit(self.dmp, log.t_c) if self.optimizer.uses_credit else None
+        self.optimizer.tell(params, max(log.reward, 0.0), credit=credit)
         self.logs.append(log)
         return log
 

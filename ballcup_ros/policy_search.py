@@ -21,6 +21,11 @@ Contract
   parameters actually run and the episode's return (higher is better). Each algorithm
   documents whether it accepts parameters it did not ask for (PoWER does).
 * ``batch_size`` is the number of ``tell`` calls per update (1 for PoWER).
+* ``tell`` may carry a ``credit`` vector (n_params,) in [0, 1]: the share of each
+  parameter's influence on the episode that lies before the reward (the return-to-go of a
+  time-step formulation; :func:`ballcup_ros.learning.reward_credit` computes it for DMP
+  weights). Algorithms that use it set ``uses_credit = True`` (PoWER with
+  ``credit="time"``); the others ignore it.
 * :meth:`EpisodicOptimizer.state_dict` returns plain data (dict/list/str/int/float/bool/
   None) including the Generator's ``bit_generator.state``; ``json.dumps`` works on it, and
   Python's float repr round-trips exactly, so loading it (directly or after a JSON round
@@ -120,6 +125,8 @@ class EpisodicOptimizer(abc.ABC):
 
     name: ClassVar[str] = ""
     batch_size: ClassVar[int] = 1
+    #: True when ``_tell`` takes the per-parameter ``credit`` (see the module notes)
+    uses_credit: bool = False
 
     def __init__(self, mean, rng: RngLike = None):
         m = np.array(mean, dtype=float)      # copy
@@ -147,7 +154,7 @@ class EpisodicOptimizer(abc.ABC):
         assert p.shape == self._mean.shape, (p.shape, self._mean.shape)
         return p
 
-    def tell(self, params, ret: float) -> None:
+    def tell(self, params, ret: float, credit=None) -> None:
         """Report one rollout: the parameters that were run and the episode's return.
 
         Parameters
@@ -157,6 +164,9 @@ class EpisodicOptimizer(abc.ABC):
         ret : float
             The episode's return (higher is better); must be finite. Each algorithm
             documents its treatment of zero and negative returns.
+        credit : array_like, shape (n_params,), optional
+            Share in [0, 1] of each parameter's influence that precedes the reward; used
+            only when ``uses_credit`` (otherwise ignored). None = 1 everywhere.
 
         Raises
         ------
@@ -175,10 +185,23 @@ class EpisodicOptimizer(abc.ABC):
         r = float(ret)
         if not np.isfinite(r):
             raise ValueError(f"ret: expected a finite real number, got {ret!r}")
-        self._tell(p, r)
+        if self.uses_credit:
+            self._tell(p, r, credit=self._check_credit(credit))
+        else:
+            self._tell(p, r)
         self._n_episodes += 1
         if self._best_return is None or r > self._best_return:
             self._best_return, self._best_params = r, p.copy()
+
+    def _check_credit(self, credit) -> np.ndarray:
+        if credit is None:
+            return np.ones(self.n_params)
+        c = np.array(credit, dtype=float)
+        if c.shape != self._mean.shape:
+            raise ValueError(f"credit: expected shape {self._mean.shape}, got {c.shape}")
+        if not np.all(np.isfinite(c) & (c >= 0.0) & (c <= 1.0)):
+            raise ValueError("credit: expected finite values in [0, 1]")
+        return c
 
     @property
     def mean(self) -> np.ndarray:

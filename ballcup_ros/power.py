@@ -30,9 +30,10 @@ import numpy as np
 
 from .policy_search import EpisodicOptimizer, RngLike, register_optimizer
 
-__all__ = ["PoWER", "EXPLORATION_MODES", "NEGATIVE_RETURN_MODES"]
+__all__ = ["PoWER", "EXPLORATION_MODES", "NEGATIVE_RETURN_MODES", "CREDIT_MODES"]
 
 EXPLORATION_MODES = ("fixed", "adaptive", "decay")
+CREDIT_MODES = ("episode", "time")
 NEGATIVE_RETURN_MODES = ("raise", "clip")
 
 
@@ -80,6 +81,14 @@ class PoWER(EpisodicOptimizer):
         PoWER treats returns as an improper probability, so they must be >= 0.
         "raise" (default): a negative return raises ValueError. "clip": it is stored as 0
         (no weight). Zero returns are always accepted and carry no weight.
+    credit : {"episode", "time"}, optional
+        "episode" (default): every parameter of rollout k is weighted by its return R_k.
+        "time": the per-time-step form with the exploration held over the episode - the
+        return-to-go Q_k(t) (= R_k up to the reward, 0 after it) weighted by each
+        parameter's activation over time, ``q_ki = R_k * credit_ki`` with ``credit`` given to
+        ``tell`` (:func:`ballcup_ros.learning.reward_credit`); parameter i then moves by
+        ``sum_k q_ki eps_ki / sum_k q_ki`` and stays put (mean and adaptive sigma) where
+        ``sum_k q_ki = 0`` - parameters acting only after the reward learn nothing from it.
 
     Notes
     -----
@@ -93,7 +102,7 @@ class PoWER(EpisodicOptimizer):
     def __init__(self, mean, rng: RngLike = None, *, sigma, n_best: int = 10,
                  min_weight: float = 1e-6, exploration: str = "fixed",
                  adapt_bounds: Tuple[float, float] = (0.1, 10.0), decay: float = 0.99,
-                 sigma_min=0.0, negative_returns: str = "raise"):
+                 sigma_min=0.0, negative_returns: str = "raise", credit: str = "episode"):
         super().__init__(mean, rng)
         n = self.n_params
         self._sigma_opt = self._check_sigma(sigma, "sigma", n)
@@ -130,12 +139,17 @@ class PoWER(EpisodicOptimizer):
             raise ValueError(f"negative_returns: got {negative_returns!r}; "
                              f"allowed: {list(NEGATIVE_RETURN_MODES)}")
         self._negative_returns = str(negative_returns)
+        if credit not in CREDIT_MODES:
+            raise ValueError(f"credit: got {credit!r}; allowed: {list(CREDIT_MODES)}")
+        self._credit = str(credit)
+        self.uses_credit = self._credit == "time"
 
         self._sigma = self._sigma0.copy()
         # best first; ties keep the older rollout first (and in the memory)
         self._mem_params: List[np.ndarray] = []
         self._mem_returns: List[float] = []
         self._mem_episodes: List[int] = []
+        self._mem_credit: List[np.ndarray] = []      # credit="time" only
 
     @staticmethod
     def _check_sigma(value, name: str, n: int):
@@ -198,6 +212,7 @@ class PoWER(EpisodicOptimizer):
             "decay": self._decay,
             "sigma_min": self._sigma_min_opt,
             "negative_returns": self._negative_returns,
+            "credit": self._credit,
         }
 
     def _ask(self) -> np.ndarray:
@@ -214,24 +229,33 @@ class PoWER(EpisodicOptimizer):
         w[keep] = kept / kept.sum()
         return w
 
-    def _tell(self, params: np.ndarray, ret: float) -> None:
+    def _tell(self, params: np.ndarray, ret: float, credit: np.ndarray | None = None) -> None:
         if ret < 0.0:
             if self._negative_returns == "raise":
                 raise ValueError(f"ret: got {ret!r}; PoWER needs returns >= 0 "
                                  f"(or negative_returns='clip' to store them as 0)")
             ret = 0.0
-        self._insert(params, ret, self._n_episodes)
+        self._insert(params, ret, self._n_episodes, credit)
 
         theta = self._mean
         returns = np.array(self._mem_returns, dtype=float)
         w = self._weights(returns)
         keep = w > 0.0
         if np.any(keep):
+            idx = np.flatnonzero(keep)
             r_kept = returns[keep]
-            eps = np.stack([self._mem_params[i] for i in np.flatnonzero(keep)]) - theta
-            self._mean = theta + (r_kept @ eps) / r_kept.sum()
-            if self._exploration == "adaptive":
+            eps = np.stack([self._mem_params[i] for i in idx]) - theta
+            if self.uses_credit:
+                q = r_kept[:, None] * np.stack([self._mem_credit[i] for i in idx])   # (m, n)
+                total = q.sum(axis=0)
+                moved = total > 0.0
+                safe = np.where(moved, total, 1.0)
+                self._mean = theta + np.where(moved, (q * eps).sum(axis=0) / safe, 0.0)
+                var = np.where(moved, (q * eps * eps).sum(axis=0) / safe, self._sigma ** 2)
+            else:
+                self._mean = theta + (r_kept @ eps) / r_kept.sum()
                 var = (r_kept @ (eps * eps)) / r_kept.sum()
+            if self._exploration == "adaptive":
                 lo, hi = self._adapt_bounds
                 var0 = self._sigma0 ** 2
                 self._sigma = np.sqrt(np.clip(var, lo * var0, hi * var0))
@@ -239,7 +263,8 @@ class PoWER(EpisodicOptimizer):
             k = self._n_episodes + 1
             self._sigma = np.maximum(self._sigma0 * self._decay ** k, self._sigma_min)
 
-    def _insert(self, params: np.ndarray, ret: float, episode: int) -> None:
+    def _insert(self, params: np.ndarray, ret: float, episode: int,
+                credit: np.ndarray | None = None) -> None:
         if len(self._mem_returns) >= self._n_best and not ret > self._mem_returns[-1]:
             return
         # first position whose return is strictly lower: ties keep older entries first
@@ -249,14 +274,18 @@ class PoWER(EpisodicOptimizer):
         self._mem_params.insert(i, params.copy())
         self._mem_returns.insert(i, float(ret))
         self._mem_episodes.insert(i, int(episode))
+        if self.uses_credit:
+            self._mem_credit.insert(i, np.ones(self.n_params) if credit is None else credit.copy())
         del self._mem_params[self._n_best:], self._mem_returns[self._n_best:], \
-            self._mem_episodes[self._n_best:]
+            self._mem_episodes[self._n_best:], self._mem_credit[self._n_best:]
 
     def _algorithm_state(self) -> Dict[str, Any]:
         return {
             "sigma": self._sigma.tolist(),
-            "memory": [{"params": p.tolist(), "return": r, "episode": e}
-                       for p, r, e in zip(self._mem_params, self._mem_returns, self._mem_episodes)],
+            "memory": [{"params": p.tolist(), "return": r, "episode": e,
+                        **({"credit": self._mem_credit[i].tolist()} if self.uses_credit else {})}
+                       for i, (p, r, e) in enumerate(zip(self._mem_params, self._mem_returns,
+                                                         self._mem_episodes))],
         }
 
     def _load_algorithm_state(self, state: Dict[str, Any]) -> None:
@@ -274,6 +303,15 @@ class PoWER(EpisodicOptimizer):
             if p.shape != (n,):
                 raise ValueError(f"state['algorithm_state']['memory'][{i}]['params']: "
                                  f"expected shape ({n},), got {p.shape}")
+        credit = []
+        if self.uses_credit:
+            for i, m in enumerate(mem):
+                c = np.array(m.get("credit", np.ones(n)), dtype=float)
+                if c.shape != (n,):
+                    raise ValueError(f"state['algorithm_state']['memory'][{i}]['credit']: "
+                                     f"expected shape ({n},), got {c.shape}")
+                credit.append(c)
+        self._mem_credit = credit
         self._sigma = sigma
         self._mem_params = params
         self._mem_returns = [float(m["return"]) for m in mem]

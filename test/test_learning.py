@@ -83,3 +83,19 @@ def test_phase_scaled_exploration_gives_each_basis_a_comparable_effect():
     np.testing.assert_allclose(phase.reshape(7, 31)[0] * dmp.centers, 2.0)
     with pytest.raises(ValueError, match="sigma_scaling"):
         exploration_sigma(dmp, 2.0, "log")
+
+
+def test_reward_credit_is_the_share_of_each_basis_before_the_reward():
+    from ballcup_ros.learning import reward_credit
+    dmp = swing_dmp()
+    n = dmp.n_basis
+    assert np.array_equal(reward_credit(dmp, None), np.zeros(dmp.n_weights))
+    np.testing.assert_allclose(reward_credit(dmp, dmp.duration + 1.0), 1.0)
+    shares = [reward_credit(dmp, t)[:n] for t in np.linspace(0.0, dmp.duration, 9)]
+    assert all(np.all(b >= a - 1e-15) for a, b in zip(shares, shares[1:]))      # grows with t_c
+    c = reward_credit(dmp, 0.5 * dmp.duration)
+    assert np.array_equal(c, np.tile(c[:n], dmp.n_joints))                    # same per joint
+    # the time of each basis centre: x(t_i) = c_i; early bases are mostly before, late after
+    t_centre = np.log(dmp.centers) / np.log(dmp.phase(1.0))        # x = exp(-a t) = c_i
+    early, late = t_centre < 0.3 * dmp.duration, t_centre > 0.7 * dmp.duration
+    assert np.all(c[:n][early] > 0.9) and np.all(c[:n][late] < 0.1)

@@ -331,3 +331,54 @@ def test_resume_before_tell_reasks_the_interrupted_episode():
     interrupted = opt.ask()                 # the episode dies before its tell
     again = optimizer_from_state(saved).ask()
     assert np.array_equal(interrupted, again)
+
+
+# -- credit="time": the per-time-step update with the return-to-go ----------------------------
+
+def test_time_credit_of_ones_is_the_episodic_update():
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    a = PoWER(np.zeros(N_BASIS), rng_a, sigma=300.0, n_best=4, exploration="adaptive")
+    b = PoWER(np.zeros(N_BASIS), rng_b, sigma=300.0, n_best=4, exploration="adaptive", credit="time")
+    for _ in range(30):
+        pa, pb = a.ask(), b.ask()
+        np.testing.assert_allclose(pa, pb, rtol=1e-12, atol=1e-9)
+        a.tell(pa, toy_return(pa))
+        b.tell(pb, toy_return(pb), credit=np.ones(N_BASIS))
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(b.sigma, a.sigma, rtol=1e-12, atol=1e-9)
+
+
+def test_time_credit_weights_each_parameter_by_its_return_to_go():
+    # two rollouts; parameter 0 acts before the reward in both, parameter 1 only in the first,
+    # parameter 2 never: theta'_i = sum_k R_k c_ki theta_ki / sum_k R_k c_ki, 2 stays put
+    opt = PoWER(np.zeros(3), np.random.default_rng(0), sigma=1.0, exploration="adaptive", credit="time")
+    t1, t2 = np.array([1.0, 2.0, 3.0]), np.array([-1.0, 4.0, 5.0])
+    opt.tell(t1, 0.5, credit=[1.0, 1.0, 0.0])
+    opt.tell(t2, 0.25, credit=[1.0, 0.0, 0.0])
+    expected0 = (0.5 * 1.0 + 0.25 * -1.0) / 0.75
+    np.testing.assert_allclose(opt.mean, [expected0, 2.0, 0.0], rtol=0, atol=1e-14)
+    # adaptive sigma: the same weighting of (theta_k - theta)^2 around the mean before the
+    # update (after the first tell: [1, 2, 0]); the uncredited parameter keeps sigma_0 = 1
+    var0 = (0.5 * (1.0 - 1.0) ** 2 + 0.25 * (-1.0 - 1.0) ** 2) / 0.75
+    np.testing.assert_allclose(opt.sigma, np.sqrt(np.clip([var0, 0.0, 1.0], 0.1, 10.0)), atol=1e-14)
+
+
+def test_time_credit_state_round_trip_and_bad_credit():
+    def tell(opt, p):
+        opt.tell(p, toy_return(p), credit=np.linspace(1.0, 0.0, N_BASIS))
+    ref = PoWER(np.zeros(N_BASIS), np.random.default_rng(5), sigma=300.0, credit="time")
+    for _ in range(20):
+        tell(ref, ref.ask())
+    saved = json.loads(json.dumps(ref.state_dict()))
+    resumed = optimizer_from_state(saved)
+    for _ in range(10):
+        p, q = ref.ask(), resumed.ask()
+        assert np.array_equal(p, q)
+        tell(ref, p)
+        tell(resumed, q)
+    assert np.array_equal(ref.mean, resumed.mean)
+    for bad in ([1.0] * (N_BASIS - 1), [2.0] * N_BASIS, [float("nan")] * N_BASIS):
+        with pytest.raises(ValueError, match="credit"):
+            ref.tell(ref.ask(), 0.5, credit=bad)
+    with pytest.raises(ValueError, match="credit"):
+        PoWER(np.zeros(2), sigma=1.0, credit="step")

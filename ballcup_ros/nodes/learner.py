@@ -23,7 +23,7 @@ Calls
   /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
-  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), crossing_offset, evaluate_final,
+  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, options (JSON), crossing_offset, evaluate_final,
   robot_timeout, record
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
@@ -72,6 +72,7 @@ SCHEMA = [
     Param("sigma_scaling", str, "phase or uniform", one_of("phase", "uniform")),
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
     Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
+    Param("power.credit", str, "episode or time (return-to-go per basis)", one_of("episode", "time")),
     Param("options", str, "JSON object of further options of the algorithm", _json_object),
     Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
     Param("evaluate_final", bool, "run the mean policy at the end"),

@@ -1,0 +1,217 @@
+"""PoWER against the policy-search family it generalises, on ball-in-a-cup (direct path).
+
+Every algorithm starts from the same policy (the DMP weights imitated from the shipped
+demonstration), gets the same reward, the same exploration scale rule (``sigma`` spread by the
+phase, ``ballcup_ros.learning.exploration_sigma``) and the same episode budget. Per algorithm and
+seed: ``learn(episodes, seed, algorithm)``; then the final mean policy runs on the same 20
+perturbed simulators for every algorithm (the sim's seeded perturbations: ball start offset,
+string length, ball mass, sensor noise, command delay; perturbation seeds 10000..10019).
+
+Tuning (``--tune``): every algorithm gets the same effort - its ``sigma`` from {8, 15, 25} on
+three tuning seeds (100, 101, 102, disjoint from the benchmark seeds), picked by the mean return
+of the last 10 episodes; the other options are the defaults chosen on the toy task
+(docs/baselines.md). The choice is written to docs/figures/algorithms_tuning.json and used by
+the benchmark run.
+
+Writes docs/algorithms.md and docs/figures/algorithms_curves.png (``--quick``: a smoke run that
+writes to a temporary folder unless ``--out`` is given).
+usage: python benchmarks/bench_algorithms.py [--seeds 10] [--episodes 100] [--eval 20]
+       [--algorithms power,reinforce,enac,erwr,fd,cmaes] [--workers 2] [--tune] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine, table  # noqa: E402
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+ALGORITHMS = ["power", "reinforce", "enac", "erwr", "fd", "cmaes"]
+TUNING_SEEDS = [100, 101, 102]
+TUNING_SIGMAS = [8.0, 15.0, 25.0]
+EVAL_SEED0 = 10_000
+TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
+
+
+def perturbed_success_rate(weights, n_eval: int) -> float:
+    """Share of ``n_eval`` perturbed episodes (perturbation seeds EVAL_SEED0 + j) the policy
+    with ``weights`` (n_joints, n_basis) catches."""
+    from ballcup_ros.episode import DirectRobot, default_dmp, evaluate
+    from ballcup_ros.sim import BallCupSim
+    dmp = default_dmp()
+    dmp.weights = np.asarray(weights)
+    caught = 0
+    for j in range(n_eval):
+        sim = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(EVAL_SEED0 + j))
+        robot = DirectRobot(sim)
+        caught += evaluate(robot.run(dmp), robot.cup_geometry).success
+    return caught / n_eval if n_eval else float("nan")
+
+
+def one_run(job):
+    algorithm, seed, episodes, options, n_eval = job
+    from ballcup_ros.learning import learn
+    t0 = time.perf_counter()
+    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
+    rate = perturbed_success_rate(h.weights, n_eval)
+    return {"algorithm": algorithm, "seed": seed, "options": options,
+            "returns": h.returns.tolist(), "successes": h.successes.astype(int).tolist(),
+            "first_catch": h.first_catch, "regular_success": h.regular_success,
+            "eval_success_rate": rate, "wall_time": time.perf_counter() - t0}
+
+
+def run_jobs(jobs, workers):
+    if workers > 1:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            return pool.map(one_run, jobs, chunksize=1)
+    return [one_run(j) for j in jobs]
+
+
+def censored_quartiles(values, budget):
+    """Median and interquartile range of episode counts where None = never within ``budget``
+    (counted as infinitely late): returns three strings, '>budget' where censored."""
+    x = np.array([math.inf if v is None else float(v) for v in values])
+    q = np.percentile(x, [25, 50, 75], method="inverted_cdf") if len(x) else [math.nan] * 3
+    return [f">{budget}" if math.isinf(v) else f"{v:.0f}" for v in q]
+
+
+def tune(algorithms, episodes, workers):
+    jobs = [(a, s, episodes, {"sigma": sg}, 0) for a in algorithms for sg in TUNING_SIGMAS
+            for s in TUNING_SEEDS]
+    results = run_jobs(jobs, workers)
+    choice, scores = {}, {}
+    for a in algorithms:
+        for sg in TUNING_SIGMAS:
+            rs = [r for r in results if r["algorithm"] == a and r["options"]["sigma"] == sg]
+            scores[f"{a} sigma={sg}"] = float(np.mean([np.mean(r["returns"][-10:]) for r in rs]))
+        best = max(TUNING_SIGMAS, key=lambda sg: scores[f"{a} sigma={sg}"])
+        choice[a] = {"sigma": best}
+    return choice, scores
+
+
+def plot(results, algorithms, path, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.4), dpi=110)
+    for i, a in enumerate(algorithms):
+        rs = [r for r in results if r["algorithm"] == a]
+        if not rs:
+            continue
+        r = np.array([x["returns"] for x in rs])
+        s = np.array([np.maximum.accumulate(x["successes"]) for x in rs], dtype=float)
+        ep = np.arange(1, r.shape[1] + 1)
+        q25, q50, q75 = np.percentile(r, [25, 50, 75], axis=0)
+        color = f"C{i}"
+        ax.fill_between(ep, q25, q75, color=color, alpha=0.15)
+        ax.plot(ep, q50, color=color, lw=1.5, label=a)
+        bx.plot(ep, s.mean(axis=0), color=color, lw=1.5, label=a)
+    ax.set(xlabel="episode", ylabel="return (median, IQR band)", ylim=(-0.03, 1.05), title=title)
+    bx.set(xlabel="episode", ylabel="share of seeds with a first catch", ylim=(-0.03, 1.05),
+           title="seeds that have caught the ball")
+    for x in (ax, bx):
+        x.grid(alpha=0.3)
+        x.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def report(results, algorithms, args, wall, tuning, out_md: Path, fig: Path) -> str:
+    rows = []
+    for a in algorithms:
+        rs = [r for r in results if r["algorithm"] == a]
+        fc = censored_quartiles([r["first_catch"] for r in rs], args.episodes)
+        rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
+        ev = [r["eval_success_rate"] for r in rs]
+        caught = sum(r["first_catch"] is not None for r in rs)
+        from ballcup_ros.learning import DEFAULT_OPTIONS
+        sigma = rs[0]["options"].get("sigma", DEFAULT_OPTIONS.get(a, {}).get("sigma", "-")) if rs else "-"
+        rows.append((a, sigma, f"{caught}/{len(rs)}",
+                     f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
+                     f"{np.median([sum(r['successes']) for r in rs]):.0f}",
+                     f"{100 * np.mean(ev):.0f} % (median {100 * np.median(ev):.0f} %)"))
+    cmd = (f"python benchmarks/bench_algorithms.py --seeds {args.seeds} --episodes {args.episodes} "
+           f"--eval {args.eval}" + (" --quick" if args.quick else ""))
+    text = "\n".join([
+        "# PoWER and the policy-search family on ball-in-a-cup (direct path)",
+        "",
+        f"Generated by `{cmd}` on {machine()}, {wall / 60:.1f} min wall time with {args.workers} workers.",
+        f"{args.seeds} seeds (0..{args.seeds - 1}) x {len(algorithms)} algorithms x {args.episodes} episodes, "
+        f"each from the shipped imitated demonstration; the final mean policy of each run is then run "
+        f"on the same {args.eval} perturbed simulators (perturbation seeds {EVAL_SEED0}..{EVAL_SEED0 + args.eval - 1}).",
+        f"Exploration: `sigma` per algorithm ({'chosen by --tune, ' + json.dumps(tuning) if tuning else 'the defaults'}), "
+        "spread over the weights by the phase at each basis centre, for every algorithm alike.",
+        "",
+        "Episode counts are medians with the interquartile range; a run that never got there counts as "
+        f"later than the budget (shown as >{args.episodes}).",
+        "",
+        table(["algorithm", "sigma", "seeds that caught", "first catch", "regular success (8 of 10)",
+               "catches per run", f"final mean policy, {args.eval} perturbed episodes caught"], rows),
+        "",
+        f"![learning curves]({fig.relative_to(out_md.parent) if fig.is_relative_to(out_md.parent) else fig})",
+        "",
+    ])
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--eval", type=int, default=20, help="perturbed evaluation episodes per run")
+    ap.add_argument("--algorithms", default=",".join(ALGORITHMS))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--tune", action="store_true", help="choose each algorithm's sigma first (same effort for all)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 seeds, 4 episodes, 1 evaluation episode")
+    ap.add_argument("--out", default=None, help="markdown output (default docs/algorithms.md; --quick: a temp dir)")
+    args = ap.parse_args(argv)
+    algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    from ballcup_ros.policy_search import available_optimizers
+    unknown = [a for a in algorithms if a not in available_optimizers()]
+    if unknown:
+        ap.error(f"--algorithms: unknown {unknown}; available: {available_optimizers()}")
+    if args.quick:
+        args.seeds, args.episodes, args.eval = 2, 4, 1
+    out_md = Path(args.out) if args.out else (Path(tempfile.mkdtemp()) / "algorithms.md" if args.quick
+                                               else DOCS / "algorithms.md")
+    fig = out_md.parent / "figures" / "algorithms_curves.png"
+    fig.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    tuning, scores = {}, {}
+    if args.tune:
+        tuning, scores = tune(algorithms, args.episodes, args.workers)
+        TUNING_FILE.parent.mkdir(parents=True, exist_ok=True)
+        TUNING_FILE.write_text(json.dumps({"choice": tuning, "scores": scores, "seeds": TUNING_SEEDS,
+                                           "sigmas": TUNING_SIGMAS, "episodes": args.episodes}, indent=1))
+        print("tuning:", json.dumps(scores, indent=1), flush=True)
+    elif not args.quick and TUNING_FILE.exists():
+        tuning = json.loads(TUNING_FILE.read_text())["choice"]
+    jobs = [(a, s, args.episodes, tuning.get(a, {}), args.eval) for s in range(args.seeds) for a in algorithms]
+    results = run_jobs(jobs, args.workers)
+    wall = time.perf_counter() - t0
+    plot(results, algorithms, fig, f"{args.seeds} seeds, from the shipped demonstration")
+    text = report(results, algorithms, args, wall, tuning, out_md, fig)
+    if scores:
+        text += "\n## Tuning (mean return of the last 10 episodes, seeds " + ", ".join(map(str, TUNING_SEEDS)) + ")\n\n"
+        text += table(["algorithm, sigma", "score"], [(k, f"{v:.3f}") for k, v in scores.items()]) + "\n"
+    marker = "<!-- bench_algorithms:end -->"
+    old = out_md.read_text() if out_md.exists() else ""
+    tail = old.split(marker, 1)[1] if marker in old else ""
+    out_md.write_text(text + "\n" + marker + tail)
+    out_md.with_suffix(".json").write_text(json.dumps(results))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
