@@ -130,12 +130,17 @@ class InverseDynamics:
 
     # -- control ---------------------------------------------------------------------------
 
-    def computed_torque(self, q, qd, q_ref, qd_ref, qdd_ref, *, saturate: bool = True) -> np.ndarray:
+    def computed_torque(self, q, qd, q_ref, qd_ref, qdd_ref, *, saturate: bool = True,
+                        check: bool = True) -> np.ndarray:
         """Computed-torque control law, shape (7,) N m.
 
         ``tau = RNEA(q, qd, qdd_ref) + damping*qd + string_load(q)
         + Kp (q_ref - q) + Kd (qd_ref - qd)``, clipped at the torque limits when
         ``saturate``.
+
+        ``check=False`` skips the shape checks of the inputs, which must then be float
+        arrays of shape (7,) (the direct episode loop's own buffers); a non-finite result
+        is still caught.
 
         Raises
         ------
@@ -143,7 +148,8 @@ class InverseDynamics:
             An input is not 7 finite numbers.
         """
         args = (q, qd, q_ref, qd_ref, qdd_ref)
-        q, qd, q_ref, qd_ref, qdd_ref = map(_shaped, args, _CT_ARGS)
+        if check:
+            q, qd, q_ref, qd_ref, qdd_ref = map(_shaped, args, _CT_ARGS)
         tau = pin.rnea(self.model, self.data, q, qd, qdd_ref) + self._string_load(q)
         tau += self.damping * qd + self.kp * (q_ref - q) + self.kd * (qd_ref - qd)
         if not all_finite(tau):             # find the culprit only on the slow path

@@ -180,7 +180,7 @@ class DirectRobot:
                 ref = (hold, zero, zero)
             rec["q_ref"][k] = ref[0]
             # the state just stored is sim.q, sim.qd: reuse it rather than read it again
-            sim.step(ctrl.computed_torque(rec["q"][k], rec["qd"][k], *ref))
+            sim.step(ctrl.computed_torque(rec["q"][k], rec["qd"][k], *ref, check=False))
             _store(rec, k + 1, sim)
         rec["q_ref"][n] = hold
         rec["t"] = np.arange(n + 1) * sim.dt
@@ -195,12 +195,7 @@ def _alloc(n: int) -> dict[str, Any]:
 
 
 def _store(rec: dict, i: int, sim) -> None:
-    rec["q"][i] = sim.q
-    rec["qd"][i] = sim.qd
-    rec["effort"][i] = sim.data.actuator_force
-    rec["ball_pos"][i] = sim.ball_pos
-    rec["cup_pos"][i] = sim.cup_pos
-    rec["cup_axis"][i] = sim.cup_axis
+    sim.write_observation(rec, i)
 
 
 def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None) -> EpisodeResult:

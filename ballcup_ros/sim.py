@@ -90,6 +90,7 @@ class BallCupSim:
         self._delay: deque = deque()
         self._delay_steps = 0
         self.steps = 0                  # control steps since reset
+        self._step1_done = False        # mj_step1 has run on the current state
         self.episode_params: dict[str, float] = {}
         self.reset()
 
@@ -157,14 +158,48 @@ class BallCupSim:
             tau = self._delay.popleft() if len(self._delay) > self._delay_steps else self._delay[0]
         d.ctrl[:] = tau
         t_before = d.time
-        mujoco.mj_step(self.model, d, nstep=self.n_substeps)
+        # mj_step = mj_step1 (position and velocity stages) + mj_step2 (actuation,
+        # acceleration, integration). Ending each control step with the next mj_step1 leaves
+        # the kinematics of the new state in place (no extra mj_kinematics to read the cup
+        # pose) at no extra cost: the next step starts with mj_step2. Same numbers as mj_step.
+        m = self.model
+        if not self._step1_done:
+            mujoco.mj_step1(m, d)
+        mujoco.mj_step2(m, d)
+        for _ in range(self.n_substeps - 1):
+            mujoco.mj_step1(m, d)
+            mujoco.mj_step2(m, d)
+        mujoco.mj_step1(m, d)
+        self._step1_done = True
         self.steps += 1
-        self._kinematics_stale = True
+        self._kinematics_stale = False
         # on a bad acceleration MuJoCo resets the data itself, so time runs backwards
         if d.time <= t_before:
             raise SimulationDiverged(f"MuJoCo bad acceleration (diverged) after t = {t_before:.4f} s")
         if self._noisy:
             self._draw_sensor_noise()
+
+    def write_observation(self, out, i: int) -> None:
+        """Write the measured state into row ``i`` of preallocated arrays, without copies.
+
+        ``out`` maps ``"q"``, ``"qd"``, ``"effort"`` (n, 7) and ``"ball_pos"``, ``"cup_pos"``,
+        ``"cup_axis"`` (n, 3) to float arrays: the same values as the properties
+        :attr:`q`, :attr:`qd`, :attr:`effort`, :attr:`ball_pos`, :attr:`cup_pos` and
+        :attr:`cup_axis` (the episode recorders' hot path).
+        """
+        d = self.data
+        self._update_kinematics()
+        if self._noisy:
+            out["q"][i] = self.q
+            out["qd"][i] = self.qd
+        else:
+            out["q"][i] = d.qpos[:N_JOINTS]
+            out["qd"][i] = d.qvel[:N_JOINTS]
+        out["effort"][i] = d.actuator_force
+        qa = self._ball_qadr
+        out["ball_pos"][i] = d.qpos[qa:qa + 3]
+        out["cup_pos"][i] = d.site_xpos[self._rim_site]
+        out["cup_axis"][i] = d.site_xmat[self._rim_site, 2::3]
 
     def set_ball(self, pos, vel) -> None:
         """Place the ball centre at ``pos`` (3,) m with velocity ``vel`` (3,) m/s, world frame."""
@@ -173,6 +208,7 @@ class BallCupSim:
         d.qpos[qa:qa + 3] = pos
         d.qpos[qa + 3:qa + 7] = [1.0, 0.0, 0.0, 0.0]
         d.qvel[va:va + 3] = vel
+        self._step1_done = False
         d.qvel[va + 3:va + 6] = 0.0
         self._kinematics_stale = True
 
