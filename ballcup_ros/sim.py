@@ -47,7 +47,9 @@ class BallCupSim:
     Attributes
     ----------
     model, data : mujoco.MjModel, mujoco.MjData
-        The MuJoCo objects (read them, do not restructure them).
+        The MuJoCo objects (read them, do not restructure them). Change the state only
+        through :meth:`reset` and :meth:`set_ball`: :meth:`step` reuses the position and
+        velocity stages (``mj_step1``) computed at the end of the previous step.
     config : dict
         The validated nested configuration.
     dt : float
