@@ -222,6 +222,9 @@ def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
                 wall = time.perf_counter() - t0
                 per_step[name].append(wall / steps)
                 post[name].append(after / steps)
+        global PROFILES
+        PROFILES = {"direct": profile(direct_run),
+                    "composed": profile(lambda: timed_episode(composed, dmp.weights, direct_rec.ball_pos))}
         status = {"composed": composed.status("/sim/status"), "processes": separate.status("/sim/status")}
         for name, st in status.items():
             if st["steps"] != st["commands"] or st["rejected"]:
@@ -231,6 +234,27 @@ def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
             g.close()
         children.stop()
     return per_step, post
+
+
+PROFILES: dict = {}
+
+
+def profile(fn, top: int = 10) -> str:
+    """cProfile one call of ``fn``: the ``top`` functions by own time, as a markdown table."""
+    import cProfile
+    import pstats
+    pr = cProfile.Profile()
+    pr.enable()
+    fn()
+    pr.disable()
+    st = pstats.Stats(pr)
+    total = sum(v[2] for v in st.stats.values())
+    rows = sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]
+    out = []
+    for (file, line, func), (cc, nc, tt, ct, _) in rows:
+        where = func if file == "~" else f"{Path(file).name}:{line} {func}"
+        out.append((f"`{where}`", nc, f"{1e3 * tt:.0f}", f"{100 * tt / total:.0f} %"))
+    return table(["function (own time)", "calls", "ms", "share"], out)
 
 
 def realtime(args, dmp, dmp_file, children, env) -> dict:
@@ -273,13 +297,13 @@ def lockstep_table(per_step, post) -> str:
         us = median(xs)
         x_rt = 1 / (us * REAL_TIME_STEPS)
         tgt = TARGETS.get(name)
-        rows.append((LABELS[name], f"{1 / us:.0f}", f"{us * 1e6:.0f}",
+        rows.append((LABELS[name], f"{1 / us:.0f}", f"{us * 1e6:.0f}", f"{us * 1500:.3f}",
                      f"{percentile(xs, 10) * 1e6:.0f}-{percentile(xs, 90) * 1e6:.0f}",
                      f"{median(post[name]) * 1e6:.0f}" if name in ("composed", "processes") else "-",
                      f"{x_rt:.1f}x", f"{us / phys:.1f}",
                      f">= {tgt}x: {'met' if x_rt >= tgt else 'not met'} ({x_rt / tgt:.2f} of it)"
                      if tgt else "-"))
-    return table(["path", "steps/s", "µs/step", "µs/step 10-90 %", "of which decode+record",
+    return table(["path", "steps/s", "µs/step", "s per 3 s episode", "µs/step 10-90 %", "of which decode+record",
                   "x real time", "ratio to physics", "target"], rows)
 
 
@@ -306,6 +330,9 @@ def report(args, per_step, post, rt) -> str:
         "",
         lockstep_table(per_step, post),
         ""]
+    for name, tab in PROFILES.items():
+        lines += [f"### Where the time goes: one {name} episode under cProfile (own time; the "
+                  "profiler inflates Python calls, read the shares)", "", tab, ""]
     if rt is not None:
         lines += [
             "## Realtime: sim `mode:=realtime`, torque `timing:=realtime`, dmp as three processes",
