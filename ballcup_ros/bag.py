@@ -30,8 +30,11 @@ a ``kill -9`` of the writer does not lose) at exactly these moments:
    chunk in progress (if any) is ended and written and Python's file buffer is emptied
    (``flush(sync=True)`` also fsyncs, against power loss).
 
-:class:`BagReader` reads a file record by record and keeps every record that is complete; a
-chunk is kept only whole (its size and CRC check out), so **the unit of loss is one chunk**. It
+:class:`BagReader` reads a file record by record with the ``mcap`` package's own readers
+(``StreamReader`` over a bounded view of the file, so that a record cut short raises where it
+is; ``breakup_chunk`` with CRC checks; ``SeekingReader`` for the summary of a complete file) and
+keeps every record that is complete; a chunk is kept only whole (it decompresses and its CRC
+checks out), so **the unit of loss is one chunk**. It
 stops at the first record that is cut short or invalid, and reports it in
 :attr:`BagReader.damage`. Therefore, after a ``kill -9``:
 
@@ -68,8 +71,25 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
+from mcap.data_stream import RecordBuilder as _RecordBuilder
+from mcap.exceptions import McapError as _McapError
+from mcap.exceptions import RecordLengthLimitExceeded as _RecordTooLong
+from mcap.exceptions import UnsupportedCompressionError as _UnsupportedCompression
+from mcap.opcode import Opcode as _Opcode
+from mcap.reader import SeekingReader as _SeekingReader
+from mcap.records import Channel as _McapChannel
+from mcap.records import Chunk as _McapChunk
+from mcap.records import DataEnd as _McapDataEnd
+from mcap.records import Footer as _McapFooter
+from mcap.records import Header as _McapHeader
+from mcap.records import Message as _McapMessage
+from mcap.records import Metadata as _McapMetadata
 from mcap.records import Schema as _McapSchema
+from mcap.stream_reader import CRCValidationError as _CRCError
+from mcap.stream_reader import StreamReader as _StreamReader
+from mcap.stream_reader import breakup_chunk as _breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
+from mcap.writer import MCAP0_MAGIC as _MCAP_MAGIC
 from mcap.writer import CompressionType as _Compression
 from mcap.writer import Writer as _McapWriter
 from mcap_ros2.decoder import DecoderFactory as _DecoderFactory
@@ -100,18 +120,18 @@ DEFAULT_CHUNK_SIZE = 1024 * 1024
 #: library string written into the header
 LIBRARY = f"ballcup_ros.bag; {_MCAP_LIBRARY}"
 
-_MAGIC = b"\x89MCAP0\r\n"
+_MAGIC = _MCAP_MAGIC
 _U64 = 2 ** 64 - 1
-# opcodes (MCAP spec)
-_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-_MESSAGE_INDEX, _CHUNK_INDEX, _ATTACHMENT, _ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
-_STATISTICS, _METADATA, _METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
-_OPNAMES = {_HEADER: "Header", _FOOTER: "Footer", _SCHEMA: "Schema", _CHANNEL: "Channel",
-            _MESSAGE: "Message", _CHUNK: "Chunk", _MESSAGE_INDEX: "MessageIndex",
-            _CHUNK_INDEX: "ChunkIndex", _ATTACHMENT: "Attachment",
-            _ATTACHMENT_INDEX: "AttachmentIndex", _STATISTICS: "Statistics",
-            _METADATA: "Metadata", _METADATA_INDEX: "MetadataIndex",
-            _SUMMARY_OFFSET: "SummaryOffset", _DATA_END: "DataEnd"}
+
+
+def _record_size(record) -> int:
+    """Bytes ``record`` takes in a file, as mcap serializes it."""
+    rb = _RecordBuilder()
+    record.write(rb)
+    return rb.count
+
+
+_FOOTER_SIZE = _record_size(_McapFooter(0, 0, 0))
 _COMPRESSIONS = {"zstd": _Compression.ZSTD, "lz4": _Compression.LZ4, None: _Compression.NONE,
                  "none": _Compression.NONE, "": _Compression.NONE}
 _TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/msg/([A-Za-z][A-Za-z0-9_]*)$")
@@ -120,10 +140,6 @@ _TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/msg/([A-Za-z][A-Za-z0-9_]*)$")
 class BagError(Exception):
     """A bag cannot be written or read as asked: not an MCAP file, not a ROS 2 bag (profile),
     a topic missing, a message definition not found, a damaged chunk, a closed writer, ..."""
-
-
-def _opname(op: int) -> str:
-    return _OPNAMES.get(op, f"opcode 0x{op:02x}")
 
 
 # ============================================================================================
@@ -657,156 +673,89 @@ class _Damage(Exception):
         self.why = why
 
 
-class _Cur:
-    """Bounds-checked little-endian reader over one record body."""
-
-    __slots__ = ("b", "p", "n", "at")
-
-    def __init__(self, b: bytes | memoryview, at: int, p: int = 0, n: int | None = None):
-        self.b, self.p, self.n, self.at = b, p, len(b) if n is None else n, at
-
-    def take(self, k: int) -> memoryview | bytes:
-        if k < 0 or self.p + k > self.n:
-            raise _Damage(self.at, "record field runs past the record's end")
-        v = self.b[self.p:self.p + k]
-        self.p += k
-        return v
-
-    def u16(self) -> int:
-        return struct.unpack("<H", self.take(2))[0]
-
-    def u32(self) -> int:
-        return struct.unpack("<I", self.take(4))[0]
-
-    def u64(self) -> int:
-        return struct.unpack("<Q", self.take(8))[0]
-
-    def string(self) -> str:
-        try:
-            return bytes(self.take(self.u32())).decode("utf-8")
-        except UnicodeDecodeError:
-            raise _Damage(self.at, "string is not UTF-8") from None
-
-    def blob32(self) -> bytes:
-        return bytes(self.take(self.u32()))
-
-    def smap(self) -> dict[str, str]:
-        size = self.u32()
-        end = self.p + size
-        if end > self.n:
-            raise _Damage(self.at, "map runs past the record's end")
-        out = {}
-        while self.p < end:
-            k = self.string()
-            out[k] = self.string()
-        if self.p != end:
-            raise _Damage(self.at, "map length mismatch")
-        return out
+class _Cut(Exception):
+    """Internal: a read would run past the end of the readable range."""
 
 
-def _parse_schema(c: _Cur) -> tuple[int, str, str, bytes]:
-    return c.u16(), c.string(), c.string(), c.blob32()
+class _Bounded:
+    """A read-only view of ``[pos, end)`` of an open binary file for mcap's readers.
 
+    ``read(n)`` returns exactly ``n`` bytes or raises :class:`_Cut` *before* reading when
+    fewer are left. mcap's ``ReadDataStream`` accepts short reads silently (it raises only on
+    an empty one), and would allocate a corrupt length's worth of bytes; this view makes every
+    record that is cut short fail where it is, and tells where the reader stands
+    (:attr:`pos`): after each record mcap's StreamReader yields, the end of that record."""
 
-def _parse_channel(c: _Cur) -> tuple[int, int, str, str, dict[str, str]]:
-    cid, sid = c.u16(), c.u16()
-    return cid, sid, c.string(), c.string(), c.smap()
+    __slots__ = ("f", "pos", "end")
 
-
-def _walk(f, pos: int, end: int) -> Iterator[tuple[int, int, int]]:
-    """Top-level records in ``[pos, end)``: ``(offset, opcode, body length)``; raises
-    :class:`_Damage` at the first one that does not fit."""
-    while pos < end:
-        if end - pos < 9:
-            raise _Damage(pos, f"the file ends {end - pos} byte(s) into a record header")
+    def __init__(self, f, pos: int, end: int):
+        self.f, self.pos, self.end = f, pos, end
         f.seek(pos)
-        head = f.read(9)
-        if len(head) < 9:
-            raise _Damage(pos, "the file ends inside a record header")
-        op, length = struct.unpack("<BQ", head)
-        if length > end - pos - 9:
-            raise _Damage(pos, f"{_opname(op)} record of {length} bytes is cut short: the file "
-                               f"ends after {end - pos - 9} of them")
-        yield pos, op, length
-        pos += 9 + length
+
+    def read(self, n: int = -1) -> bytes:
+        if n is None or n < 0:
+            n = self.end - self.pos
+        if n > self.end - self.pos:
+            raise _Cut(n)
+        data = self.f.read(n)
+        self.pos += len(data)
+        if len(data) != n:   # pragma: no cover - the file shrank while being read
+            raise _Cut(n)
+        return data
 
 
-def _read_body(f, off: int, length: int) -> bytes:
-    f.seek(off + 9)
-    body = f.read(length)
-    if len(body) != length:
-        raise _Damage(off, "short read")
-    return body
+def _records(f, start: int, end: int, *, skip_magic: bool = True, validate: bool = False):
+    """mcap's StreamReader over ``[start, end)`` of ``f``: ``(view, iterator of typed
+    records)``; chunks come as :class:`mcap.records.Chunk` (not broken up). ``validate``
+    (from the file's start, with the magic): the reader checks the data section's CRC when it
+    reaches DataEnd."""
+    view = _Bounded(f, start, end)
+    reader = _StreamReader(view, skip_magic=skip_magic, emit_chunks=True, validate_crcs=validate,
+                           record_size_limit=None)   # the view bounds every read
+    return view, reader.records
 
 
-def _chunk_head(f, off: int, length: int) -> tuple[int, int]:
-    """message_start_time, message_end_time of the chunk at ``off``."""
-    if length < 16:
-        raise _Damage(off, "Chunk record too short")
-    f.seek(off + 9)
-    return struct.unpack("<QQ", f.read(16))
-
-
-def _chunk_data(body: bytes, off: int) -> bytes:
-    """Decompressed, size- and CRC-checked records of a chunk body."""
-    c = _Cur(body, off)
-    c.u64()
-    c.u64()
-    usize, crc = c.u64(), c.u32()
-    comp = c.string()
-    data = c.take(c.u64())
+def _opname_at(f, offset: int, size: int) -> str:
+    """Name of the record type whose opcode byte is at ``offset`` (for messages)."""
+    if offset >= size:
+        return "record"
+    f.seek(offset)
+    op = f.read(1)[0]
     try:
-        if comp == "":
-            out = bytes(data)
-        elif comp == "zstd":
-            if _zstd is None:   # pragma: no cover
-                raise BagError("reading zstd chunks needs the 'zstandard' package")
-            out = _zstd.ZstdDecompressor().decompress(bytes(data), max_output_size=usize)
-        elif comp == "lz4":
-            if _lz4 is None:   # pragma: no cover
-                raise BagError("reading lz4 chunks needs the 'lz4' package")
-            out = _lz4.decompress(bytes(data))
-        else:
-            raise _Damage(off, f"unknown chunk compression {comp!r}")
-    except BagError:
-        raise
-    except _Damage:
-        raise
-    except Exception as exc:   # zstd/lz4 errors on corrupt data
-        raise _Damage(off, f"chunk does not decompress ({type(exc).__name__}: {exc})") from None
-    if len(out) != usize:
-        raise _Damage(off, f"chunk decompresses to {len(out)} bytes, not {usize}")
-    if crc and zlib.crc32(out) != crc:
-        raise _Damage(off, "chunk CRC mismatch")
-    return out
+        return _Opcode(op).name.title().replace("_", "") + " record"
+    except ValueError:
+        return f"record with unknown opcode 0x{op:02x}"
 
 
-def _chunk_records(data: bytes, off: int) -> Iterator[tuple]:
-    """Records inside a chunk: ``(_SCHEMA, tuple)``, ``(_CHANNEL, tuple)``,
-    ``(_MESSAGE, cid, log, pub, start, end)`` (payload = data[start:end])."""
-    n = len(data)
-    p = 0
-    unpack_q = struct.Struct("<Q").unpack_from
-    unpack_msg = struct.Struct("<HIQQ").unpack_from
-    while p < n:
-        if p + 9 > n:
-            raise _Damage(off, "record header runs past the chunk's end")
-        op = data[p]
-        (length,) = unpack_q(data, p + 1)
-        q = p + 9
-        e = q + length
-        if e > n:
-            raise _Damage(off, f"{_opname(op)} record runs past the chunk's end")
-        if op == _MESSAGE:
-            if length < 22:
-                raise _Damage(off, "Message record too short")
-            cid, _seq, log, pub = unpack_msg(data, q)
-            yield _MESSAGE, cid, log, pub, q + 22, e
-        elif op == _SCHEMA:
-            yield _SCHEMA, _parse_schema(_Cur(data, off, q, e))
-        elif op == _CHANNEL:
-            yield _CHANNEL, _parse_channel(_Cur(data, off, q, e))
-        p = e
+def _why(exc: BaseException) -> str:
+    """What a reading error of mcap (or its decompressors) says, for the damage report."""
+    if isinstance(exc, _CRCError):
+        return f"{type(exc.record).__name__} CRC mismatch ({exc})"
+    if isinstance(exc, _RecordTooLong):
+        return f"record length beyond the end of the file ({exc})"
+    return f"unreadable record ({type(exc).__name__}: {exc})"
+
+
+#: what mcap's readers (and zstd/lz4 under them) raise on bytes that are not valid MCAP
+_READ_ERRORS = (_McapError, struct.error, ValueError, UnicodeDecodeError, KeyError,
+                IndexError, OverflowError)
+
+
+def _chunk_records(chunk, offset: int) -> list:
+    """The records of a chunk, decompressed and CRC-checked by mcap (``breakup_chunk``)."""
+    try:
+        return _breakup_chunk(chunk, validate_crc=True)
+    except _Cut:
+        raise _Damage(offset, "a record inside the chunk runs past the chunk's end") from None
+    except _READ_ERRORS as exc:
+        if isinstance(exc, _CRCError):
+            raise _Damage(offset, "chunk CRC mismatch") from None
+        if isinstance(exc, _UnsupportedCompression):
+            raise BagError(f"reading {chunk.compression} chunks needs a package: {exc}") from None
+        raise _Damage(offset, f"chunk does not decompress or parse ({type(exc).__name__}: "
+                              f"{exc})") from None
+    except Exception as exc:   # zstd / lz4 errors on corrupt data  # noqa: BLE001
+        raise _Damage(offset, f"chunk does not decompress ({type(exc).__name__}: {exc})") from None
 
 
 @dataclass
@@ -819,20 +768,23 @@ class _Topic:
 
 class BagReader:
     """Reads a bag written by :class:`BagWriter` (or any ``ros2`` profile MCAP file), complete
-    or cut short.
+    or cut short. The records are read by the ``mcap`` package (``StreamReader``,
+    ``breakup_chunk`` with CRC checks, ``SeekingReader`` for the summary); messages are decoded
+    by ``mcap_ros2``.
 
     On a complete file (footer and summary present and consistent) the topics, counts and
-    metadata come from the summary and a walk over the top-level records; nothing is
-    decompressed until messages are asked for. Otherwise (writer killed, still writing,
-    truncated copy) every record is read and checked up to the first damage, and only what
-    lies before it is ever returned (see the module docstring for what that is).
+    metadata come from the summary and the metadata index; nothing is decompressed until
+    messages are asked for. Otherwise (writer killed, still writing, truncated copy) every
+    record is read and checked up to the first damage, and only what lies before it is ever
+    returned (see the module docstring for what that is).
 
     Parameters
     ----------
     path : str or os.PathLike
     verify : bool
-        Check every chunk (decompress, size, CRC) at open even when the file looks complete;
-        a damaged chunk then ends the readable part instead of raising later.
+        Check every chunk (decompress, size, CRC) and the data section's CRC at open even when
+        the file looks complete; a damaged chunk then ends the readable part instead of
+        raising later.
 
     Attributes
     ----------
@@ -882,26 +834,22 @@ class BagReader:
                 return
             raise BagError(f"{self.path}: not an MCAP file (it starts with {head!r}, not the "
                            "MCAP magic)")
-        hdr = f.read(9)
-        if len(hdr) < 9:
-            self.damage = "at byte 8: the file ends inside the Header record"
-            return
-        op, length = struct.unpack("<BQ", hdr)
-        if op != _HEADER:
-            raise BagError(f"{self.path}: not an MCAP file (first record is {_opname(op)}, "
-                           "not Header)")
-        if 17 + length > self._size:
-            self.damage = "at byte 8: the file ends inside the Header record"
-            return
+        view, records = _records(f, 8, self._size, skip_magic=True)
         try:
-            c = _Cur(f.read(length), 8)
-            self.profile, self.library = c.string(), c.string()
-        except _Damage as exc:
+            header = next(records)
+        except (_Cut, StopIteration):
+            self.damage = "at byte 8: the file ends inside the Header record"
+            return
+        except _READ_ERRORS as exc:
             raise BagError(f"{self.path}: not an MCAP file (unreadable Header: {exc})") from None
+        if not isinstance(header, _McapHeader):
+            raise BagError(f"{self.path}: not an MCAP file (first record is "
+                           f"{type(header).__name__}, not Header)")
+        self.profile, self.library = header.profile, header.library
         if self.profile != PROFILE:
             raise BagError(f"{self.path}: MCAP profile is {self.profile!r}, not 'ros2': not a "
                            "ROS 2 bag")
-        self._data_start = self._data_end = 17 + length
+        self._data_start = self._data_end = view.pos
         note = None
         if not verify:
             try:
@@ -923,117 +871,119 @@ class BagReader:
         self._data_end = self._data_start
 
     def _open_summary(self, f) -> bool:
-        """Use footer + summary; False when the file has none (then it is scanned)."""
+        """Use footer + summary (mcap's SeekingReader); False when the file has none (then it
+        is scanned)."""
         size = self._size
-        if size < self._data_start + 37:
+        footer_at = size - _FOOTER_SIZE - len(_MAGIC)
+        if footer_at < self._data_start:
             return False
-        f.seek(size - 8)
-        if f.read(8) != _MAGIC:
+        f.seek(size - len(_MAGIC))
+        if f.read(len(_MAGIC)) != _MAGIC:
             return False
-        footer_at = size - 37
-        f.seek(footer_at)
-        foot = f.read(29)
-        op, length, summary_start, _sos, summary_crc = struct.unpack("<BQQQI", foot)
-        if op != _FOOTER or length != 20:
+        try:
+            view, records = _records(f, footer_at, size - len(_MAGIC), skip_magic=True)
+            footer = next(records)
+        except (_Cut, StopIteration, *_READ_ERRORS):
             return False
-        if summary_start == 0:
+        if not isinstance(footer, _McapFooter) or view.pos != size - len(_MAGIC):
             return False
-        if not self._data_start <= summary_start <= footer_at:
+        if footer.summary_start == 0:
+            return False
+        if not self._data_start <= footer.summary_start <= footer_at:
             raise _Damage(footer_at, "footer points outside the file")
-        f.seek(summary_start)
-        summary = f.read(footer_at - summary_start)
-        if summary_crc and zlib.crc32(foot[:25], zlib.crc32(summary)) != summary_crc:
-            raise _Damage(summary_start, "summary CRC mismatch")
-        stats = None
-        p, n = 0, len(summary)
-        while p < n:
-            if p + 9 > n:
-                raise _Damage(summary_start + p, "summary record header cut")
-            op, length = struct.unpack_from("<BQ", summary, p)
-            q, e = p + 9, p + 9 + length
-            if e > n:
-                raise _Damage(summary_start + p, "summary record runs past the footer")
-            c = _Cur(summary, summary_start + p, q, e)
-            if op == _SCHEMA:
-                sid, name, enc, data = _parse_schema(c)
-                self._schemas[sid] = (name, enc, data)
-            elif op == _CHANNEL:
-                cid, sid, topic, menc, meta = _parse_channel(c)
-                self._channels[cid] = _Topic(topic, sid, menc, meta)
-            elif op == _STATISTICS:
-                stats = (c.u64(), c.u16(), c.u32(), c.u32(), c.u32(), c.u32(), c.u64(),
-                         c.u64())
-                size_map = c.u32()
-                counts = {}
-                for _ in range(size_map // 10):
-                    cid = c.u16()
-                    counts[cid] = c.u64()
-                self._counts = counts
-            p = e
-        if stats is None:
+        if footer.summary_crc:
+            f.seek(footer.summary_start)
+            summary_bytes = f.read(footer_at - footer.summary_start)
+            rb = _RecordBuilder()
+            _McapFooter(footer.summary_start, footer.summary_offset_start, 0).write(rb)
+            if zlib.crc32(rb.end()[:-4], zlib.crc32(summary_bytes)) != footer.summary_crc:
+                raise _Damage(footer.summary_start, "summary CRC mismatch")
+        try:
+            f.seek(0)
+            reader = _SeekingReader(f)
+            summary = reader.get_summary()
+        except (_Cut, *_READ_ERRORS) as exc:
+            raise _Damage(footer.summary_start, f"summary unreadable ({exc})") from None
+        if summary is None or summary.statistics is None:
             return False   # no Statistics: count by scanning
-        message_count, _s, _c, _a, _m, chunk_count, t0, t1 = stats
-        if sum(self._counts.values()) != message_count:
-            raise _Damage(summary_start, "Statistics message counts do not add up")
-        self._chunk_count = chunk_count
-        if message_count:
-            self._start_ns, self._end_ns = t0, t1
-        # walk the top-level records of the data section (chunks are skipped, not read)
-        data_end = None
-        for off, op, length in _walk(f, self._data_start, summary_start):
-            if op == _METADATA:
-                c = _Cur(_read_body(f, off, length), off)
-                name = c.string()
-                self._metadata.append((name, c.smap()))
-            elif op == _DATA_END:
-                data_end = off
-                break
-        self._data_end = data_end if data_end is not None else summary_start
+        stats = summary.statistics
+        for sid, s in summary.schemas.items():
+            self._schemas[sid] = (s.name, s.encoding, bytes(s.data))
+        for cid, ch in summary.channels.items():
+            self._channels[cid] = _Topic(ch.topic, ch.schema_id, ch.message_encoding,
+                                         dict(ch.metadata))
+        self._counts = dict(stats.channel_message_counts)
+        if sum(self._counts.values()) != stats.message_count:
+            raise _Damage(footer.summary_start, "Statistics message counts do not add up")
+        self._chunk_count = stats.chunk_count
+        if stats.message_count:
+            self._start_ns, self._end_ns = stats.message_start_time, stats.message_end_time
+        self._data_end = footer.summary_start
+        if len(summary.metadata_indexes) == stats.metadata_count:
+            # the metadata records through their index (chunks are not read)
+            try:
+                for m in reader.iter_metadata():
+                    self._metadata.append((m.name, dict(m.metadata)))
+            except (_Cut, *_READ_ERRORS) as exc:
+                raise _Damage(footer.summary_start, f"metadata index unusable ({exc})") from None
+            return True
+        # no (complete) metadata index: walk the data section's top-level records
+        view, records = _records(f, self._data_start, footer.summary_start, skip_magic=True)
+        try:
+            for rec in records:
+                if isinstance(rec, _McapMetadata):
+                    self._metadata.append((rec.name, dict(rec.metadata)))
+                elif isinstance(rec, _McapDataEnd) or view.pos >= footer.summary_start:
+                    break
+        except (_Cut, *_READ_ERRORS) as exc:
+            raise _Damage(view.pos, f"data section unreadable ({exc})") from None
         return True
 
     def _scan(self, f, note: str | None) -> None:
-        """Read and check every record up to the first damage."""
+        """Read and check every record up to the first damage (mcap's StreamReader, chunks
+        broken up and CRC-checked by mcap, the data section's CRC checked at DataEnd)."""
         footer = data_end_seen = False
+        view, records = _records(f, 0, self._size, skip_magic=False, validate=True)
+        start = view.pos
         try:
-            for off, op, length in _walk(f, self._data_start, self._size):
-                if op == _FOOTER:
-                    f.seek(off + 9 + length)
-                    if f.read(8) != _MAGIC:
-                        raise _Damage(off + 9 + length, "the footer is not followed by the "
-                                                        "MCAP magic")
-                    footer = True
+            next(records)                   # the Header (read in _open)
+            while True:
+                start = view.pos
+                try:
+                    rec = next(records)
+                except StopIteration:   # pragma: no cover - StreamReader stops at the footer
                     break
-                if data_end_seen:       # summary section: the data is what counts
+                except _Cut:
+                    if start == self._size:
+                        break               # a clean end between records: no summary
+                    have = self._size - start
+                    raise _Damage(start, f"{_opname_at(f, start, self._size)} is cut short: the "
+                                         f"file ends {have} byte(s) into it") from None
+                except _READ_ERRORS as exc:
+                    raise _Damage(start, _why(exc)) from None
+                end = view.pos
+                if isinstance(rec, _McapFooter):
+                    footer = True
+                    f.seek(end)
+                    if f.read(len(_MAGIC)) != _MAGIC:
+                        raise _Damage(end, "the footer is not followed by the MCAP magic")
+                    break
+                if data_end_seen:           # summary section: the data is what counts
                     continue
-                if op == _CHUNK:
-                    data = _chunk_data(_read_body(f, off, length), off)
-                    pending = self._take_records(_chunk_records(data, off), off)
-                    self._chunk_count += 1
-                    self._commit(pending)
-                elif op == _MESSAGE:
-                    body = _read_body(f, off, length)
-                    if length < 22:
-                        raise _Damage(off, "Message record too short")
-                    cid, _seq, log, _pub = struct.unpack_from("<HIQQ", body)
-                    self._commit(self._take_records([(_MESSAGE, cid, log, 0, 0, 0)], off))
-                elif op == _SCHEMA:
-                    self._commit(self._take_records(
-                        [(_SCHEMA, _parse_schema(_Cur(_read_body(f, off, length), off)))], off))
-                elif op == _CHANNEL:
-                    self._commit(self._take_records(
-                        [(_CHANNEL, _parse_channel(_Cur(_read_body(f, off, length), off)))],
-                        off))
-                elif op == _METADATA:
-                    c = _Cur(_read_body(f, off, length), off)
-                    name = c.string()
-                    self._metadata.append((name, c.smap()))
-                elif op == _DATA_END:
+                if isinstance(rec, _McapDataEnd):   # its CRC was checked by the StreamReader
                     data_end_seen = True
-                    self._data_end = off
+                    self._data_end = start
                     continue
-                elif op == _HEADER or op == _FOOTER:
-                    raise _Damage(off, f"unexpected {_opname(op)} record")
-                self._data_end = off + 9 + length
+                if isinstance(rec, _McapChunk):
+                    self._commit(self._take_records(_chunk_records(rec, start), start))
+                    self._chunk_count += 1
+                elif isinstance(rec, (_McapMessage, _McapSchema, _McapChannel)):
+                    self._commit(self._take_records([rec], start))
+                elif isinstance(rec, _McapMetadata):
+                    self._metadata.append((rec.name, dict(rec.metadata)))
+                elif isinstance(rec, (_McapHeader, _McapFooter)):
+                    raise _Damage(start, f"unexpected {type(rec).__name__} record")
+                self._data_end = end
         except _Damage as exc:
             self.damage = str(exc)
         if self.damage is None and not footer:
@@ -1048,27 +998,26 @@ class BagReader:
                             f"records from bytes 0..{self._data_end} of {self._size}")
         self.complete = self.damage is None
 
-    def _take_records(self, records: Iterable[tuple], off: int) -> list[tuple]:
+    def _take_records(self, records: Iterable, off: int) -> list:
         """Check the records of one chunk (all or nothing); returns what to commit."""
         schemas, channels, counts = {}, {}, {}
         t0 = t1 = None
         for rec in records:
-            kind = rec[0]
-            if kind == _MESSAGE:
-                cid, log = rec[1], rec[2]
+            if isinstance(rec, _McapMessage):
+                cid, log = rec.channel_id, rec.log_time
                 if cid not in self._channels and cid not in channels:
                     raise _Damage(off, f"message on unknown channel {cid}")
                 counts[cid] = counts.get(cid, 0) + 1
                 t0 = log if t0 is None or log < t0 else t0
                 t1 = log if t1 is None or log > t1 else t1
-            elif kind == _SCHEMA:
-                sid, name, enc, data = rec[1]
-                schemas[sid] = (name, enc, data)
-            elif kind == _CHANNEL:
-                cid, sid, topic, menc, meta = rec[1]
+            elif isinstance(rec, _McapSchema):
+                schemas[rec.id] = (rec.name, rec.encoding, bytes(rec.data))
+            elif isinstance(rec, _McapChannel):
+                sid = rec.schema_id
                 if sid and sid not in self._schemas and sid not in schemas:
-                    raise _Damage(off, f"channel {topic!r} refers to unknown schema {sid}")
-                channels[cid] = _Topic(topic, sid, menc, meta)
+                    raise _Damage(off, f"channel {rec.topic!r} refers to unknown schema {sid}")
+                channels[rec.id] = _Topic(rec.topic, sid, rec.message_encoding,
+                                          dict(rec.metadata))
         return [schemas, channels, counts, t0, t1]
 
     def _commit(self, pending: list) -> None:
@@ -1175,43 +1124,47 @@ class BagReader:
         hi = _U64 + 1 if end_ns is None else int(end_ns)
         channels = self._channels
         types = {cid: self._type_of(ch) for cid, ch in channels.items()}
+        end = self._data_end
         with open(self.path, "rb") as f:
+            view, records = _records(f, self._data_start, end, skip_magic=True)
+            start = view.pos
             try:
-                for off, op, length in _walk(f, self._data_start, self._data_end):
-                    if op == _CHUNK:
-                        if not metadata:
-                            t0, t1 = _chunk_head(f, off, length)
-                            if t1 < lo or t0 >= hi:
-                                continue
-                        data = _chunk_data(_read_body(f, off, length), off)
-                        mv = memoryview(data)
-                        for rec in _chunk_records(data, off):
-                            if rec[0] != _MESSAGE:
-                                continue
-                            _, cid, log, pub, s, e = rec
-                            if (wanted is not None and cid not in wanted) or not lo <= log < hi:
-                                continue
-                            ch = channels.get(cid)
-                            if ch is None:
-                                raise _Damage(off, f"message on unknown channel {cid}")
-                            payload = bytes(mv[s:e])
-                            yield ("message", ch.topic, types[cid], log, pub,
-                                   self._decoder(cid)(payload) if decode else payload)
+                while start < end:
+                    try:
+                        rec = next(records)
+                    except _Cut:
+                        raise _Damage(start, f"{_opname_at(f, start, self._size)} is cut "
+                                             "short") from None
+                    except _READ_ERRORS as exc:
+                        raise _Damage(start, _why(exc)) from None
+                    if isinstance(rec, _McapChunk):
+                        if metadata or not (rec.message_end_time < lo
+                                            or rec.message_start_time >= hi):
+                            for m in _chunk_records(rec, start):
+                                if not isinstance(m, _McapMessage):
+                                    continue
+                                cid, log = m.channel_id, m.log_time
+                                if ((wanted is not None and cid not in wanted)
+                                        or not lo <= log < hi):
+                                    continue
+                                ch = channels.get(cid)
+                                if ch is None:
+                                    raise _Damage(start, f"message on unknown channel {cid}")
+                                yield ("message", ch.topic, types[cid], log, m.publish_time,
+                                       self._decoder(cid)(m.data) if decode else m.data)
                         if chunk_ends:
                             yield ("chunk_end",)
-                    elif op == _MESSAGE:
-                        body = _read_body(f, off, length)
-                        cid, _seq, log, pub = struct.unpack_from("<HIQQ", body)
-                        if (wanted is not None and cid not in wanted) or not lo <= log < hi:
-                            continue
-                        ch = channels[cid]
-                        payload = body[22:]
-                        yield ("message", ch.topic, types[cid], log, pub,
-                               self._decoder(cid)(payload) if decode else payload)
-                    elif op == _METADATA and metadata:
-                        c = _Cur(_read_body(f, off, length), off)
-                        name = c.string()
-                        yield ("metadata", name, c.smap())
+                    elif isinstance(rec, _McapMessage):
+                        cid, log = rec.channel_id, rec.log_time
+                        if (wanted is None or cid in wanted) and lo <= log < hi:
+                            ch = channels[cid]
+                            yield ("message", ch.topic, types[cid], log, rec.publish_time,
+                                   self._decoder(cid)(rec.data) if decode else rec.data)
+                    elif isinstance(rec, _McapMetadata) and metadata:
+                        yield ("metadata", rec.name, dict(rec.metadata))
+                    elif isinstance(rec, _McapDataEnd):
+                        break
+                    start = view.pos
             except _Damage as exc:
                 raise BagError(f"{self.path}: damaged {exc}; BagReader(path, verify=True) "
                                "reads everything before it, repair() rewrites it") from None
