@@ -1138,8 +1138,8 @@ class BagReader:
                     except _READ_ERRORS as exc:
                         raise _Damage(start, _why(exc)) from None
                     if isinstance(rec, _McapChunk):
-                        if metadata or not (rec.message_end_time < lo
-                                            or rec.message_start_time >= hi):
+                        # metadata records are never inside chunks: skip by time
+                        if not (rec.message_end_time < lo or rec.message_start_time >= hi):
                             for m in _chunk_records(rec, start):
                                 if not isinstance(m, _McapMessage):
                                     continue
@@ -1198,14 +1198,25 @@ class BagReader:
         for ev in self._iterate(topics, start_ns, end_ns, decode=False, metadata=False):
             yield BagMessage(ev[1], ev[2], ev[3], ev[5])
 
-    def entries(self, *, decode: bool = False) -> Iterator[tuple]:
+    def entries(self, *, decode: bool = False, topics: Iterable[str] | str | None = None,
+                start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple]:
         """Everything readable in file order: ``("metadata", name, values)`` and
         ``("message", topic, msg_type, log_time_ns, publish_time_ns, data)`` tuples.
 
         Use it to tell which messages belong to which episode, e.g. the messages after the last
         ``"episode"`` record of a cut bag are the episode that was in progress.
+
+        Parameters
+        ----------
+        decode : bool
+            Decode the messages (mcap_ros2) instead of giving the CDR bytes.
+        topics : iterable of str or str, optional
+            Only messages of these topics (every metadata record is still given).
+        start_ns, end_ns : int, optional
+            Only messages with log times in ``[start_ns, end_ns)``; chunks wholly outside
+            are not decompressed. Every metadata record is still given.
         """
-        for ev in self._iterate(None, None, None, decode=decode, metadata=True):
+        for ev in self._iterate(topics, start_ns, end_ns, decode=decode, metadata=True):
             yield ev
 
     # -- misc ----------------------------------------------------------------------------------

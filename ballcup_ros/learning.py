@@ -184,16 +184,20 @@ class LearningLoop:
         Tries per episode before giving up (the error is re-raised).
     weights_only : bool
         True when ``robot.run`` takes the (n_joints, n_basis) weights instead of a DMP.
+    first_index : int
+        Index of the first episode this loop runs (> 0 when a run is resumed:
+        ``ballcup_ros.resume``).
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
-                 max_attempts: int = 5, weights_only: bool = False):
+                 max_attempts: int = 5, weights_only: bool = False, first_index: int = 0):
         if optimizer.n_params != dmp.n_weights:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
         self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
         self.on_episode, self.on_abort = on_episode, on_abort
         self.max_attempts, self.weights_only = max_attempts, weights_only
+        self.first_index = int(first_index)
         self.logs: list[EpisodeLog] = []
 
     def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
@@ -220,7 +224,7 @@ class LearningLoop:
     def step(self) -> EpisodeLog:
         """One learning episode: ask, run (retrying aborts), score, tell."""
         params = self.optimizer.ask()
-        log = self._run(params, len(self.logs), "explore")
+        log = self._run(params, self.first_index + len(self.logs), "explore")
         self.optimizer.tell(params, max(log.reward, 0.0))
         self.logs.append(log)
         return log
@@ -239,7 +243,8 @@ class LearningLoop:
 
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
-          on_episode: Callable | None = None, **options) -> History:
+          on_episode: Callable | None = None, record=None, resume_from=None,
+          **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
     Runs the same episodes as the learner node: the same initial DMP, reward, settle time
@@ -262,6 +267,15 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         Run the final mean policy once without exploration.
     on_episode : callable, optional
         ``on_episode(log, record)`` after every episode (progress, recording).
+    record : str or os.PathLike, optional
+        An MCAP file that gets, after every episode, the optimizer's state (a metadata record
+        ``state``, :func:`ballcup_ros.resume.state_record`), flushed: a run killed at any
+        moment can be resumed from it.
+    resume_from : str or os.PathLike, optional
+        A bag with ``state`` records (written with ``record=`` or by the learner node):
+        continue that run from its last recorded episode k (``episodes`` stays the total
+        count: ``episodes - k`` more are run). The optimizer's options must be the same;
+        ``seed`` is replaced by the recorded one. The history holds all episodes.
     **options
         Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``), and
         ``sigma_scaling`` ("phase", default, or "uniform"; see :func:`exploration_sigma`).
@@ -279,10 +293,31 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     robot = DirectRobot(sim)
     recorded = {**DEFAULT_OPTIONS.get(algorithm, {}), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
     opts = optimizer_options(algorithm, dmp, options)
+    from .resume import ResumeWriter, load_resume_point, resume_optimizer
+    point = None
+    if resume_from is not None:
+        point = load_resume_point(resume_from)
+        seed = point.seed
     rng = np.random.default_rng(seed)
     optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
-    loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode)
-    for _ in range(episodes):
-        loop.step()
-    evaluation = loop.evaluate_mean() if evaluate_final else None
-    return loop.history(evaluation, seed, algorithm, recorded)
+    if point is not None:
+        resume_optimizer(optimizer, point)
+        if point.n_episodes > episodes:
+            raise ValueError(f"episodes = {episodes}, but {resume_from} already holds "
+                             f"{point.n_episodes} episodes")
+    done = 0 if point is None else point.n_episodes
+    writer = None if record is None else ResumeWriter(record, seed=seed, algorithm=algorithm,
+                                                     options=recorded, parent=point)
+    try:
+        loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
+                            first_index=done)
+        for _ in range(episodes - done):
+            log = loop.step()
+            if writer is not None:
+                writer.write_state(log, optimizer)
+        evaluation = loop.evaluate_mean() if evaluate_final else None
+    finally:
+        if writer is not None:
+            writer.close()
+    history = loop.history(evaluation, seed, algorithm, recorded)
+    return history if point is None else point.merged(history)

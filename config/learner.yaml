@@ -17,3 +17,4 @@ learner:
     evaluate_final: true        # run the final mean policy once without exploration
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     record: true                # MCAP bag of every episode in the run folder
+    resume_from: ""             # bag of an earlier run: continue it (its seed, algorithm, options) up to `episodes` in total

@@ -24,13 +24,21 @@ Calls
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), evaluate_final,
-  robot_timeout, record
+  robot_timeout, record, resume_from (a bag of an earlier run: continue it; see below)
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
   learning_curve.png   return and catches against episode
   best_episode.png     ball and rim paths of the best episode
   summary.txt, history.json
+  After each learning episode a metadata record ``state`` holds the optimizer's state
+  (ballcup_ros.resume).
+
+Resume: ``resume_from:=runs/.../episodes.mcap`` rebuilds the optimizer (mean, memory of best
+rollouts, the Generator's state, the episode count k) from the bag's last ``state`` record and
+runs episodes k+1..``episodes`` (the total) into a new run folder whose bag names its parent;
+seed, algorithm and options are taken from the parent (the command line's are ignored), the
+DMP file too when ``dmp_file`` is ''. The history covers all episodes.
 
 Exit status: 0 when the run ends or is stopped by SIGINT/SIGTERM (the bag and plots are
 written), 1 when the robot is absent at start-up or lost for longer than robot_timeout,
@@ -76,6 +84,7 @@ SCHEMA = [
     Param("evaluate_final", bool, "run the mean policy at the end"),
     Param("robot_timeout", float, "s", positive),
     Param("record", bool, "write the MCAP bag"),
+    Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
 ]
 
 #: topics recorded from the graph: (topic, type name, python type path); /learner/episode is
@@ -174,6 +183,39 @@ class _Robot:
         return record
 
 
+def _resume_point(params: dict):
+    """The run to continue (``resume_from``), its seed, algorithm, options and DMP file
+    written into ``params``; None for a new run. ParameterError when it cannot be resumed."""
+    path = params["resume_from"]
+    if not path:
+        return None
+    from ..bag import BagError
+    from ..resume import load_resume_point
+    try:
+        point = load_resume_point(path)
+    except FileNotFoundError:
+        raise ParameterError("resume_from", path, "an existing bag of a learner run") from None
+    except BagError as exc:
+        raise ParameterError("resume_from", path, f"a bag with the optimizer's state ({exc})") from None
+    meta = point.bag_metadata
+    params["algorithm"] = point.algorithm
+    if point.seed is not None:
+        params["seed"] = point.seed
+    if meta.get("options"):
+        options = json.loads(meta["options"])
+        params["sigma"] = float(options.pop("sigma", params["sigma"]))
+        params["sigma_scaling"] = options.pop("sigma_scaling", params["sigma_scaling"])
+        params["options"] = json.dumps(options)
+        for k in [k for k in params if k.startswith(params["algorithm"] + ".")]:
+            del params[k]
+    if not params["dmp_file"] and meta.get("dmp_file") and Path(meta["dmp_file"]).is_file():
+        params["dmp_file"] = meta["dmp_file"]
+    if point.n_episodes > params["episodes"]:
+        raise ParameterError("resume_from", path, f"a run of at most episodes = {params['episodes']} "
+                             f"episodes (it holds {point.n_episodes}; episodes is the total count)")
+    return point
+
+
 def _confirm_on_console():
     if sys.stdin is None or not sys.stdin.isatty():
         print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
@@ -207,6 +249,7 @@ def main(argv=None) -> int:
 
     from ..learning import LearningLoop
     from ..policy_search import make_optimizer
+    from ..resume import state_record
     from ..sim_config import load_sim_config
     from ..toy import CupGeometry
     from . import dmp_node, sim_node, torque_node
@@ -229,6 +272,7 @@ def main(argv=None) -> int:
         nodes.append(node)
         try:
             params = declare_and_validate(node, SCHEMA, "learner")
+            point = _resume_point(params)
             dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
             if params["use_sim"]:
                 # the embedded robot runs on the shipped parameters (the command line's -p are
@@ -257,12 +301,19 @@ def main(argv=None) -> int:
         run_dir = _run_dir(params["output_dir"], params["seed"])
         seed, algorithm = params["seed"], params["algorithm"]
         options = optimizer_options(params)
+        done = 0 if point is None else point.n_episodes
         if params["record"]:
             from ..bag import BagWriter
-            writer = BagWriter(run_dir / "episodes.mcap", metadata={
+            from ..resume import RESUMED_RECORD, resumed_record
+            bag_meta = {
                 "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
                 "episodes": str(params["episodes"]), "dmp_file": dmp_path, "use_sim": str(params["use_sim"]),
-                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
+                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")}
+            if point is not None:
+                bag_meta.update(parent=str(point.bag), resumed_at=str(done))
+            writer = BagWriter(run_dir / "episodes.mcap", metadata=bag_meta)
+            if point is not None:
+                writer.write_metadata(RESUMED_RECORD, resumed_record(point))
             recorder = _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
             try:
                 ros_robot.spin_until(recorder.matched, params["robot_timeout"], "the recorded topics")
@@ -272,6 +323,13 @@ def main(argv=None) -> int:
         from ..learning import optimizer_options as resolve
         optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
                                    **resolve(algorithm, dmp, options))
+        if point is not None:
+            from ..resume import ResumeError, resume_optimizer
+            try:
+                resume_optimizer(optimizer, point)
+            except ResumeError as exc:
+                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
+                return 2
 
         from ..reporting import Progress
         progress = Progress(params["episodes"])
@@ -301,16 +359,20 @@ def main(argv=None) -> int:
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error)
         loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
-                            on_episode=on_episode, on_abort=on_abort, weights_only=True)
+                            on_episode=on_episode, on_abort=on_abort, weights_only=True,
+                            first_index=done)
         t0 = time.monotonic()
         print(f"[learner] {params['episodes']} episodes of {algorithm} {options}, seed {seed}; "
-              f"output {run_dir}", flush=True)
+              f"output {run_dir}" + (f"; resumed from {point.bag} after episode {done}"
+                                     if point is not None else ""), flush=True)
         evaluation = None
         try:
-            for _ in range(params["episodes"]):
+            for _ in range(params["episodes"] - done):
                 if stop["flag"]:
                     break
-                loop.step()
+                ep = loop.step()
+                if writer is not None:                  # the optimizer's state after tell
+                    writer.write_metadata("state", state_record(ep, optimizer))
             if params["evaluate_final"] and not stop["flag"]:
                 evaluation = loop.evaluate_mean()
         except Interrupted:
@@ -319,6 +381,8 @@ def main(argv=None) -> int:
             print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
             status = 1
         history = loop.history(evaluation, seed, algorithm, options)
+        if point is not None:
+            history = point.merged(history)
         drain_until = time.monotonic() + 0.3       # the recorder takes what is still queued
         while time.monotonic() < drain_until:
             executor.spin_once(timeout_sec=0.02)
