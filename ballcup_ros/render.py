@@ -118,7 +118,7 @@ class EpisodeRenderer:
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.camera.azimuth, self.camera.elevation = 120.0, -12.0
-        self.camera.distance = 2.4
+        self.camera.distance = 1.8
         self._mujoco = mujoco
 
     def frame(self, q, ball_pos, lookat=None) -> np.ndarray:
