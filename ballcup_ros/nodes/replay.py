@@ -17,8 +17,9 @@ Publishes (play)
   (reliable, keep last 1000); /dmp/weights latched; /learner/episode state
   /clock   rosgraph_msgs/Clock   the recorded time of the message being played (QoS state)
 Parameters (config/replay.yaml)
-  bag          the .mcap file (required); a damaged bag (writer killed, file cut) is read up to
-               the damage, which is reported, and its complete episodes are used
+  bag          the .mcap file (required); a damaged bag (writer killed, file cut, a corrupt
+               chunk: every chunk is checked at open, except in list mode) is read up to the
+               damage, which is reported, and its complete episodes are used
   episode      "all" | "4" | "3-7" | "1,3-5,final" (numbers as the learner prints them)
   rate         playback speed, 1.0 = as recorded
   loop         play the selection again and again (the clock jumps back at each start)
@@ -149,7 +150,9 @@ def _main(node, params: dict, stop: dict) -> int:
     from .. import replay
     path = params["bag"]
     try:
-        reader = BagReader(path)
+        # every chunk checked at open (a corrupt one ends the readable part there) - except
+        # for the listing, which needs only the metadata records
+        reader = BagReader(path, verify=not params["list"])
     except FileNotFoundError:
         print(f"[replay] error: parameter 'bag' = {path!r}: no such file", file=sys.stderr)
         return 2

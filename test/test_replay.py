@@ -1,0 +1,440 @@
+"""Replay from MCAP (issue 6): episodes of a learner bag listed, played back over ROS with
+/clock, re-simulated (0 departure on this simulator, centimetres on another world), rewards
+recomputed offline, learning resumed after SIGKILL (identical history), video, bad input.
+
+The reference bag is recorded once per module by the real learner executable (2 episodes +
+the final evaluation, over topics). Expectations are checked against independent readers
+(mcap's StreamReader on the raw file, the learner's history.json) or independent
+computations, not against the replay code itself."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
+
+from _graph import dmp_file  # noqa: F401 (fixture)
+from ballcup_ros import replay
+from ballcup_ros.bag import BagReader, BagWriter
+from ballcup_ros.sim_config import load_sim_config
+
+PY = sys.executable
+SEED = 4
+
+
+def _exe(*args):
+    return [PY, "-m", "ballcup_ros", *args]
+
+
+def _run_learner(out: Path, *extra, timeout=240):
+    proc = subprocess.run(_exe("learner", "--ros-args", "-p", f"output_dir:={out}", *extra),
+                          capture_output=True, text=True, timeout=timeout, env=dict(os.environ),
+                          cwd=str(out.parent), start_new_session=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (run,) = sorted(p for p in out.iterdir() if p.is_dir())
+    return run
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory, dmp_file):
+    """A learner run: 2 episodes + final evaluation, seed 4: (run dir, bag path)."""
+    out = tmp_path_factory.mktemp("learned") / "runs"
+    run = _run_learner(out, "-p", "episodes:=2", "-p", f"seed:={SEED}", "-p",
+                       f"dmp_file:={dmp_file}")
+    return run, run / "episodes.mcap"
+
+
+def _segments(path: Path):
+    """Independent of ballcup_ros.bag: mcap's StreamReader over the file, messages grouped by
+    the 'episode' metadata records that follow them: [[(topic, log_time, data), ...], ...]."""
+    segments, current, channels = [], [], {}
+    with open(path, "rb") as f:
+        for rec in StreamReader(f).records:
+            if type(rec).__name__ == "Channel":
+                channels[rec.id] = rec.topic
+            elif type(rec).__name__ == "Message":
+                current.append((channels[rec.channel_id], rec.log_time, rec.data))
+            elif isinstance(rec, Metadata) and rec.name == "episode":
+                segments.append(current)
+                current = []
+    return segments
+
+
+# ---------------------------------------------------------------------------- selection, timing
+def test_selection_parsing_and_errors():
+    assert replay.parse_selection("all") is None
+    assert replay.parse_selection("3-7") == [3, 4, 5, 6, 7]
+    assert replay.parse_selection(" 2, 5-6 ,final") == [2, 5, 6, "final"]
+    for bad in ("", "0", "7-3", "x", "1-", "-2"):
+        with pytest.raises(ValueError, match="episode"):
+            replay.parse_selection(bad)
+
+
+def test_playback_scales_recorded_timing_and_plays_episodes_back_to_back():
+    a, b = object(), object()
+    msgs = [(a, "/x", "t", 1_000_000_000, b""), (a, "/x", "t", 1_500_000_000, b""),
+            (b, "/x", "t", 9_000_000_000, b""), (b, "/x", "t", 9_250_000_000, b"")]
+    got = [round(t, 12) for t, _ in replay.playback(msgs, rate=2.0)]
+    # episode a: 0, 0.5 s / 2; episode b starts where a ended (0.25 s), then + 0.25 s / 2
+    assert got == [0.0, 0.25, 0.25, 0.375]
+    with pytest.raises(ValueError, match="rate"):
+        list(replay.playback(msgs, rate=0.0))
+
+
+# ---------------------------------------------------------------------------- 1. listing, play
+def test_list_episodes_agrees_with_the_learners_history(learned):
+    run, bag = learned
+    history = json.loads((run / "history.json").read_text())
+    eps = replay.list_episodes(BagReader(bag))
+    assert [e.label for e in eps] == ["1", "2", "final"]
+    assert [e.ret for e in eps[:2]] == history["returns"]
+    assert [e.success for e in eps[:2]] == history["successes"]
+    assert eps[2].ret == history["evaluation"]["return"]
+    assert all(e.weights.shape == (7, 31) for e in eps)
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "list:=true"),
+                           capture_output=True, text=True, timeout=60)
+    assert child.returncode == 0, child.stderr
+    rows = [l.split() for l in child.stdout.splitlines() if l.strip()[:1].isdigit()
+            or l.strip().startswith("final")]
+    assert [r[0] for r in rows] == ["1", "2", "final"]
+    assert [float(r[2]) for r in rows[:2]] == pytest.approx(history["returns"], abs=6e-5)
+    for row, e in zip(rows, eps):
+        assert row[4] == ("-" if e.t_c is None else f"{e.t_c:.3f}")
+
+
+@pytest.mark.ros
+def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ballcup_ros.nodes.replay import _msg_class
+    _, bag = learned
+    expected = _segments(bag)[1]                     # episode 2, from the raw file
+    types = BagReader(bag).topics()
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("replay_listener", context=ctx)
+    got: dict[str, list] = {}
+    clock: list[int] = []
+    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+    for topic in sorted({t for t, _, _ in expected}):
+        got[topic] = []
+        node.create_subscription(_msg_class(types[topic]), topic,
+                                 lambda data, t=topic: got[t].append(bytes(data)), profile,
+                                 raw=True)
+
+    def on_clock(msg):
+        clock.append(msg.clock.sec * 10**9 + msg.clock.nanosec)
+    from rosgraph_msgs.msg import Clock
+    node.create_subscription(Clock, "/clock", on_clock, profile)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        child = spawn.exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=2",
+                          "-p", "rate:=2.0", "-p", "wait_for:=/joint_states,/clock,/ball/pose,"
+                          "/dmp/reference,/learner/episode", "-p", "start_delay:=0.5")
+        deadline = time.monotonic() + 60
+        while child.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert child.returncode == 0, child.output()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert f"played {len(expected)} messages" in child.stdout()
+    for topic in got:
+        want = [d for t, _, d in expected if t == topic]
+        assert len(got[topic]) == len(want), topic
+        # DDS pads a serialized payload to a multiple of 4 bytes: compare up to the padding
+        same = [g[:len(w)] == w and len(g) - len(w) < 4 and not any(g[len(w):])
+                for g, w in zip(got[topic], want)]
+        assert all(same), f"{topic}: message {same.index(False)} is not the recorded one"
+    logs = sorted({log for _, log, _ in expected})
+    assert clock == logs                      # one /clock per recorded instant, in order
+
+
+# ---------------------------------------------------------------------------- 2. re-simulation
+def test_resimulating_this_simulators_bag_departs_by_nothing(learned):
+    _, bag = learned
+    r = BagReader(bag)
+    deps = replay.resimulate(r, replay.list_episodes(r)[:2])
+    for d in deps:
+        assert d.ticks > 2000 and d.max_m < 1e-9 and d.rms_m < 1e-9, str(d)
+        assert d.resimulated_return == d.recorded_return
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=1",
+                                "-p", "resimulate:=true"), capture_output=True, text=True,
+                           timeout=90)
+    assert child.returncode == 0 and "departs max 0.0000 cm" in child.stdout, child.stdout
+
+
+def _write_bag(path: Path, record, weights, dmp, *, joint_names=None, topics=None):
+    """A learner-format bag of one episode from an EpisodeRecord (as another robot or model
+    would record it): /joint_states, /ball/pose, /cup/pose by tick, then an episode record."""
+    import mujoco
+    names = joint_names or load_sim_config()["joint_names"]
+    topics = topics or ["/joint_states", "/ball/pose", "/cup/pose"]
+    dt = 2_000_000
+    t0 = 10**9
+    with BagWriter(path, metadata={"seed": "0"}) as w:
+        axis_quat = np.empty(4)
+        for k in range(len(record.t)):
+            ns = t0 + k * dt
+            stamp = {"sec": ns // 10**9, "nanosec": ns % 10**9}
+            if "/joint_states" in topics:
+                q = list(record.q[k][: len(names)]) + [0.0] * max(0, len(names) - 7)
+                w.write("/joint_states", "sensor_msgs/msg/JointState",
+                        {"header": {"stamp": stamp}, "name": names, "position": q,
+                         "velocity": q, "effort": q}, ns)
+            if "/ball/pose" in topics:
+                b = record.ball_pos[k]
+                w.write("/ball/pose", "geometry_msgs/msg/PoseStamped",
+                        {"header": {"stamp": stamp, "frame_id": "world"},
+                         "pose": {"position": {"x": b[0], "y": b[1], "z": b[2]},
+                                  "orientation": {"w": 1.0}}}, ns)
+            if "/cup/pose" in topics:
+                c, a = record.cup_pos[k], record.cup_axis[k]
+                # a rotation whose z axis is the cup axis
+                mujoco.mju_quatZ2Vec(axis_quat, np.ascontiguousarray(a))
+                w.write("/cup/pose", "geometry_msgs/msg/PoseStamped",
+                        {"header": {"stamp": stamp, "frame_id": "world"},
+                         "pose": {"position": {"x": c[0], "y": c[1], "z": c[2]},
+                                  "orientation": {"x": axis_quat[1], "y": axis_quat[2],
+                                                  "z": axis_quat[3], "w": axis_quat[0]}}}, ns)
+        w.write_metadata("episode", {k: json.dumps(v) for k, v in {
+            "index": 0, "kind": "explore", "return": 0.5, "success": False, "t_c": None,
+            "first_stamp_ns": t0, "last_stamp_ns": t0 + (len(record.t) - 2) * dt,
+            "dmp": {"start": dmp.start.tolist(), "goal": dmp.goal.tolist(),
+                    "duration": dmp.duration, "n_basis": dmp.n_basis, "dmp_file": ""},
+            "weights": weights.ravel().tolist()}.items()})
+    return path
+
+
+@pytest.fixture(scope="module")
+def other_world(tmp_path_factory):
+    """An episode of the shipped DMP recorded on a 0.35 m string and on the nominal 0.40 m."""
+    from ballcup_ros.episode import DirectRobot, default_dmp
+    from ballcup_ros.sim import BallCupSim
+    dmp = default_dmp()
+    d = tmp_path_factory.mktemp("worlds")
+    out = {}
+    for name, cfg in (("short", {"string": {"length": 0.35}}), ("nominal", None)):
+        rec = DirectRobot(BallCupSim(cfg)).run(dmp)
+        out[name] = (rec, _write_bag(d / f"{name}.mcap", rec, dmp.weights, dmp))
+    out["dmp"] = dmp
+    return out
+
+
+def test_resimulating_another_worlds_bag_departs_by_centimetres(other_world):
+    rec, short = other_world["short"]
+    r = BagReader(short)
+    (d,) = replay.resimulate(r, replay.list_episodes(r))
+    # independent: the ball paths of the two simulator runs, tick by tick
+    nominal_rec, nominal = other_world["nominal"]
+    truth = np.linalg.norm(rec.ball_pos - nominal_rec.ball_pos, axis=1)
+    assert d.max_m > 0.02 and d.max_m == pytest.approx(truth[:d.ticks].max(), abs=1e-9)
+    assert d.rms_m == pytest.approx(np.sqrt(np.mean(truth[:d.ticks] ** 2)), abs=1e-9)
+    r = BagReader(nominal)                      # the same bag writer, the nominal world: ~0
+    (d0,) = replay.resimulate(r, replay.list_episodes(r))
+    assert d0.max_m < 1e-9
+
+
+# ---------------------------------------------------------------------------- 3. reward, resume
+def test_rewards_recomputed_offline_from_the_recorded_poses(learned):
+    _, bag = learned
+    r = BagReader(bag)
+    for info in replay.list_episodes(r):
+        rec = replay.episode_record(r, info)
+        res = replay.recompute_result(rec)
+        assert res.reward == pytest.approx(info.ret, abs=1e-12)
+        assert res.success == info.success
+        assert (res.t_c is None) == (info.t_c is None)
+        if res.t_c is not None:
+            assert res.t_c == pytest.approx(info.t_c, abs=1e-12)
+
+
+LEARN_CHILD = textwrap.dedent("""
+    import sys, time
+    from ballcup_ros.learning import learn
+    def on_episode(log, record):
+        print("EPISODE", log.index, flush=True)
+        if log.index == 2:
+            time.sleep(60)          # killed here: states of episodes 0 and 1 are in the bag
+    learn(episodes=4, seed=2, evaluate_final=False, record=sys.argv[1], on_episode=on_episode)
+""")
+
+
+def test_learn_killed_and_resumed_gives_the_uninterrupted_history(spawn, tmp_path):
+    from ballcup_ros.learning import learn
+    from ballcup_ros.resume import load_resume_point
+    bag = tmp_path / "killed.mcap"
+    child = spawn([PY, "-c", LEARN_CHILD, str(bag)])
+    child.wait_for("EPISODE 2", timeout=120)
+    child.send_signal(signal.SIGKILL)
+    child.wait(10)
+    point = load_resume_point(bag)
+    assert point.n_episodes == 2 and point.damage            # a killed writer's bag
+    resumed = learn(episodes=4, evaluate_final=False, resume_from=bag,
+                    record=tmp_path / "resumed.mcap")
+    full = learn(episodes=4, seed=2, evaluate_final=False)
+    np.testing.assert_array_equal(resumed.returns, full.returns)
+    np.testing.assert_array_equal(resumed.successes, full.successes)
+    np.testing.assert_array_equal(resumed.weights, full.weights)
+    meta = BagReader(tmp_path / "resumed.mcap").metadata("bag")[0][1]
+    assert meta["parent"] == str(bag) and meta["resumed_at"] == "2"
+    assert load_resume_point(tmp_path / "resumed.mcap").returns == list(full.returns)
+
+
+@pytest.mark.ros
+def test_learner_killed_and_resumed_gives_the_uninterrupted_history(learned, spawn, tmp_path,
+                                                                    dmp_file):
+    run, _ = learned                                    # uninterrupted: 2 episodes, seed 4
+    full = json.loads((run / "history.json").read_text())
+    out = tmp_path / "runs"
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=2", "-p", f"seed:={SEED}",
+                      "-p", f"output_dir:={out}", "-p", f"dmp_file:={dmp_file}")
+    child.wait_for(r"episode 1/2", timeout=120)
+    (killed_dir,) = list(out.iterdir())
+    bag = killed_dir / "episodes.mcap"
+    deadline = time.monotonic() + 60
+    while not BagReader(bag).metadata("state"):         # the first state is on disk
+        assert time.monotonic() < deadline and child.poll() is None, child.output()
+        time.sleep(0.02)
+    child.send_signal(signal.SIGKILL)
+    child.wait(10)
+    assert "episode 2/2" not in child.stdout()
+    resumed_out = tmp_path / "resumed"
+    run2 = _run_learner(resumed_out, "-p", "episodes:=2", "-p", f"resume_from:={bag}")
+    again = json.loads((run2 / "history.json").read_text())
+    assert again["returns"] == full["returns"] and again["successes"] == full["successes"]
+    assert again["final_weights"] == full["final_weights"] and again["seed"] == SEED
+    r = BagReader(run2 / "episodes.mcap")
+    assert r.metadata("bag")[0][1]["parent"] == str(bag)
+    assert [e.label for e in replay.list_episodes(r)] == ["2", "final"]
+
+
+# ---------------------------------------------------------------------------- 4. video
+def _offscreen_probe() -> str | None:
+    """None when some MUJOCO_GL backend renders here, else why not (both tried)."""
+    reasons = []
+    for backend in ("egl", "osmesa"):
+        p = subprocess.run([PY, "-c", "from ballcup_ros.render import check_offscreen; "
+                            "print(check_offscreen())"], capture_output=True, text=True,
+                           timeout=60, env=dict(os.environ, MUJOCO_GL=backend))
+        if p.returncode == 0:
+            return None
+        reasons.append(f"{backend}: {p.stderr.strip().splitlines()[-1] if p.stderr else '?'}")
+    return "; ".join(reasons)
+
+
+def test_video_of_a_recorded_episode(learned, tmp_path):
+    from PIL import Image
+    why = _offscreen_probe()
+    if why is not None:
+        pytest.skip(f"no offscreen OpenGL (install libegl1 or libosmesa6): {why}")
+    _, bag = learned
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=1",
+                                "-p", f"video:={tmp_path}", "-p", "video_width:=160", "-p",
+                                "video_height:=120", "-p", "video_speed:=2.0", "-p",
+                                "video_fps:=10.0"),
+                           capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, child.stdout + child.stderr
+    r = BagReader(bag)
+    info = replay.list_episodes(r)[0]
+    rec = replay.episode_record(r, info)
+    gif = Image.open(tmp_path / "episode_1.gif")
+    # one frame per 0.2 s of the recording (speed 2, 10 fps)
+    assert gif.n_frames == len(np.arange(rec.t[0], rec.t[-1] + 1e-12, 0.2))
+    frames = []
+    for i in (0, gif.n_frames // 2):
+        gif.seek(i)
+        frames.append(np.asarray(gif.convert("RGB"), dtype=float))
+    assert np.abs(frames[0] - frames[1]).mean() > 0.5       # the arm moved between them
+    sheet = Image.open(tmp_path / "episode_1_keyframes.png")
+    keys = (["start", "ball up"] + (["t_c"] if info.t_c is not None else [])
+            + (["in the cup"] if info.success else []) + ["end"])
+    assert sheet.size[0] == 160 * len(keys)
+    for k in keys:
+        assert k in child.stdout
+
+
+# ---------------------------------------------------------------------------- 5. bad input
+def test_truncated_and_corrupted_bags_give_their_complete_episodes(learned, tmp_path):
+    _, bag = learned
+    data = bag.read_bytes()
+    full = replay.list_episodes(BagReader(bag))
+    segments = _segments(bag)
+    # cut inside the data of episode 2: the first episode is complete, the damage reported
+    cut = tmp_path / "cut.mcap"
+    n_first = len(segments[0])
+    for frac in (0.55, 0.6, 0.7):
+        cut.write_bytes(data[: int(len(data) * frac)])
+        r = BagReader(cut)
+        assert not r.complete and ("cut short" in r.damage or "did not close" in r.damage)
+        eps = replay.list_episodes(r)
+        assert 1 <= len(eps) < len(full)
+        assert [e.ret for e in eps] == [e.ret for e in full[: len(eps)]]
+        n = sum(1 for _ in replay.episode_messages(r, eps[:1]))
+        assert n == n_first
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={cut}", "-p", "list:=true"),
+                           capture_output=True, text=True, timeout=60)
+    assert child.returncode == 0 and "DAMAGED" in child.stdout and "damaged" in child.stderr
+    # a flipped byte inside a chunk of episode 2's data: verify finds it, episode 1 survives
+    bad = bytearray(data)
+    bad[int(len(data) * 0.6)] ^= 0xFF
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(bad))
+    r = BagReader(corrupt, verify=True)
+    assert not r.complete and r.damage
+    eps = replay.list_episodes(r)
+    assert 1 <= len(eps) < len(full) and [e.ret for e in eps] == [e.ret for e in full[:len(eps)]]
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={corrupt}", "-p",
+                                "episode:=1", "-p", "resimulate:=true"),
+                           capture_output=True, text=True, timeout=90)
+    assert child.returncode == 0 and "departs max 0.0000 cm" in child.stdout, child.stderr
+    assert "damaged" in child.stderr
+
+
+@pytest.mark.parametrize("names", [[f"joint_{i}" for i in range(7)],
+                                   [f"wam_j{i}" for i in range(1, 7)]])
+def test_a_bag_of_another_robot_is_a_clear_error(other_world, tmp_path, names):
+    rec, _ = other_world["nominal"]
+    dmp = other_world["dmp"]
+    path = _write_bag(tmp_path / "other.mcap", rec, dmp.weights, dmp, joint_names=names)
+    r = BagReader(path)
+    with pytest.raises(replay.ReplayError, match="another robot") as exc:
+        replay.episode_record(r, replay.list_episodes(r)[0])
+    assert str(len(names)) in str(exc.value) and names[0] in str(exc.value)
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={path}", "-p",
+                                "resimulate:=true"), capture_output=True, text=True, timeout=60)
+    assert child.returncode == 2 and "another robot" in child.stderr, child.stderr
+
+
+def test_a_missing_topic_is_named(other_world, tmp_path):
+    rec, _ = other_world["nominal"]
+    dmp = other_world["dmp"]
+    path = _write_bag(tmp_path / "noball.mcap", rec, dmp.weights, dmp,
+                      topics=["/joint_states", "/cup/pose"])
+    r = BagReader(path)
+    with pytest.raises(replay.ReplayError, match="'/ball/pose'"):
+        replay.episode_record(r, replay.list_episodes(r)[0])
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={path}", "-p",
+                                "resimulate:=true"), capture_output=True, text=True, timeout=60)
+    assert child.returncode == 2 and "missing topic(s) '/ball/pose'" in child.stderr
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={tmp_path / 'nope.mcap'}"),
+                           capture_output=True, text=True, timeout=60)
+    assert child.returncode == 2 and "no such file" in child.stderr
