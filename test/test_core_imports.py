@@ -37,6 +37,9 @@ CORE_MODULES = [
     "ballcup_ros.goto",
     "ballcup_ros.joint_map",
     "ballcup_ros.robot",
+    "ballcup_ros.replay",
+    "ballcup_ros.resume",
+    "ballcup_ros.render",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"

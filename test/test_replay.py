@@ -370,6 +370,16 @@ def test_video_of_a_recorded_episode(learned, tmp_path):
     assert sheet.size[0] == 160 * len(keys)
     for k in keys:
         assert k in child.stdout
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=1",
+                                "-p", f"video:={tmp_path / 'mp4'}", "-p", "video_format:=mp4",
+                                "-p", "video_width:=160", "-p", "video_height:=120",
+                                "-p", "video_speed:=2.0", "-p", "video_fps:=10.0"),
+                           capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, child.stdout + child.stderr
+    import imageio_ffmpeg
+    frames = imageio_ffmpeg.read_frames(str(tmp_path / "mp4" / "episode_1.mp4"))
+    meta = next(frames)
+    assert tuple(meta["size"]) == (160, 120) and sum(1 for _ in frames) == gif.n_frames
 
 
 # ---------------------------------------------------------------------------- 5. bad input
