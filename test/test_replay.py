@@ -138,19 +138,40 @@ def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
     def on_clock(msg):
         clock.append(msg.clock.sec * 10**9 + msg.clock.nanosec)
     from rosgraph_msgs.msg import Clock
-    node.create_subscription(Clock, "/clock", on_clock, profile)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     try:
+        # the replay starts once /clock has a subscriber; that one is made only when every
+        # other subscription here has matched the replay's publishers (volatile topics: a
+        # message sent before the match is not delivered)
         child = spawn.exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=2",
-                          "-p", "rate:=2.0", "-p", "wait_for:=/joint_states,/clock,/ball/pose,"
-                          "/dmp/reference,/learner/episode", "-p", "start_delay:=0.5")
+                          "-p", "rate:=2.0", "-p", "wait_for:=/clock", "-p", "start_delay:=0.5")
+        subs = list(node.subscriptions)
         deadline = time.monotonic() + 60
-        while child.poll() is None and time.monotonic() < deadline:
+        while not all(s.get_publisher_count() > 0 for s in subs):
+            assert time.monotonic() < deadline and child.poll() is None, child.output()
             executor.spin_once(timeout_sec=0.05)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
+        node.create_subscription(Clock, "/clock", on_clock, profile)
+        want_counts = {t: sum(1 for e in expected if e[0] == t) for t in got}
+        n_clock = len({log for _, log, _ in expected})
+
+        def complete():
+            return (all(len(got[t]) >= n for t, n in want_counts.items())
+                    and len(clock) >= n_clock)
+        deadline = time.monotonic() + 90
+        while (child.poll() is None or not complete()) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+            if child.poll() is not None and not complete():
+                # the replay exits once everything is acknowledged (in this process's reader
+                # queues): take what is queued; what is still missing then was lost
+                idle = time.monotonic()
+                while not complete() and time.monotonic() - idle < 5.0:
+                    before = sum(map(len, got.values())) + len(clock)
+                    executor.spin_once(timeout_sec=0.05)
+                    if sum(map(len, got.values())) + len(clock) > before:
+                        idle = time.monotonic()
+                break
+        child.wait(30)
         assert child.returncode == 0, child.output()
     finally:
         executor.shutdown()
@@ -448,3 +469,15 @@ def test_a_missing_topic_is_named(other_world, tmp_path):
     child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={tmp_path / 'nope.mcap'}"),
                            capture_output=True, text=True, timeout=60)
     assert child.returncode == 2 and "no such file" in child.stderr
+
+
+def test_learner_refuses_a_bag_it_cannot_resume_from(other_world, tmp_path):
+    _, bag = other_world["nominal"]                      # episodes, but no optimizer state
+    for path, why in ((bag, "no 'state' metadata records"),
+                      (tmp_path / "absent.mcap", "an existing bag")):
+        child = subprocess.run(_exe("learner", "--ros-args", "-p", f"resume_from:={path}",
+                                    "-p", f"output_dir:={tmp_path / 'runs'}"),
+                               capture_output=True, text=True, timeout=60)
+        assert child.returncode == 2 and "parameter 'resume_from'" in child.stderr
+        assert why in child.stderr, child.stderr
+    assert not (tmp_path / "runs").exists()

@@ -298,9 +298,19 @@ def main(argv=None) -> int:
                   f"this ROS_DOMAIN_ID?)", file=sys.stderr)
             return 1
 
-        run_dir = _run_dir(params["output_dir"], params["seed"])
         seed, algorithm = params["seed"], params["algorithm"]
         options = optimizer_options(params)
+        from ..learning import optimizer_options as resolve
+        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
+                                   **resolve(algorithm, dmp, options))
+        if point is not None:
+            from ..resume import ResumeError, resume_optimizer
+            try:
+                resume_optimizer(optimizer, point)
+            except ResumeError as exc:
+                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
+                return 2
+        run_dir = _run_dir(params["output_dir"], params["seed"])
         done = 0 if point is None else point.n_episodes
         if params["record"]:
             from ..bag import BagWriter
@@ -320,16 +330,6 @@ def main(argv=None) -> int:
             except RobotTimeout as exc:
                 log.warn(f"recording may miss the start: {exc}")
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
-        from ..learning import optimizer_options as resolve
-        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
-                                   **resolve(algorithm, dmp, options))
-        if point is not None:
-            from ..resume import ResumeError, resume_optimizer
-            try:
-                resume_optimizer(optimizer, point)
-            except ResumeError as exc:
-                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
-                return 2
 
         from ..reporting import Progress
         progress = Progress(params["episodes"])

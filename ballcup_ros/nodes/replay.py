@@ -13,8 +13,9 @@ Modes (one per start; the core is ballcup_ros.replay / ballcup_ros.render, no rc
                    DIR/episode_<n>.gif (or .mp4) and DIR/episode_<n>_keyframes.png
 
 Publishes (play)
-  every recorded topic of the selection (or ``topics``), with its recorded type: QoS stream
-  (reliable, keep last 1000); /dmp/weights latched; /learner/episode state
+  every recorded topic of the selection (or ``topics``), with its recorded type: QoS reliable,
+  keep all (a slow reliable subscriber delays playback rather than losing messages);
+  /dmp/weights latched (transient local)
   /clock   rosgraph_msgs/Clock   the recorded time of the message being played (QoS state)
 Parameters (config/replay.yaml)
   bag          the .mcap file (required); a damaged bag (writer killed, file cut, a corrupt
@@ -241,10 +242,13 @@ def _play(node, reader, chosen, params, stop) -> int:
         raise replay.ReplayError(f"{reader.path}: parameter 'topics': topic(s) "
                                  f"{', '.join(missing)} not in the bag; it has "
                                  f"{', '.join(sorted(have))}")
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    # keep all (reliable): a slow subscriber makes publish() wait instead of losing messages
+    lossless = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {}
     for t in topics:
-        kind = "latched" if t == "/dmp/weights" else "state" if t == "/learner/episode" else "stream"
-        pubs[t] = node.create_publisher(_msg_class(have[t]), t, qos(kind))
+        profile = qos("latched") if t == "/dmp/weights" else lossless
+        pubs[t] = node.create_publisher(_msg_class(have[t]), t, profile)
     clock_pub = node.create_publisher(Clock, "/clock", qos("state")) if params["clock"] else None
     clock = Clock()
     wanted = _split(params["wait_for"])
@@ -287,8 +291,11 @@ def _play(node, reader, chosen, params, stop) -> int:
         if not params["loop"]:
             break
     from rclpy.duration import Duration
-    for pub in [*pubs.values(), *([clock_pub] if clock_pub else [])]:   # delivered before exit
-        pub.wait_for_all_acked(Duration(seconds=2.0))
+    deadline = time.monotonic() + 20.0          # delivered before exit (a slow subscriber)
+    for pub in [*pubs.values(), *([clock_pub] if clock_pub else [])]:
+        while not stop["flag"] and time.monotonic() < deadline:
+            if pub.wait_for_all_acked(Duration(seconds=0.1)):
+                break
     return 0
 
 
