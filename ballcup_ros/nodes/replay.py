@@ -16,7 +16,8 @@ Publishes (play)
   every recorded topic of the selection (or ``topics``), with its recorded type: QoS reliable,
   keep all (a slow reliable subscriber delays playback rather than losing messages);
   /dmp/weights latched (transient local)
-  /clock   rosgraph_msgs/Clock   the recorded time of the message being played (QoS state)
+  /clock   rosgraph_msgs/Clock   the recorded time of the message being played (reliable, keep
+                                 all; use_sim_time's best-effort subscriptions match it)
 Parameters (config/replay.yaml)
   bag          the .mcap file (required); a damaged bag (writer killed, file cut, a corrupt
                chunk: every chunk is checked at open, except in list mode) is read up to the
@@ -249,7 +250,7 @@ def _play(node, reader, chosen, params, stop) -> int:
     for t in topics:
         profile = qos("latched") if t == "/dmp/weights" else lossless
         pubs[t] = node.create_publisher(_msg_class(have[t]), t, profile)
-    clock_pub = node.create_publisher(Clock, "/clock", qos("state")) if params["clock"] else None
+    clock_pub = node.create_publisher(Clock, "/clock", lossless) if params["clock"] else None
     clock = Clock()
     wanted = _split(params["wait_for"])
     deadline = time.monotonic() + 30.0
