@@ -50,13 +50,15 @@ def qos(kind: str):
 
 
 def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
-                         extra_checks: Callable[[dict], None] | None = None) -> dict[str, Any]:
-    """Declare ``schema`` on ``node`` (defaults: ``config/<defaults_of>.yaml``), validate.
+                         extra_checks: Callable[[dict], None] | None = None,
+                         defaults: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Declare ``schema`` on ``node`` (defaults: ``config/<defaults_of>.yaml``, or the flat
+    ``defaults`` when given), validate.
 
     Returns the flat validated mapping. Raises ParameterError on a bad or unknown value.
     """
     from rcl_interfaces.msg import ParameterDescriptor
-    defaults = load_defaults(defaults_of)
+    defaults = load_defaults(defaults_of) if defaults is None else defaults
     values = {}
     for p in schema:
         desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
