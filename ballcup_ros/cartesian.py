@@ -64,6 +64,7 @@ class CupKinematics:
         self.anchor_frame = model.getFrameId("cup_anchor")
         self.model, self.data = model, model.createData()
         self.damping = float(damping)
+        self._zero = np.zeros(N_JOINTS)
         self.rim_height = rim_z             # m from the string anchor to the rim centre
 
     # -- kinematics ------------------------------------------------------------------------
@@ -103,12 +104,27 @@ class CupKinematics:
         if task_acc.shape != (6,) or not np.all(np.isfinite(task_acc)):
             raise ValueError(f"task_acc must be 6 finite numbers, got {task_acc.tolist()}")
         jac, drift = self.jacobian_and_drift(q, qd)
-        jjt = jac @ jac.T + self.damping ** 2 * np.eye(6)
-        pinv = jac.T @ np.linalg.solve(jjt, np.eye(6))
-        qdd = pinv @ (task_acc - drift)
-        if qdd_posture is not None:
-            qdd = qdd + (np.eye(N_JOINTS) - pinv @ jac) @ _vec(qdd_posture, "qdd_posture")
-        return qdd
+        post = None if qdd_posture is None else _vec(qdd_posture, "qdd_posture")
+        return self._solve(jac, drift, task_acc, post)
+
+    def _solve(self, jac, drift, task_acc, post) -> np.ndarray:
+        # qdd = J#(xdd - dJ qd) + (I - J# J) p  =  p + J^T (J J^T + l^2 I)^-1 (xdd - dJ qd - J p)
+        jjt = jac @ jac.T
+        jjt[np.diag_indices(6)] += self.damping ** 2
+        if post is None:
+            return jac.T @ np.linalg.solve(jjt, task_acc - drift)
+        return post + jac.T @ np.linalg.solve(jjt, task_acc - drift - jac @ post)
+
+    def _state(self, q, qd):
+        """Pose, spatial velocity, Jacobian and drift of the rim frame from one kinematics pass."""
+        m, d, f = self.model, self.data, self.frame
+        pin.forwardKinematics(m, d, q, qd, self._zero)
+        oMf = pin.updateFramePlacement(m, d, f)
+        vel = pin.getFrameVelocity(m, d, f, _LWA).vector
+        drift = pin.getFrameClassicalAcceleration(m, d, f, _LWA).vector
+        pin.computeJointJacobians(m, d, q)
+        jac = pin.getFrameJacobian(m, d, f, _LWA)
+        return oMf.translation.copy(), oMf.rotation.copy(), vel, jac, drift
 
 
 class CupReference:
@@ -161,8 +177,10 @@ class CupReference:
 
         Parameters
         ----------
-        lin_acc : array_like, (3,)
-            Commanded rim-centre acceleration (m/s^2, world); used on the ``free`` axes.
+        lin_acc : array_like, (3,), or callable
+            Commanded rim-centre acceleration (m/s^2, world); used on the ``free`` axes. A
+            callable is called as ``lin_acc(pos, vel)`` with the reference's rim position (3,)
+            m and velocity (3,) m/s at this tick and returns the acceleration.
         free : array_like of bool, (3,)
             World axes x, y, z that follow ``lin_acc``; the others are held at the target.
 
@@ -172,19 +190,22 @@ class CupReference:
             The reference for this tick: position (rad), velocity (rad/s) at the start of
             the period and the acceleration (rad/s^2) applied during it.
         """
+        pos, rot, vel, jac, drift = self.kin._state(self.q, self.qd)
+        if callable(lin_acc):
+            lin_acc = lin_acc(pos, vel[:3].copy())
         lin_acc = np.asarray(lin_acc, dtype=float)
         free = np.asarray(free, dtype=bool)
         if lin_acc.shape != (3,) or free.shape != (3,):
             raise ValueError(f"lin_acc and free must have shape (3,), got {lin_acc.shape}, {free.shape}")
-        pos, rot = self.kin.pose(self.q)
-        vel = self.kin.velocity(self.q, self.qd)
+        if not np.all(np.isfinite(lin_acc)):
+            raise ValueError(f"lin_acc must be finite, got {lin_acc.tolist()}")
         hold = self.kp_task * (self.target_pos - pos) - self.kd_task * vel[:3]
         acc = np.where(free, lin_acc, hold)
         rot_err = pin.log3(self.target_rot @ rot.T)          # world-frame rotation error
         ang = self.kp_task * rot_err - self.kd_task * vel[3:]
         posture = self.kp_posture * (self.q_posture - self.q) - self.kd_posture * self.qd
-        qdd = self.kin.joint_acceleration(self.q, self.qd, np.concatenate([acc, ang]), posture)
-        out = (self.q.copy(), self.qd.copy(), qdd)
+        qdd = self.kin._solve(jac, drift, np.concatenate([acc, ang]), posture)
+        out = (self.q, self.qd, qdd)
         self.qdd = qdd
         self.qd = self.qd + qdd * self.dt
         self.q = self.q + self.qd * self.dt

@@ -354,8 +354,6 @@ class SwingUpCatch:
     # -- catch ----------------------------------------------------------------------------------
     def _catch(self, obs: Observation):
         cfg = self.cfg
-        ref_pos, _ = self.ref.pose()
-        ref_vel = self.kin.velocity(self.ref.q, self.ref.qd)[:3]
         plane = float(obs.cup_pos[2])
         if not self.crossed and obs.ball_pos[2] < plane:
             self.crossed = True
@@ -366,24 +364,26 @@ class SwingUpCatch:
             self.prediction = pred
             if self.t_end is None:
                 self.t_end = self.time + pred.time + cfg["catch.hold_time"]
-            horizon = max(pred.time, cfg["catch.min_horizon"])
-            # the reference is tracked with a small error: aim its rim so the real rim arrives
-            target = pred.position[:2] + (ref_pos - obs.cup_pos)[:2]
-            v_end = np.clip(cfg["catch.velocity_match"] * pred.velocity[:2],
-                            -cfg["catch.max_velocity"], cfg["catch.max_velocity"])
-            p0, v0 = ref_pos[:2], ref_vel[:2]
-            acc = 6.0 * (target - p0) / horizon ** 2 - (4.0 * v0 + 2.0 * v_end) / horizon
-        else:
-            acc = -ref_vel[:2] / 0.15                 # come to rest smoothly
         if self.t_end is None:                        # handed off but never reaches the plane
             self.t_end = self.time + cfg["catch.hold_time"]
         if self.time >= self.t_end:
             return self._finish("caught_or_missed", None)
-        amax = cfg["catch.max_acceleration"]
-        norm = float(np.linalg.norm(acc))
-        if norm > amax:
-            acc *= amax / norm
-        return self.ref.step(np.array([acc[0], acc[1], 0.0]), np.array([True, True, False]))
+
+        def acceleration(ref_pos, ref_vel):
+            if pred is not None:
+                horizon = max(pred.time, cfg["catch.min_horizon"])
+                # the reference is tracked with a small error: aim its rim so the real rim arrives
+                target = pred.position[:2] + (ref_pos - obs.cup_pos)[:2]
+                v_end = np.clip(cfg["catch.velocity_match"] * pred.velocity[:2],
+                                -cfg["catch.max_velocity"], cfg["catch.max_velocity"])
+                p0, v0 = ref_pos[:2], ref_vel[:2]
+                # initial acceleration of the cubic from (p0, v0) to (target, v_end) in `horizon`
+                acc = 6.0 * (target - p0) / horizon ** 2 - (4.0 * v0 + 2.0 * v_end) / horizon
+            else:
+                acc = -ref_vel[:2] / 0.15                 # come to rest smoothly
+            return np.array([*_limit(acc, cfg["catch.max_acceleration"]), 0.0])
+
+        return self.ref.step(acceleration, _HORIZONTAL)
 
     # -- the end ----------------------------------------------------------------------------------
     def _fail(self, outcome: str, terminal: float):
@@ -402,14 +402,8 @@ class SwingUpCatch:
     def _stop(self):
         if self.time >= self.t_end:
             return self._finish(self.outcome, 0.0)
-        ref_vel = self.kin.velocity(self.ref.q, self.ref.qd)[:3]
-        acc = -ref_vel / 0.1
-        norm = float(np.linalg.norm(acc))
         amax = self.cfg["catch.max_acceleration"]
-        if norm > amax:
-            acc *= amax / norm
-        acc[2] = 0.0
-        return self.ref.step(acc, np.array([True, True, False]))
+        return self.ref.step(lambda _p, v: np.array([*_limit(-v[:2] / 0.1, amax), 0.0]), _HORIZONTAL)
 
     def _finish(self, outcome: str, terminal: Optional[float]):
         """End the episode; the terminal SARSA update gets the pending reward + ``terminal``
@@ -439,14 +433,30 @@ class SwingUpCatch:
                 [float(v) for v in self.prediction.position]}
 
 
+_HORIZONTAL = np.array([True, True, False])
+
+
+def _limit(acc: np.ndarray, amax: float) -> np.ndarray:
+    norm = float(np.linalg.norm(acc))
+    return acc * (amax / norm) if norm > amax else acc
+
+
 # -- the direct transport ---------------------------------------------------------------------------
 
 def observe(sim) -> Observation:
-    """The observation of a BallCupSim (what the topics carry)."""
-    return Observation(q=sim.q, qd=sim.qd, ball_pos=sim.ball_pos, cup_pos=sim.cup_pos, cup_axis=sim.cup_axis)
+    """The observation of a BallCupSim, as the topics carry it: the cup's axis from its
+    orientation quaternion (as ``/cup/pose`` has it), so both transports see the same bits."""
+    return Observation(q=sim.q, qd=sim.qd, ball_pos=sim.ball_pos, cup_pos=sim.cup_pos,
+                       cup_axis=_axis_of(sim.cup_quaternion))
 
 
-def run_direct(sim, controller: InverseDynamicsLike, episode: SwingUpCatch, *, learn: bool = True,
+def _axis_of(quat_wxyz: np.ndarray) -> np.ndarray:
+    from .reward import quaternion_z_axis
+    w, x, y, z = quat_wxyz
+    return quaternion_z_axis(np.array([[x, y, z, w]]))[0]
+
+
+def run_direct(sim, controller, episode: SwingUpCatch, *, learn: bool = True,
                explore: bool = True, max_ticks: int = 100000):
     """One episode of ``episode`` on BallCupSim through the computed-torque ``controller``.
 
@@ -464,7 +474,7 @@ def run_direct(sim, controller: InverseDynamicsLike, episode: SwingUpCatch, *, l
     n = 0
     while n < max_ticks:
         obs = Observation(q=rec["q"][n], qd=rec["qd"][n], ball_pos=rec["ball_pos"][n],
-                          cup_pos=rec["cup_pos"][n], cup_axis=rec["cup_axis"][n])
+                          cup_pos=rec["cup_pos"][n], cup_axis=_axis_of(sim.cup_quaternion))
         ref = episode.tick(obs)
         if ref is None:
             break
@@ -478,8 +488,6 @@ def run_direct(sim, controller: InverseDynamicsLike, episode: SwingUpCatch, *, l
     return EpisodeRecord(**out, info={"transport": "direct", "episode_params": dict(sim.episode_params),
                                       "sarsa": episode.summary()})
 
-
-InverseDynamicsLike = Any
 
 
 # -- learning ------------------------------------------------------------------------------------------
