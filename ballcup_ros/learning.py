@@ -253,7 +253,10 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     seed : int or None
         Seed of the run's Generator (recorded in the history).
     algorithm : str
-        A registered optimizer (``ballcup_ros.policy_search.available_optimizers()``).
+        A registered optimizer (``ballcup_ros.policy_search.available_optimizers()``), or
+        "sarsa": the SARSA swing-up with the analytic catch
+        (:func:`ballcup_ros.swingup.learn_sarsa`; ``options`` are ``config/sarsa.yaml`` names,
+        ``dmp`` is not used, the result a :class:`~ballcup_ros.swingup.SarsaHistory`).
     dmp : DMP, optional
         Initial policy; default the shipped imitated demonstration.
     sim : BallCupSim, optional
@@ -272,6 +275,10 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         ``.returns``, ``.successes`` (one per episode, in order), ``.weights`` (final mean,
         (n_joints, n_basis)), ``.first_catch``, ``.regular_success``, ``.evaluation``.
     """
+    if algorithm == "sarsa":            # the value-function route (docs/sarsa.md): its own runner
+        from .swingup import learn_sarsa
+        return learn_sarsa(episodes, seed, sim=sim, evaluate_final=evaluate_final,
+                           on_episode=on_episode, **options)
     from .episode import DirectRobot, default_dmp
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")

@@ -201,6 +201,8 @@ class SwingUpCatch:
 
     #: s of bringing the cup to rest after a failed swing-up (the episode then ends)
     STOP_TIME = 0.6
+    #: m, how far the catch may move the cup across the swing direction
+    CATCH_SIDE = 0.05
 
     def __init__(self, cfg: Mapping[str, Any], agent: SarsaAgent, kinematics, dt: float, cup,
                  discretiser: Optional[Discretiser] = None):
@@ -318,6 +320,7 @@ class SwingUpCatch:
             self.pending_reward += r
             self.h_max = hgt
         state = self.features(obs)
+        self.state = state
         if self.prev is not None and self._handoff(obs):
             self.phase = "catch"
             self.t_handoff = self.time
@@ -373,7 +376,7 @@ class SwingUpCatch:
             if pred is not None:
                 horizon = max(pred.time, cfg["catch.min_horizon"])
                 # the reference is tracked with a small error: aim its rim so the real rim arrives
-                target = pred.position[:2] + (ref_pos - obs.cup_pos)[:2]
+                target = self._reachable(pred.position[:2]) + (ref_pos - obs.cup_pos)[:2]
                 v_end = np.clip(cfg["catch.velocity_match"] * pred.velocity[:2],
                                 -cfg["catch.max_velocity"], cfg["catch.max_velocity"])
                 p0, v0 = ref_pos[:2], ref_vel[:2]
@@ -384,6 +387,16 @@ class SwingUpCatch:
             return np.array([*_limit(acc, cfg["catch.max_acceleration"]), 0.0])
 
         return self.ref.step(acceleration, _HORIZONTAL)
+
+    def _reachable(self, point: np.ndarray) -> np.ndarray:
+        """The horizontal ``point`` (2,) clipped to the workspace: within x_limit of the start
+        along the swing direction and CATCH_SIDE across it (the arm's reach is no wider)."""
+        e = self.e[:2]
+        side = np.array([-e[1], e[0]])
+        rel = point - self.cup0[:2]
+        along = float(np.clip(rel @ e, -self.cfg["x_limit"], self.cfg["x_limit"]))
+        across = float(np.clip(rel @ side, -self.CATCH_SIDE, self.CATCH_SIDE))
+        return self.cup0[:2] + along * e + across * side
 
     # -- the end ----------------------------------------------------------------------------------
     def _fail(self, outcome: str, terminal: float):

@@ -30,7 +30,7 @@ sarsa_learner:
     bins:                       # inner bin edges (values beyond the outer edges go to the outer bins)
       x: [-0.08, 0.08]                          # m, cup position along `direction` (3 bins)
       xd: [-0.3, 0.3]                           # m/s, cup velocity (3 bins)
-      phi: [-2.0, -1.0, 0.0, 1.0, 2.0]          # rad, ball angle from the cup's downward axis (6 bins)
+      phi: [-1.5, -0.75, 0.0, 0.75, 1.5]        # rad, ball angle from the cup's downward axis (6 bins)
       phid: [-6.0, -2.5, 0.0, 2.5, 6.0]         # rad/s, its rate (6 bins)  -> 3*3*6*6 = 324 states
     reward:
       progress: 1.0             # per unit of new maximum ball height over the anchor (in string lengths)

@@ -37,6 +37,10 @@ CORE_MODULES = [
     "ballcup_ros.goto",
     "ballcup_ros.joint_map",
     "ballcup_ros.robot",
+    "ballcup_ros.ballistic",
+    "ballcup_ros.cartesian",
+    "ballcup_ros.sarsa",
+    "ballcup_ros.swingup",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"
