@@ -14,6 +14,7 @@ EXECUTABLES = {
     "dmp": "ballcup_ros.nodes.dmp_node:main",
     "control_graph": "ballcup_ros.nodes.control_graph:main",
     "learner": "ballcup_ros.nodes.learner:main",
+    "sarsa_learner": "ballcup_ros.nodes.sarsa_learner:main",
     "teach_in": "ballcup_ros.nodes.teach_in:main",
     "make_demo": "ballcup_ros.nodes.make_demo:main",
     "fit": "ballcup_ros.nodes.fit:main",
