@@ -133,7 +133,7 @@ class CupReference:
     The reference state ``(q, qd)`` is integrated from the differential IK's joint
     accelerations (semi-implicit Euler over the control period ``dt``), so the sequence of
     references is a smooth, feasible joint trajectory that the computed-torque controller
-    tracks. Axes that are not commanded are held at the target pose by a PD law on the
+    tracks; its joint velocities stay within the URDF's velocity limits. Axes that are not commanded are held at the target pose by a PD law on the
     *reference's* own pose (stiffness ``kp_task``, damping ``kd_task``), which also removes
     the integration drift.
 
@@ -159,6 +159,8 @@ class CupReference:
         self.kp_task, self.kd_task = float(kp_task), float(kd_task)
         self.kp_posture, self.kd_posture = float(kp_posture), float(kd_posture)
         self.q_posture = _vec(q0, "q0").copy()
+        from .robot import joint_limits
+        self.qd_max = joint_limits().velocity.copy()      # rad/s, the URDF's velocity limits
         self.reset(q0)
 
     def reset(self, q0=None) -> None:
@@ -205,9 +207,13 @@ class CupReference:
         ang = self.kp_task * rot_err - self.kd_task * vel[3:]
         posture = self.kp_posture * (self.q_posture - self.q) - self.kd_posture * self.qd
         qdd = self.kin._solve(jac, drift, np.concatenate([acc, ang]), posture)
+        qd_next = self.qd + qdd * self.dt
+        if np.any(np.abs(qd_next) > self.qd_max):        # never ask for more than the joints can do
+            qd_next = np.clip(qd_next, -self.qd_max, self.qd_max)
+            qdd = (qd_next - self.qd) / self.dt
         out = (self.q, self.qd, qdd)
         self.qdd = qdd
-        self.qd = self.qd + qdd * self.dt
+        self.qd = qd_next
         self.q = self.q + self.qd * self.dt
         return out
 

@@ -248,6 +248,7 @@ class SwingUpCatch:
         self.crossed = False
         self.prediction: Optional[ballistic.Crossing] = None
         self.score = None
+        self._last = None
         self.agent.begin_episode()
 
     @property
@@ -259,10 +260,14 @@ class SwingUpCatch:
         rates by finite differences from the previous tick (zero at the first)."""
         x = float((obs.cup_pos - self.cup0) @ self.e)
         phi = self._angle(obs)
+        cached, self._last = getattr(self, "_last", None), (obs, x, phi)
         if self.prev is None:
             return np.array([x, 0.0, phi, 0.0])
-        x_prev = float((self.prev.cup_pos - self.cup0) @ self.e)
-        dphi = (phi - self._angle(self.prev) + math.pi) % (2 * math.pi) - math.pi
+        if cached is not None and cached[0] is self.prev:
+            x_prev, phi_prev = cached[1], cached[2]
+        else:
+            x_prev, phi_prev = float((self.prev.cup_pos - self.cup0) @ self.e), self._angle(self.prev)
+        dphi = (phi - phi_prev + math.pi) % (2 * math.pi) - math.pi
         return np.array([x, (x - x_prev) / self.dt, phi, dphi / self.dt])
 
     def _anchor(self, obs: Observation) -> np.ndarray:
@@ -375,8 +380,9 @@ class SwingUpCatch:
         def acceleration(ref_pos, ref_vel):
             if pred is not None:
                 horizon = max(pred.time, cfg["catch.min_horizon"])
-                # the reference is tracked with a small error: aim its rim so the real rim arrives
-                target = self._reachable(pred.position[:2]) + (ref_pos - obs.cup_pos)[:2]
+                # (the reference's rim is aimed at the point itself: correcting for the tracking
+                # error would feed a lagging arm's error back into its own target)
+                target = self._reachable(pred.position[:2])
                 v_end = np.clip(cfg["catch.velocity_match"] * pred.velocity[:2],
                                 -cfg["catch.max_velocity"], cfg["catch.max_velocity"])
                 p0, v0 = ref_pos[:2], ref_vel[:2]

@@ -26,7 +26,7 @@ sarsa_learner:
     accelerations: [-6.0, -3.0, 0.0, 3.0, 6.0]   # m/s^2, the 5 cup accelerations along `direction`
     direction: [0.0, 1.0, 0.0]  # world direction of the swing-up (sideways: the arm has room both ways)
     x_limit: 0.25               # m: the cup leaving +-x_limit of its start ends the episode (penalty)
-    swing_timeout: 5.0          # s of swing-up without a hand-off end the episode
+    swing_timeout: 4.0          # s of swing-up without a hand-off end the episode
     bins:                       # inner bin edges (values beyond the outer edges go to the outer bins)
       x: [-0.08, 0.08]                          # m, cup position along `direction` (3 bins)
       xd: [-0.3, 0.3]                           # m/s, cup velocity (3 bins)
@@ -42,7 +42,7 @@ sarsa_learner:
       apex_margin: 0.03         # m: hand off when the slack ball's apex is this far above the rim
       slack_margin: 0.005       # m: the string counts as slack this much shorter than at rest
       hold_time: 1.0            # s after the predicted crossing before the episode ends
-      max_acceleration: 20.0    # m/s^2, limit of the catching motion (horizontal)
+      max_acceleration: 15.0    # m/s^2, limit of the catching motion (horizontal)
       min_horizon: 0.04         # s, shortest time-to-go the catch plans with
       velocity_match: 1.0       # fraction of the ball's horizontal velocity the cup has at the crossing
       max_velocity: 1.5         # m/s, limit of that matched velocity
