@@ -36,7 +36,7 @@ import numpy as np
 
 from . import ballistic
 from .params import (Param, ParameterError, in_range, load_parameter_file, non_negative, one_of,
-                     positive, validate, vector)
+                     positive, validate)
 from .reward import score_episode
 from .sarsa import Discretiser, SarsaAgent
 
@@ -128,13 +128,11 @@ TASK_KEYS = [p.name for p in SARSA_SCHEMA if p.name not in (
 def load_sarsa_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The shipped ``config/sarsa.yaml`` (section ``sarsa_learner``) with ``overrides``
     (dotted names), validated; flat. Raises ParameterError naming a bad value."""
-    from . import resources
     flat = sarsa_defaults()
     flat.update(overrides or {})
     flat = validate(SARSA_SCHEMA, flat)
     if flat["epsilon_min"] > flat["epsilon"]:
         raise ParameterError("epsilon_min", flat["epsilon_min"], f"a value <= epsilon = {flat['epsilon']}")
-    del resources
     return flat
 
 
