@@ -40,6 +40,10 @@ CORE_MODULES = [
     "ballcup_ros.replay",
     "ballcup_ros.resume",
     "ballcup_ros.render",
+    "ballcup_ros.ballistic",
+    "ballcup_ros.cartesian",
+    "ballcup_ros.sarsa",
+    "ballcup_ros.swingup",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"
