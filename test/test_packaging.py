@@ -303,3 +303,18 @@ def test_setup_cfg_installs_scripts_to_lib_pkg():
 
 def test_ament_index_marker_in_source():
     assert (REPO / "resource" / PKG).is_file()
+
+
+def test_no_merge_conflict_markers_in_tracked_text_files():
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    files = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True).stdout.split()
+    bad = []
+    for name in files:
+        path = root / name
+        if path.suffix not in {".py", ".md", ".yaml", ".xml", ".txt", ".cfg", ".sh", ""} or not path.is_file():
+            continue
+        for i, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if line.startswith(("<<<<<<< ", ">>>>>>> ")):
+                bad.append(f"{name}:{i}")
+    assert not bad, f"merge conflict markers: {bad}"
