@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import resources
-from .params import Param, load_defaults, one_of, positive, validate, vector
+from .params import Param, in_range, load_defaults, one_of, positive, validate, vector
 from .sim_config import N_JOINTS, load_sim_config
 from .toy import CupGeometry, rpy_to_matrix
 
@@ -36,6 +36,8 @@ TORQUE_SCHEMA = [
     Param("kp", "float[]", "N m/rad, 7 position gains", vector(N_JOINTS, positive)),
     Param("kd", "float[]", "N m s/rad, 7 velocity gains", vector(N_JOINTS, positive)),
     Param("watchdog_timeout", float, "s without a reference before holding", positive),
+    Param("position_margin", float, "rad: references are stopped this short of the position limits",
+          in_range(0.0, 0.5)),
 ]
 
 
@@ -102,6 +104,22 @@ class InverseDynamics:
         """Joint torques (7,) N m for accelerations ``qdd`` at state ``(q, qd)`` of the arm
         with its cup: M(q) qdd + C(q, qd) qd + g(q), armature included (no damping, no ball)."""
         return pin.rnea(self.model, self.data, _vec(q, "q"), _vec(qd, "qd"), _vec(qdd, "qdd")).copy()
+
+    def feedforward(self, q, qd, qdd) -> np.ndarray:
+        """Feed-forward torques (m, 7) N m of a sampled reference (m, 7) each:
+        ``RNEA(q, qd, qdd) + damping qd`` - the computed torque without the feedback terms and
+        without the hanging ball's static load (``string_load``, below 0.25 N m here; it
+        costs more than the RNEA). Inputs must be finite (m, 7) arrays."""
+        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
+        if q.ndim != 2 or q.shape[1] != N_JOINTS or qd.shape != q.shape or qdd.shape != q.shape:
+            raise ValueError(f"q, qd, qdd must have one shape (m, {N_JOINTS}), got "
+                             f"{q.shape}, {qd.shape}, {qdd.shape}")
+        model, data = self.model, self.data
+        out = np.empty_like(q)
+        for i in range(len(q)):
+            out[i] = pin.rnea(model, data, q[i], qd[i], qdd[i])
+        out += qd * self.damping
+        return out
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia matrix (7, 7) kg m^2, armature included (symmetric)."""

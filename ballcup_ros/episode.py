@@ -127,14 +127,24 @@ class DirectRobot:
         Default: built for the same sim configuration.
     settle_time : float, optional
         s of holding the final posture after the movement (default ``config/dmp.yaml``).
+    limits : SafetyLimits, optional
+        A movement breaking them is not run (:class:`ballcup_ros.safety.TrajectoryRejected`),
+        as the ``dmp`` node refuses it; default the URDF's with the ``position_margin`` of
+        ``config/dmp.yaml``. The feed-forward torques are checked with ``controller``.
     """
 
-    def __init__(self, sim=None, controller=None, settle_time: float | None = None):
+    def __init__(self, sim=None, controller=None, settle_time: float | None = None,
+                 limits=None):
         from .dynamics import InverseDynamics
         from .sim import BallCupSim
         self.sim = sim if sim is not None else BallCupSim()
         self.controller = controller if controller is not None else InverseDynamics(sim_config=self.sim.config)
         self.settle_time = default_settle_time() if settle_time is None else float(settle_time)
+        if limits is None:
+            from .params import load_defaults
+            from .safety import SafetyLimits
+            limits = SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"]))
+        self.limits = limits
         if self.settle_time < 0:
             raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
 
@@ -143,11 +153,22 @@ class DirectRobot:
         return self.sim.cup_geometry
 
     def run(self, dmp: DMP) -> EpisodeRecord:
-        """Reset, run ``dmp`` then the settle time, and return the recording."""
+        """Reset, run ``dmp`` then the settle time, and return the recording.
+
+        Raises
+        ------
+        ballcup_ros.safety.TrajectoryRejected
+            The movement would break a limit (checked on the whole rollout first; the robot
+            does not move).
+        """
+        from .safety import TrajectoryRejected, check_trajectory
         sim, ctrl = self.sim, self.controller
         if abs(dmp.dt - sim.dt) > 1e-12:
             raise ValueError(f"dmp.dt = {dmp.dt} s differs from the control period {sim.dt} s")
         t_ref, q_ref, qd_ref, qdd_ref = dmp.rollout()
+        violations = check_trajectory(t_ref, q_ref, qd_ref, self.limits, qdd=qdd_ref, dynamics=ctrl)
+        if violations:
+            raise TrajectoryRejected(violations)
         hold = q_ref[-1]
         zero = np.zeros(7)
         n_move = len(t_ref)

@@ -72,6 +72,12 @@ class EpisodeAborted(RuntimeError):
     """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
 
 
+def _rejected_result(exc) -> EpisodeResult:
+    """The score of a movement the robot refused to run (a limit): return 0, no catch."""
+    return EpisodeResult(reward=0.0, success=False, t_c=None, miss_distance=None,
+                         record=None, score=None)
+
+
 @dataclass
 class EpisodeLog:
     """One episode as the loop saw it.
@@ -91,6 +97,12 @@ class EpisodeLog:
     wall_time : float
         s spent on the episode (all attempts).
     result : EpisodeResult
+        (``record`` and ``score`` are None for a rejected movement)
+    rejected : str or None
+        Why the robot refused the movement (a limit it would break,
+        :class:`ballcup_ros.safety.TrajectoryRejected`); None when it ran. A rejected
+        episode has return 0 and *is* fed to the optimizer: it is the true outcome of the
+        explored parameters (deterministic, nothing went wrong), unlike an aborted episode.
     """
 
     index: int
@@ -103,6 +115,7 @@ class EpisodeLog:
     attempts: int
     wall_time: float
     result: EpisodeResult = field(repr=False)
+    rejected: Optional[str] = None
 
 
 @dataclass
@@ -169,7 +182,9 @@ class LearningLoop:
     robot : object
         A transport with ``run(dmp) -> EpisodeRecord`` (DirectRobot) or ``run(weights) ->
         EpisodeRecord`` (RosRobot; see ``weights_only``) that raises :class:`EpisodeAborted`
-        (or RobotError) when an episode's data is unusable.
+        (or RobotError) when an episode's data is unusable, and
+        :class:`ballcup_ros.safety.TrajectoryRejected` when it refuses the movement (a limit):
+        such an episode is scored 0 and fed to the optimizer (see ``EpisodeLog.rejected``).
     dmp : DMP
         The policy; its weights are replaced by the optimizer's parameters per episode.
     optimizer : EpisodicOptimizer
@@ -177,7 +192,8 @@ class LearningLoop:
     cup : CupGeometry
         For scoring.
     on_episode : callable, optional
-        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode.
+        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode (``record``
+        is None for a rejected movement, ``log.rejected`` says why).
     on_abort : callable, optional
         ``on_abort(params, error, attempt)`` after an aborted try.
     max_attempts : int
@@ -197,12 +213,17 @@ class LearningLoop:
         self.logs: list[EpisodeLog] = []
 
     def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
+        from .safety import TrajectoryRejected
         self.dmp.weights_flat = params
         t0 = time.perf_counter()
+        rejected = None
         for attempt in range(1, self.max_attempts + 1):
             try:
                 record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
                 result = evaluate(record, self.cup)
+                break
+            except TrajectoryRejected as exc:
+                record, result, rejected = None, _rejected_result(exc), str(exc)
                 break
             except EpisodeAborted as exc:
                 if self.on_abort is not None:
@@ -212,7 +233,7 @@ class LearningLoop:
         log = EpisodeLog(index=index, params=params.copy(), reward=result.reward,
                          success=result.success, t_c=result.t_c, miss_distance=result.miss_distance,
                          kind=kind, attempts=attempt, wall_time=time.perf_counter() - t0,
-                         result=result)
+                         result=result, rejected=rejected)
         if self.on_episode is not None:
             self.on_episode(log, record)
         return log

@@ -6,3 +6,5 @@ dmp:
     settle_time: 1.0             # s of holding the final posture after a movement, before "done"
     goto_velocity_fraction: 0.3  # goto_start peak joint speed as a fraction of the URDF velocity limit
     goto_min_duration: 1.0       # s, shortest goto_start motion
+    position_margin: 0.05        # rad kept free of the URDF position limits: a movement reaching closer is refused
+    state_timeout: 1.0           # s without /joint_states during a motion -> the motion is aborted (never resumed)

@@ -16,4 +16,6 @@ learner:
                                 # (see docs/power.md, docs/baselines.md)
     evaluate_final: true        # run the final mean policy once without exploration
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
+    data_timeout: 0.5           # s without /joint_states during an episode -> the episode is aborted (robot lost)
+    gap_limit: 0.1              # s: an episode whose longest data gap is longer is aborted; shorter gaps are flagged
     record: true                # MCAP bag of every episode in the run folder

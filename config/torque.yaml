@@ -6,3 +6,4 @@ torque:
     kp: [200.0, 300.0, 100.0, 100.0, 10.0, 10.0, 2.5]    # N m / rad
     kd: [7.0, 15.0, 5.0, 2.5, 0.3, 0.3, 0.05]            # N m s / rad
     watchdog_timeout: 0.05       # s without a fresh reference -> hold the current posture
+    position_margin: 0.05        # rad: every reference is stopped this short of the URDF position limits

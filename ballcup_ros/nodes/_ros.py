@@ -12,15 +12,20 @@
 """
 from __future__ import annotations
 
+import math
+import os
 import signal
+import socket
 import sys
+import threading
 import time
 from typing import Any, Callable, Sequence
 
 from ..params import Param, ParameterError, load_defaults, validate
 from ..ros_env import apply_dds_defaults
 
-__all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp"]
+__all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
+           "SignalWatch", "message_is_finite"]
 
 
 def qos(kind: str):
@@ -88,6 +93,122 @@ class Throttle:
         return False
 
 
+def message_is_finite(msg) -> bool:
+    """True when no float field of the rclpy message ``msg`` (nested, sequences too) is nan/inf."""
+    for name in msg.get_fields_and_field_types():
+        if not _value_is_finite(getattr(msg, name)):
+            return False
+    return True
+
+
+def _value_is_finite(value) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, (int, str, bytes, bool)) or value is None:
+        return True
+    if hasattr(value, "get_fields_and_field_types"):
+        return message_is_finite(value)
+    try:
+        items = list(value)
+    except TypeError:
+        return True
+    if items and isinstance(items[0], float):
+        return math.isfinite(sum(items))
+    return all(_value_is_finite(v) for v in items)
+
+
+class SignalWatch:
+    """SIGINT/SIGTERM that always end the process within ``grace`` seconds.
+
+    A Python signal handler runs only when the main thread gets back to Python; an rclpy call
+    stuck in C (stack.md: 2 of 72 idle nodes ignored SIGTERM, a futex wait) would never get
+    there. Here the C-level handler writes the signal to a wakeup socket (``signal.set_wakeup_fd``)
+    that a daemon thread reads: it sets ``stop``, and if the process has not called
+    :meth:`finished` within ``grace`` s of the first signal, or on a second signal after
+    ``grace / 2`` s, it writes a note to stderr and ends the process with ``os._exit(status)``.
+
+    Use as a context manager around the node's life; :attr:`stop` is the flag to poll.
+    """
+
+    def __init__(self, prog: str, grace: float = 4.0, status: int = 0, on_stop=None):
+        self.prog, self.grace, self.status, self.on_stop = prog, grace, status, on_stop
+        self.stop = False
+        self.signum: int | None = None
+        self._done = threading.Event()
+        self._first: float | None = None
+        self._previous: dict = {}
+        self._old_fd = -1
+        self._r = self._w = None
+
+    def _handler(self, signum, _frame):
+        self._note(signum)
+
+    def _note(self, signum: int) -> None:
+        first = self._first is None
+        if first:
+            self._first = time.monotonic()
+            self.signum = signum
+        self.stop = True
+        if first and self.on_stop is not None:
+            try:
+                self.on_stop(signum)
+            except Exception:  # noqa: BLE001 - a message only
+                pass
+
+    def __enter__(self) -> "SignalWatch":
+        self._r, self._w = socket.socketpair()
+        self._w.setblocking(False)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+        self._old_fd = signal.set_wakeup_fd(self._w.fileno(), warn_on_full_buffer=False)
+        threading.Thread(target=self._watch, name=f"{self.prog}-signals", daemon=True).start()
+        return self
+
+    def _watch(self) -> None:
+        self._r.settimeout(0.1)
+        while not self._done.is_set():
+            try:
+                data = self._r.recv(16)
+            except socket.timeout:
+                data = b""
+            except OSError:
+                return
+            for b in data:
+                if b in (signal.SIGINT, signal.SIGTERM):
+                    again = self._first is not None
+                    self._note(b)
+                    if again and time.monotonic() - self._first > self.grace / 2:
+                        self._bail("second signal")
+            if self._first is not None and time.monotonic() - self._first > self.grace:
+                self._bail(f"still running {self.grace:.0f} s after the signal")
+
+    def _bail(self, why: str) -> None:
+        if self._done.is_set():
+            return
+        try:
+            os.write(2, f"[{self.prog}] {why}: exiting now\n".encode())
+        finally:
+            os._exit(self.status)
+
+    def finished(self) -> None:
+        """The process is done; the watch no longer ends it."""
+        self._done.set()
+
+    def __exit__(self, *exc) -> None:
+        self.finished()
+        try:
+            signal.set_wakeup_fd(self._old_fd)
+        except (ValueError, OSError):
+            pass
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        for sock in (self._r, self._w):
+            try:
+                sock.close()
+            except OSError:
+                pass
+
+
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -139,11 +260,8 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
     from rclpy.task import Future
 
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"flag": False}
-
-    def on_signal(signum, _frame):
-        stop["flag"] = True
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    watch = SignalWatch(prog).__enter__()      # SIGINT/SIGTERM: stop; hung for 4 s: exit
+    previous: dict = {}
     nodes, executor, status = [], None, 0
     try:
         try:
@@ -156,7 +274,7 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         for node in nodes:
             executor.add_node(node)
         never = Future()
-        while not stop["flag"]:
+        while not watch.stop:
             if poll is None:
                 # events for up to 0.1 s in C++, not one Python loop turn per event (the
                 # lockstep loop has several events per control step); then look at the flag
@@ -172,6 +290,7 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         status = 1
     finally:
         teardown(nodes, executor, previous)
+        watch.__exit__(None, None, None)
     return status
 
 

@@ -9,9 +9,19 @@ Per episode: reset the robot (``/sim/reset``; on a real arm ``/dmp/goto_start`` 
 operator's confirmation on the console), ask the optimizer for explored DMP weights, publish
 them on ``/dmp/weights``, call ``/dmp/start`` and check that its reply names those weights,
 collect ``/joint_states``, ``/ball/pose``, ``/cup/pose`` until ``/dmp/done`` (movement + settle
-time), score the rim reward and success, tell the optimizer. An episode whose data has gaps is
-recorded as aborted and retried with the same weights; it is never fed to the optimizer. At the
-end the mean policy runs once without exploration.
+time), score the rim reward and success, tell the optimizer. At the end the mean policy runs
+once without exploration.
+
+Faults: a robot that stops publishing /joint_states during an episode (data_timeout), a
+movement the dmp node aborts, a service that does not answer, or data whose longest gap
+exceeds gap_limit make the episode *aborted*: recorded as such (bag metadata ``aborted``,
+/learner/episode with kind "aborted"), never fed to the optimizer; the learner waits up to
+robot_timeout for the robot to come back and retries the same weights. Shorter gaps are
+flagged in the episode record (``gaps``, ``max_gap``). A movement the dmp node refuses for a
+limit is *rejected*: recorded with ``rejected`` (the reason), return 0, and fed to the
+optimizer - it is the deterministic outcome of the explored weights, not a fault. Samples
+with non-finite numbers are kept out of the episode and the bag (counted in
+``rejected_samples``).
 
 Publishes
   /dmp/weights        std_msgs/Float64MultiArray   explored weights, joints x basis (QoS latched)
@@ -75,6 +85,9 @@ SCHEMA = [
     Param("options", str, "JSON object of further options of the algorithm", _json_object),
     Param("evaluate_final", bool, "run the mean policy at the end"),
     Param("robot_timeout", float, "s", positive),
+    Param("data_timeout", float, "s without /joint_states during an episode -> aborted", positive),
+    Param("gap_limit", float, "s: an episode whose longest data gap is longer is aborted",
+          positive),
     Param("record", bool, "write the MCAP bag"),
 ]
 
@@ -110,16 +123,18 @@ def optimizer_options(params: dict) -> dict:
 
 def episode_record(log, record, seed: int, algorithm: str) -> dict:
     """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode."""
-    info = record.info
+    info = {} if record is None else record.info
     return {
         "index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
+        "rejected": log.rejected,
         "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
         "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
         "weights_hash": info.get("start", {}).get("weights_hash"),
         "first_stamp_ns": info.get("first_stamp_ns"),
         "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
         "dmp": {k: info.get("start", {}).get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
-        "gaps": info.get("gaps"),
+        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"),
+        "rejected_samples": info.get("rejected_samples"),
         "episode_params": info.get("reset", {}).get("episode_params"),
         "weights": [float(v) for v in log.params],
     }
@@ -132,6 +147,7 @@ class _Recorder:
     def __init__(self, node, writer, clock):
         from ._ros import qos
         self.writer, self.clock = writer, clock
+        self.dropped: dict[str, int] = {}           # non-finite messages kept out of the bag
         self.subscriptions = []
         for topic, type_name, type_path in RECORDED:
             profile = qos("latched") if topic == "/dmp/weights" else qos("stream")
@@ -146,18 +162,41 @@ class _Recorder:
                    if sub.topic_name in streamed)
 
     def _writer_for(self, topic, type_name):
+        from ..monitor import may_hold_nonfinite
+        from ._ros import message_is_finite
+        typ = _import(next(path for t, _, path in RECORDED if t == topic))
+
         def write(data: bytes):
+            if may_hold_nonfinite(data):            # rare: confirm by decoding
+                from rclpy.serialization import deserialize_message
+                try:
+                    ok = message_is_finite(deserialize_message(data, typ))
+                except Exception:  # noqa: BLE001 - undecodable: keep it out
+                    ok = False
+                if not ok:
+                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
+                    return
             now = self.clock() or 0
             self.writer.write(topic, type_name, data, now)
         return write
+
+
+class _StopFlag:
+    """``stop["flag"]``: whether SIGINT/SIGTERM arrived (read from the SignalWatch)."""
+
+    def __init__(self, watch):
+        self.watch = watch
+
+    def __getitem__(self, _key) -> bool:
+        return self.watch.stop
 
 
 class _Robot:
     """RosRobot as the learning loop needs it: gaps and lost robots become EpisodeAborted after
     waiting for the robot to come back (RobotTimeout, fatal, when it does not)."""
 
-    def __init__(self, robot, timeout: float, log):
-        self.robot, self.timeout, self.log = robot, timeout, log
+    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf")):
+        self.robot, self.timeout, self.log, self.gap_limit = robot, timeout, log, gap_limit
 
     def run(self, weights):
         from ..learning import EpisodeAborted
@@ -168,10 +207,33 @@ class _Robot:
             self.log(f"episode aborted: {exc}; waiting up to {self.timeout:.0f} s for the robot")
             self.robot.wait_for_robot(self.timeout)
             raise EpisodeAborted(str(exc)) from None
-        gaps = record.info.get("gaps", {})
-        if any(gaps.values()):
-            raise EpisodeAborted(f"data gaps {gaps}")
+        max_gap = record.info.get("max_gap") or 0.0
+        if max_gap > self.gap_limit:
+            raise EpisodeAborted(f"data gap of {max_gap:.3f} s > gap_limit {self.gap_limit} s "
+                                 f"(missing ticks {record.info.get('gaps')})")
         return record
+
+
+def _check_output_dir(path: str) -> None:
+    """ParameterError unless ``path`` is (or can be made) a writable directory."""
+    import os
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError("output_dir", path, f"a writable directory ({exc.strerror})") from None
+    if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
+        raise ParameterError("output_dir", path, "a writable directory")
+
+
+def _check_dmp_limits(dmp, path: str) -> None:
+    """ParameterError when the initial DMP itself would break the safety limits."""
+    from ..params import load_defaults
+    from ..safety import SafetyLimits, TrajectoryRejected, check_dmp
+    try:
+        check_dmp(dmp, SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"])))
+    except TrajectoryRejected as exc:
+        raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
 
 def _confirm_on_console():
@@ -213,13 +275,15 @@ def main(argv=None) -> int:
     from ._ros import qos
     from .ros_robot import Interrupted, RobotTimeout, RosRobot
 
-    stop = {"flag": False}
+    from ._ros import SignalWatch
 
-    def on_signal(signum, _frame):
-        if not stop["flag"]:
-            print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
-        stop["flag"] = True
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    def on_signal(signum):
+        print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
+    # the bag is flushed after every episode, so a hung shutdown loses nothing: after 20 s
+    # (plots included) the watch ends the process; a second signal after 10 s ends it at once
+    watch = SignalWatch("learner", grace=20.0, status=0, on_stop=on_signal).__enter__()
+    stop = _StopFlag(watch)
+    previous: dict = {}
 
     rclpy.init(args=["learner", *argv], signal_handler_options=SignalHandlerOptions.NO)
     nodes, executor, writer = [], None, None
@@ -236,6 +300,8 @@ def main(argv=None) -> int:
                 own = {"use_global_arguments": False}
                 nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
                           dmp_node.make_node(**own, parameter_overrides=[Parameter("dmp_file", value=dmp_path)])]
+            _check_output_dir(params["output_dir"])
+            _check_dmp_limits(dmp, dmp_path)
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
             return 2
@@ -245,7 +311,7 @@ def main(argv=None) -> int:
             executor.add_node(n)
         cfg = load_sim_config()
         ros_robot = RosRobot(node, executor, cfg["joint_names"], dmp.n_basis, dmp.dt,
-                             confirm_reset=_confirm_on_console)
+                             confirm_reset=_confirm_on_console, data_timeout=params["data_timeout"])
         ros_robot.should_stop = lambda: stop["flag"]
         try:
             ros_robot.wait_for_robot(params["robot_timeout"])
@@ -281,25 +347,40 @@ def main(argv=None) -> int:
             for _ in range(5):                           # the recorder takes the episode's tail
                 executor.spin_once(timeout_sec=0.002)
             data = episode_record(ep, record, seed, algorithm)
-            msg = String(data=json.dumps(data))
+            msg = String(data=json.dumps(data, allow_nan=False))
             episode_pub.publish(msg)
             if writer is not None:
                 writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
                 writer.write_metadata("episode", {k: json.dumps(v) for k, v in data.items()})
                 writer.flush()                          # a kill -9 loses at most the next episode
             if ep.kind == "explore":
-                print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts), flush=True)
+                line = progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
+                if ep.rejected:
+                    line += "  REJECTED (limits: not run)"
+                elif record.info.get("max_gap", 0) > 2 * ros_robot.dt_ns * 1e-9:
+                    line += f"  (data gaps: longest {record.info['max_gap'] * 1e3:.0f} ms)"
+                print(line, flush=True)
                 best = records.get("best")
-                if best is None or ep.reward > best[0].reward:
+                if record is not None and (best is None or ep.reward > best[0].reward):
                     records["best"] = (ep, record)
+            elif ep.rejected:
+                log.error(f"the final mean policy was rejected: {ep.rejected}")
 
         def on_abort(params_, exc, attempt):
             log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
+            from .dmp_node import weights_hash
+            w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
+            data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
+                    "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}
+            msg = String(data=json.dumps(data))
+            episode_pub.publish(msg)
             if writer is not None:
-                writer.write_metadata("aborted", {"attempt": str(attempt), "reason": str(exc)})
+                writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
+                writer.write_metadata("aborted", {k: json.dumps(v) if not isinstance(v, str) else v
+                                                  for k, v in data.items()})
                 writer.flush()
 
-        robot = _Robot(ros_robot, params["robot_timeout"], log.error)
+        robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
         loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
                             on_episode=on_episode, on_abort=on_abort, weights_only=True)
         t0 = time.monotonic()
@@ -325,9 +406,12 @@ def main(argv=None) -> int:
         _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
         writer = None
     finally:
-        if writer is not None:
-            writer.close()
-        teardown(nodes, executor, previous)
+        try:
+            if writer is not None:
+                writer.close()
+            teardown(nodes, executor, previous)
+        finally:
+            watch.__exit__(None, None, None)
     return status
 
 

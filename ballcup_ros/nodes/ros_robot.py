@@ -8,7 +8,16 @@ so a learner can run episodes as plain sequential code without threads.
 
 Uses
   /joint_states, /ball/pose, /cup/pose, /dmp/reference (subscribed, QoS stream), /dmp/done (QoS state)
-  /dmp/weights (published, QoS latched), /sim/reset (optional), /dmp/start, /dmp/goto_start
+  /dmp/weights (published, QoS latched), /sim/reset (optional), /dmp/start, /dmp/goto_start,
+  /dmp/stop (on an aborted episode)
+
+Faults: during an episode, no /joint_states for ``data_timeout`` s (wall clock) raises
+:class:`RobotLost` (the sim or driver died; the active motion is stopped with /dmp/stop);
+samples with non-finite values or unknown joints are dropped (counted in the record's
+``info["rejected_samples"]``) and count as gaps; a malformed /dmp/done is ignored (counted);
+a movement the ``dmp`` node refuses raises :class:`ballcup_ros.safety.TrajectoryRejected`.
+The record's ``info`` holds ``gaps`` (missing ticks per stream) and ``max_gap`` (s, the longest
+stretch without a complete sample, ``ballcup_ros.monitor.gap_summary``).
 """
 from __future__ import annotations
 
@@ -20,10 +29,12 @@ import numpy as np
 
 from ..episode import EpisodeRecord
 from ..joint_map import JointStateMapper
+from ..monitor import SilenceDetector, gap_summary
 from ..reward import quaternion_z_axis
+from ..safety import TrajectoryRejected, Violation
 from ._ros import qos, stamp_to_ns
 
-__all__ = ["RosRobot", "RobotTimeout", "RobotError", "Interrupted"]
+__all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
 
 
 class RobotTimeout(RuntimeError):
@@ -32,6 +43,10 @@ class RobotTimeout(RuntimeError):
 
 class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
+
+
+class RobotLost(RobotError):
+    """No /joint_states for ``data_timeout`` s during an episode: the robot (sim or driver) is gone."""
 
 
 class Interrupted(Exception):
@@ -56,10 +71,13 @@ class RosRobot:
     confirm_reset : callable, optional
         Called (no arguments) on a robot without ``/sim/reset`` after ``goto_start``: ask
         the operator to untangle and settle the ball; must return when done.
+    data_timeout : float
+        s (wall clock) without /joint_states during an episode before :class:`RobotLost`.
     """
 
     def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
-                 confirm_reset: Optional[Callable[[], None]] = None, on_message=None):
+                 confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
+                 data_timeout: float = 0.5):
         from geometry_msgs.msg import PoseStamped
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
@@ -78,6 +96,12 @@ class RosRobot:
         self._done: list[dict] = []
         self._done_wake = None                  # Future completed by the next /dmp/done
         self.latest_js_ns: Optional[int] = None
+        self.js_silence = SilenceDetector(data_timeout)
+        self._watching = False                  # an episode's motion is active: watch silence
+        self._sim_robot = False                 # /sim/reset has answered once: it is a sim
+        self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
+                           bad_done=0, robot_lost=0, stopped_motions=0)
+        self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
                                  qos("stream"))
@@ -97,18 +121,26 @@ class RosRobot:
         self.reset_client = node.create_client(Trigger, "/sim/reset")
         self.start_client = node.create_client(Trigger, "/dmp/start")
         self.goto_client = node.create_client(Trigger, "/dmp/goto_start")
+        self.stop_client = node.create_client(Trigger, "/dmp/stop")
 
     # -- plumbing ------------------------------------------------------------------------
     def _keeper(self, topic, key):
         buf = self._buf[key]
 
+        mapper = JointStateMapper(self.joint_names)
+
         def keep(msg):
-            ns = stamp_to_ns(msg.header.stamp)
-            buf[ns] = msg
-            if key == "js":
-                self.latest_js_ns = ns
             if self.on_message is not None:
                 self.on_message(topic, msg)
+            try:
+                mapper(msg.name, msg.position, msg.velocity)
+            except ValueError:
+                self.faults["rejected_joint_states"] += 1
+                return
+            ns = stamp_to_ns(msg.header.stamp)
+            buf[ns] = msg
+            self.latest_js_ns = ns
+            self.js_silence.note()
         return keep
 
     def _raw_keeper(self, topic, key):
@@ -125,12 +157,25 @@ class RosRobot:
         for key, chunks in self._raw.items():
             typ, buf = self._types[key], self._buf[key]
             for data in chunks:
-                msg = deserialize_message(data, typ)
+                try:
+                    msg = deserialize_message(data, typ)
+                except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample
+                    msg = None
+                if msg is None or not _finite_sample(key, msg, len(self.joint_names)):
+                    self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
+                    continue
                 buf[stamp_to_ns(msg.header.stamp)] = msg
             chunks.clear()
 
     def _on_done(self, msg):
-        self._done.append(json.loads(msg.data))
+        try:
+            done = json.loads(msg.data)
+            if not isinstance(done, dict) or not isinstance(done.get("motion_id"), int):
+                raise ValueError("no motion_id")
+        except ValueError:
+            self.faults["bad_done"] += 1
+            return
+        self._done.append(done)
         if self._done_wake is not None and not self._done_wake.done():
             self._done_wake.set_result(True)
         if self.on_message is not None:
@@ -147,6 +192,11 @@ class RosRobot:
         while not condition():
             if self.should_stop is not None and self.should_stop():
                 raise Interrupted(f"interrupted while waiting for {what}")
+            if self._watching and self.js_silence.silent():
+                self._watching = False
+                self.faults["robot_lost"] += 1
+                raise RobotLost(f"no /joint_states for {self.js_silence.silence():.2f} s "
+                                f"(data_timeout {self.js_silence.timeout} s) while waiting for {what}")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
             if wake is not None and not wake.done():
@@ -164,16 +214,24 @@ class RosRobot:
 
     # -- the robot -------------------------------------------------------------------------
     def wait_for_robot(self, timeout: float = 10.0) -> None:
-        """Wait for the first /joint_states and the dmp services; RobotTimeout if absent.
+        """Wait for a fresh /joint_states (one arriving after this call) and the dmp services;
+        RobotTimeout if absent.
 
         A lockstep sim publishes only after a reset or a step, so where /sim/reset exists
         and no state came within a moment, it is reset (which publishes the state)."""
+        count = self.js_silence.count
+
+        def fresh():
+            return self.js_silence.count > count
         try:
-            self.spin_until(lambda: self.latest_js_ns is not None, min(timeout, 0.5), "/joint_states")
+            self.spin_until(fresh, min(timeout, 0.5), "/joint_states")
         except RobotTimeout:
             if self._wait_service(self.reset_client, timeout):
-                self.reset(timeout)
-        self.spin_until(lambda: self.latest_js_ns is not None, timeout, "/joint_states")
+                try:
+                    self.reset(timeout)
+                except RobotTimeout:
+                    pass                        # reported below, by the state that did not come
+        self.spin_until(fresh, timeout, "/joint_states")
         for client in (self.start_client, self.goto_client):
             self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
 
@@ -188,11 +246,13 @@ class RosRobot:
             buf.clear()
         for chunks in self._raw.values():
             chunks.clear()
-        if self.has_sim_reset or self._wait_service(self.reset_client, 0.2):
+        self._faults_at_reset = dict(self.faults)
+        if self.has_sim_reset or self._wait_service(self.reset_client, 30.0 if self._sim_robot else 0.2):
             reply = self.call(self.reset_client)
             if not reply.success:
                 raise RobotError(f"/sim/reset failed: {reply.message}")
             info = json.loads(reply.message)
+            self._sim_robot = True
             start = info["episode_start_ns"]
             self.spin_until(lambda: start in self._buf["js"], timeout, "the state after /sim/reset")
             return info
@@ -236,16 +296,50 @@ class RosRobot:
         return weights_hash(w)
 
     def run(self, weights: np.ndarray, timeout: float = 60.0) -> EpisodeRecord:
-        """One episode with ``weights``: reset, send, start, collect until done."""
+        """One episode with ``weights``: reset, send, start, collect until done.
+
+        Raises
+        ------
+        RobotLost
+            No /joint_states for ``data_timeout`` s during the movement (the motion is
+            stopped with /dmp/stop where the dmp node still answers).
+        RobotTimeout, RobotError
+            The robot did not answer, or not as expected.
+        TrajectoryRejected
+            The dmp node refused the movement (a limit); the robot did not move.
+        """
         reset_info = self.reset()
         digest = self.send_weights(weights)
         start_info = self._start_with(digest, timeout=5.0)
-        done = self._wait_done(start_info["motion_id"], timeout)
-        last = done["last_stamp_ns"] + self.dt_ns
-        self.spin_until(lambda: last in self._buf["js"] or (self.latest_js_ns or 0) >= last,
-                        5.0, "the final state of the episode")
+        self.js_silence.arm()
+        self._watching = True
+        try:
+            done = self._wait_done(start_info["motion_id"], timeout)
+            if "aborted" in done:
+                raise RobotError(f"the dmp node aborted the movement: {done['aborted']}")
+            last = done["last_stamp_ns"] + self.dt_ns
+            self.spin_until(lambda: last in self._buf["js"] or (self.latest_js_ns or 0) >= last,
+                            5.0, "the final state of the episode")
+        except RobotError:
+            self._watching = False
+            self.stop_motion()
+            raise
+        finally:
+            self._watching = False
         self._decode_raw()
         return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+
+    def stop_motion(self, timeout: float = 1.0) -> bool:
+        """Abort the dmp node's active motion (/dmp/stop), best effort; True when one was stopped."""
+        try:
+            if not self.stop_client.service_is_ready():
+                return False
+            reply = self.call(self.stop_client, timeout)
+        except (RobotTimeout, RobotError):
+            return False
+        if reply.success:
+            self.faults["stopped_motions"] += 1
+        return bool(reply.success)
 
     def _start_with(self, digest: str, timeout: float) -> dict:
         """Call /dmp/start until the dmp node runs the weights with ``digest`` (not stale ones)."""
@@ -255,7 +349,16 @@ class RosRobot:
             self.executor.spin_once(timeout_sec=0.0)
             reply = self.call(self.start_client)
             if not reply.success:
-                raise RobotError(f"/dmp/start failed: {reply.message}")
+                refused = _refusal(reply.message)
+                if refused is None:
+                    raise RobotError(f"/dmp/start failed: {reply.message}")
+                if refused.get("weights_hash") == digest:
+                    raise TrajectoryRejected([Violation(**v) for v in refused.get("violations", [])])
+                if time.monotonic() > deadline:   # refused stale weights, ours never came
+                    raise RobotError(f"/dmp/start refused weights {refused.get('weights_hash')}, "
+                                     f"ours ({digest}) did not arrive")
+                self.executor.spin_once(timeout_sec=0.05)
+                continue
             info = json.loads(reply.message)
             if info["weights_hash"] == digest:
                 return info
@@ -271,6 +374,9 @@ class RosRobot:
         keep = [s for s in stamps if s in js and s in ball and s in cup]
         if not keep:
             raise RobotError("no complete samples were received for the episode")
+        info.update(max_gap=gap_summary(keep, first_ns, last_ns, self.dt_ns).max_gap,
+                    rejected_samples={k: v - self._faults_at_reset.get(k, 0) for k, v in self.faults.items()
+                                      if k.startswith("rejected_")})
         q, qd, eff = [], [], []
         for s in keep:
             m = js[s]
@@ -295,3 +401,24 @@ class RosRobot:
         return EpisodeRecord(t=(np.array(keep) - first_ns) * 1e-9, q=np.array(q), qd=np.array(qd),
                              effort=np.array(eff), q_ref=np.array(q_ref), ball_pos=ball_pos,
                              cup_pos=cup_pos, cup_axis=quaternion_z_axis(quats), info=info)
+
+
+def _refusal(message: str) -> Optional[dict]:
+    """The JSON of a /dmp/start refusal for a limit ({"rejected": true, ...}), else None."""
+    try:
+        data = json.loads(message)
+    except ValueError:
+        return None
+    return data if isinstance(data, dict) and data.get("rejected") is True else None
+
+
+def _finite_sample(key: str, msg, n_joints: int) -> bool:
+    """A decoded pose (key "ball"/"cup") or reference ("ref") with finite numbers of the right size."""
+    import math
+    if key == "ref":
+        if len(msg.points) != 1:
+            return False
+        p = msg.points[0]
+        return len(p.positions) == n_joints and math.isfinite(sum(p.positions))
+    pos, o = msg.pose.position, msg.pose.orientation
+    return math.isfinite(pos.x + pos.y + pos.z + o.x + o.y + o.z + o.w)

@@ -20,9 +20,14 @@ Parameters (config/torque.yaml)
   watchdog_timeout  s (stamp time) without a fresh reference in realtime -> hold the current posture
   joint_names, armature, cup.*, ball.* come from config/sim.yaml (the robot's payload)
 
-Faults: references or joint states with non-finite values or wrong lengths are rejected
-(throttled error naming the topic, counted); a non-finite torque is never published;
-torques beyond the limits are clipped and counted.
+Faults: references or joint states with non-finite values, wrong lengths or unknown joints are
+rejected (throttled error naming the topic and the fault, counted); joint names in another
+order are mapped by name; a non-finite torque is never published; torques beyond the limits
+are clipped and counted.
+Safety: every reference passes a guard (ballcup_ros.safety.ReferenceGuard) that stops its
+positions position_margin short of the URDF position limits and clips its velocities at the
+velocity limits (counted as "guarded", throttled warning); torques are saturated at the
+URDF effort limits.
 
 usage: ros2 run ballcup_ros torque [--ros-args ...]   |   python -m ballcup_ros torque
 """
@@ -36,6 +41,7 @@ import numpy as np
 
 from ..dynamics import TORQUE_SCHEMA, InverseDynamics
 from ..joint_map import JointStateMapper
+from ..safety import SafetyLimits, ReferenceGuard
 from ._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = TORQUE_SCHEMA
@@ -60,13 +66,15 @@ def make_node(**node_kwargs):
             self.mode, self.timing = p["mode"], p["timing"]
             self.timeout_ns = int(p["watchdog_timeout"] * 1e9)
             self.mapper = JointStateMapper(self.ctrl.joint_names)
+            self.guard = ReferenceGuard(SafetyLimits.from_urdf(margin=p["position_margin"]))
             self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
-                              clipped=0, no_state_for_reference=0, watchdog_holds=0)
+                              clipped=0, no_state_for_reference=0, watchdog_holds=0,
+                              guarded=0)
             self._states: OrderedDict[int, tuple] = OrderedDict()   # stamp -> (q, qd)
             self._pending: OrderedDict[int, tuple] = OrderedDict()  # stamp -> reference
             self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
             self._hold = None           # posture held by the watchdog
-            self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog")}
+            self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard")}
             self.pub = self.create_publisher(Float64MultiArray, "/effort_controller/commands",
                                              qos("state"))
             self._cmd = Float64MultiArray()
@@ -104,7 +112,8 @@ def make_node(**node_kwargs):
             except ValueError as exc:
                 self.stats["rejected_states"] += 1
                 if self._warn["state"]():
-                    self.get_logger().error(f"/joint_states rejected: {exc}")
+                    self.get_logger().error(f"/joint_states rejected: {exc} "
+                                            f"({self.stats['rejected_states']} rejected so far)")
                 return
             stamp = stamp_to_ns(msg.header.stamp)
             if self.mode == "gravity_comp":
@@ -164,9 +173,16 @@ def make_node(**node_kwargs):
             if fault is not None:
                 self.stats["rejected_references"] += 1
                 if self._warn["reference"]():
-                    self.get_logger().error(f"/dmp/reference rejected: {fault}")
+                    self.get_logger().error(f"/dmp/reference rejected: {fault} "
+                                            f"({self.stats['rejected_references']} rejected so far)")
                 return None
-            return (stamp_to_ns(msg.header.stamp), *arrs)
+            q, qd, qdd, changed = self.guard(*arrs)
+            if changed is not None:
+                self.stats["guarded"] += 1
+                if self._warn["guard"]():
+                    self.get_logger().warn(f"/dmp/reference beyond the limits: {changed} "
+                                           f"({self.stats['guarded']} guarded so far)")
+            return (stamp_to_ns(msg.header.stamp), q, qd, qdd)
 
         # -- realtime: zero-order hold + watchdog --------------------------------------
         def _realtime(self, stamp, q, qd):
