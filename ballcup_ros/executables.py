@@ -17,4 +17,5 @@ EXECUTABLES = {
     "teach_in": "ballcup_ros.nodes.teach_in:main",
     "make_demo": "ballcup_ros.nodes.make_demo:main",
     "fit": "ballcup_ros.nodes.fit:main",
+    "relay": "ballcup_ros.nodes.relay:main",
 }

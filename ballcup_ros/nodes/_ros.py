@@ -223,6 +223,23 @@ def ns_to_stamp(ns: int, out=None):
     return out
 
 
+def init_rclpy(prog: str, argv: Sequence[str]) -> None:
+    """``rclpy.init`` without rclpy's signal handlers; ParameterError for arguments rcl cannot
+    use (a missing or invalid ``--params-file``, a malformed ``-p``), naming them."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    try:
+        rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - RCLError and friends: bad command-line arguments
+        argv = list(argv)
+        detail = str(exc).split(", at ")[0]
+        if "--params-file" in argv and argv.index("--params-file") + 1 < len(argv):
+            path = argv[argv.index("--params-file") + 1]
+            raise ParameterError("params_file", path,
+                                 f"a readable ROS 2 parameter YAML file ({detail})") from None
+        raise ParameterError("--ros-args", " ".join(argv), f"valid ROS arguments ({detail})") from None
+
+
 def _wants_help(argv: Sequence[str]) -> bool:
     head = list(argv)[: list(argv).index("--ros-args")] if "--ros-args" in argv else list(argv)
     return "-h" in head or "--help" in head
@@ -259,7 +276,11 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
-    rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        init_rclpy(prog, argv)
+    except ParameterError as exc:
+        print(f"[{prog}] error: {exc}", file=sys.stderr)
+        return 2
     watch = SignalWatch(prog).__enter__()      # SIGINT/SIGTERM: stop; hung for 4 s: exit
     previous: dict = {}
     nodes, executor, status = [], None, 0

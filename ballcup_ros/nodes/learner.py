@@ -285,7 +285,13 @@ def main(argv=None) -> int:
     stop = _StopFlag(watch)
     previous: dict = {}
 
-    rclpy.init(args=["learner", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    from ._ros import init_rclpy
+    try:
+        init_rclpy("learner", argv)
+    except ParameterError as exc:
+        watch.__exit__(None, None, None)
+        print(f"[learner] error: {exc}", file=sys.stderr)
+        return 2
     nodes, executor, writer = [], None, None
     status = 0
     try:
