@@ -74,4 +74,13 @@ def load_sim_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError("physics_timestep", flat["physics_timestep"],
                              f"a whole fraction of control_period = {flat['control_period']}")
+    from .robot import joint_limits
+    lim = joint_limits()
+    if list(flat["joint_names"]) != list(lim.names):
+        raise ParameterError("joint_names", flat["joint_names"], f"the URDF's joints {list(lim.names)}")
+    outside = [i for i, x in enumerate(flat["start_posture"]) if not lim.lower[i] <= x <= lim.upper[i]]
+    if outside:
+        raise ParameterError("start_posture", flat["start_posture"],
+                             "7 angles within the URDF position limits ("
+                             + ", ".join(f"{lim.names[i]} in [{lim.lower[i]}, {lim.upper[i]}]" for i in outside) + ")")
     return unflatten(flat)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import socket
 import sys
@@ -79,16 +80,21 @@ def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
 
 
 class Throttle:
-    """Let a message through at most once per ``period`` seconds (wall clock), counting all."""
+    """Let a message through at most once per ``period`` seconds (wall clock), counting all.
+
+    With ``fault`` given, the period applies per kind of fault (its first two words, digits
+    and values aside), so each different fault is still named at once."""
 
     def __init__(self, period: float = 1.0):
-        self.period, self._last, self.count = period, -float("inf"), 0
+        self.period, self.count = period, 0
+        self._last: dict = {}
 
-    def __call__(self) -> bool:
+    def __call__(self, fault: str | None = None) -> bool:
         self.count += 1
+        key = None if fault is None else tuple(re.findall(r"[A-Za-z_/-]{2,}", str(fault))[:2])
         now = time.monotonic()
-        if now - self._last >= self.period:
-            self._last = now
+        if now - self._last.get(key, -float("inf")) >= self.period:
+            self._last[key] = now
             return True
         return False
 

@@ -176,7 +176,7 @@ def make_node(**node_kwargs):
                 w = parse_weights(msg, self.dmp.n_joints, self.dmp.n_basis)
             except ValueError as exc:
                 self.stats["rejected_weights"] += 1
-                if self._warn_weights():
+                if self._warn_weights(str(exc)):
                     self.get_logger().error(f"/dmp/weights rejected: {exc} "
                                             f"({self.stats['rejected_weights']} rejected so far)")
                 return
@@ -189,7 +189,7 @@ def make_node(**node_kwargs):
                 q, _ = self.mapper(msg.name, msg.position, msg.velocity)
             except ValueError as exc:
                 self.stats["rejected_states"] += 1
-                if self._warn():
+                if self._warn(str(exc)):
                     self.get_logger().error(f"/joint_states rejected: {exc} "
                                             f"({self.stats['rejected_states']} rejected so far)")
                 return

@@ -214,6 +214,19 @@ class _Robot:
         return record
 
 
+def validate_parameters(node):
+    """The learner's parameters declared on ``node`` and validated, with the initial DMP:
+    ``(params, dmp, dmp_path)``; ParameterError for a bad value, an unusable ``dmp_file``
+    (missing, unreadable, not a 7-joint DMP, beyond the joint limits) or an ``output_dir``
+    that cannot be written."""
+    from . import dmp_node
+    params = declare_and_validate(node, SCHEMA, "learner")
+    dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
+    _check_dmp_limits(dmp, dmp_path)
+    _check_output_dir(params["output_dir"])
+    return params, dmp, dmp_path
+
+
 def _check_output_dir(path: str) -> None:
     """ParameterError unless ``path`` is (or can be made) a writable directory."""
     import os
@@ -298,16 +311,13 @@ def main(argv=None) -> int:
         node = rclpy.create_node("learner")
         nodes.append(node)
         try:
-            params = declare_and_validate(node, SCHEMA, "learner")
-            dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
+            params, dmp, dmp_path = validate_parameters(node)
             if params["use_sim"]:
                 # the embedded robot runs on the shipped parameters (the command line's -p are
                 # the learner's); for other robot parameters run control_graph and use_sim:=false
                 own = {"use_global_arguments": False}
                 nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
                           dmp_node.make_node(**own, parameter_overrides=[Parameter("dmp_file", value=dmp_path)])]
-            _check_output_dir(params["output_dir"])
-            _check_dmp_limits(dmp, dmp_path)
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
             return 2

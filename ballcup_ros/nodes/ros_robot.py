@@ -254,7 +254,11 @@ class RosRobot:
             info = json.loads(reply.message)
             self._sim_robot = True
             start = info["episode_start_ns"]
-            self.spin_until(lambda: start in self._buf["js"], timeout, "the state after /sim/reset")
+            # any state at or after the reset's stamp (the reset state itself may be lost on
+            # a lossy link; the buffer was cleared above, and stamps never run backwards)
+            js = self._buf["js"]
+            self.spin_until(lambda: start in js or any(s >= start for s in js), timeout,
+                            "the state after /sim/reset")
             return info
         reply = self.call(self.goto_client)
         if not reply.success:

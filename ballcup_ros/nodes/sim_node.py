@@ -128,7 +128,7 @@ def make_node(**node_kwargs):
             if fault is None:
                 return arr
             self.stats["rejected"] += 1
-            if self._warn():
+            if self._warn(fault):
                 self.get_logger().error(
                     f"/effort_controller/commands rejected: {fault} "
                     f"({self.stats['rejected']} rejected so far); keeping the last valid command")

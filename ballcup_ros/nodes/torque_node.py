@@ -111,7 +111,7 @@ def make_node(**node_kwargs):
                 q, qd = self.mapper(msg.name, msg.position, msg.velocity)
             except ValueError as exc:
                 self.stats["rejected_states"] += 1
-                if self._warn["state"]():
+                if self._warn["state"](str(exc)):
                     self.get_logger().error(f"/joint_states rejected: {exc} "
                                             f"({self.stats['rejected_states']} rejected so far)")
                 return
@@ -172,7 +172,7 @@ def make_node(**node_kwargs):
                         fault = "non-finite values"
             if fault is not None:
                 self.stats["rejected_references"] += 1
-                if self._warn["reference"]():
+                if self._warn["reference"](fault):
                     self.get_logger().error(f"/dmp/reference rejected: {fault} "
                                             f"({self.stats['rejected_references']} rejected so far)")
                 return None
