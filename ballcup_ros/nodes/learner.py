@@ -392,8 +392,7 @@ def main(argv=None) -> int:
             episode_pub.publish(msg)
             if writer is not None:
                 writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
-                writer.write_metadata("aborted", {k: json.dumps(v) if not isinstance(v, str) else v
-                                                  for k, v in data.items()})
+                writer.write_metadata("aborted", {k: json.dumps(v) for k, v in data.items()})
                 writer.flush()
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])

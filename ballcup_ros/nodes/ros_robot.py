@@ -193,10 +193,16 @@ class RosRobot:
             if self.should_stop is not None and self.should_stop():
                 raise Interrupted(f"interrupted while waiting for {what}")
             if self._watching and self.js_silence.silent():
+                # this process may itself have been held up (a loaded machine): take what is
+                # queued before concluding that the robot went quiet
+                from rclpy.task import Future
+                self.executor.spin_until_future_complete(Future(), timeout_sec=0.1)
+            if self._watching and self.js_silence.silent():
                 self._watching = False
                 self.faults["robot_lost"] += 1
                 raise RobotLost(f"no /joint_states for {self.js_silence.silence():.2f} s "
-                                f"(data_timeout {self.js_silence.timeout} s) while waiting for {what}")
+                                f"(data_timeout {self.js_silence.timeout} s) while waiting for {what}; "
+                                f"last stamp {self.latest_js_ns} ns, {len(self._buf['js'])} states this episode")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
             if wake is not None and not wake.done():
@@ -220,18 +226,25 @@ class RosRobot:
         A lockstep sim publishes only after a reset or a step, so where /sim/reset exists
         and no state came within a moment, it is reset (which publishes the state)."""
         count = self.js_silence.count
+        deadline = time.monotonic() + timeout
 
         def fresh():
             return self.js_silence.count > count
-        try:
-            self.spin_until(fresh, min(timeout, 0.5), "/joint_states")
-        except RobotTimeout:
-            if self._wait_service(self.reset_client, timeout):
+        # a restarted sim's first state is usually published before anyone has matched it,
+        # and a killed one's services still look ready for a while: keep asking for a reset
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                self.spin_until(fresh, max(0.0, min(left, 0.5)), "/joint_states")
+                break
+            except RobotTimeout:
+                if left <= 0.5:
+                    raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for /joint_states") from None
+            if self.reset_client.service_is_ready():
                 try:
-                    self.reset(timeout)
-                except RobotTimeout:
-                    pass                        # reported below, by the state that did not come
-        self.spin_until(fresh, timeout, "/joint_states")
+                    self.reset(min(2.0, max(0.1, deadline - time.monotonic())), call_timeout=2.0)
+                except (RobotTimeout, RobotError):
+                    pass                        # not back yet (or a stale service): try again
         for client in (self.start_client, self.goto_client):
             self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
 
@@ -239,7 +252,7 @@ class RosRobot:
     def has_sim_reset(self) -> bool:
         return self.reset_client.service_is_ready()
 
-    def reset(self, timeout: float = 30.0) -> dict:
+    def reset(self, timeout: float = 30.0, call_timeout: float = 5.0) -> dict:
         """Bring the robot to the start: /sim/reset where it exists, else goto_start and the
         operator's confirmation. Returns the reset's facts (JSON of the sim's reply)."""
         for buf in self._buf.values():
@@ -248,7 +261,7 @@ class RosRobot:
             chunks.clear()
         self._faults_at_reset = dict(self.faults)
         if self.has_sim_reset or self._wait_service(self.reset_client, 30.0 if self._sim_robot else 0.2):
-            reply = self.call(self.reset_client)
+            reply = self.call(self.reset_client, call_timeout)
             if not reply.success:
                 raise RobotError(f"/sim/reset failed: {reply.message}")
             info = json.loads(reply.message)

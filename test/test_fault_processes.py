@@ -1,0 +1,244 @@
+"""Faults across processes: the sim killed mid-episode under a running learner, the learner
+stopped by signals (bag readable by mcap's own reader), message loss and delay in realtime
+through the ``relay`` node, every node stopping promptly on SIGINT and SIGTERM."""
+import json
+import re
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from _graph import ComposedGraph, dmp_file  # noqa: F401 (fixture)
+
+pytestmark = pytest.mark.ros
+
+
+def _exe(name):
+    return [sys.executable, "-m", "ballcup_ros", name]
+
+
+def _run_dir(base):
+    (run,) = sorted(p for p in base.iterdir() if p.is_dir())
+    return run
+
+
+def _records(bag, name):
+    return [{k: json.loads(v) for k, v in values.items()} for _, values in bag.metadata(name)]
+
+
+def _assert_bag_finite(path):
+    """Every message of the bag decodes (rosbags, an independent reader) and is finite."""
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    counts = {}
+
+    def floats(msg):
+        for name in getattr(msg, "__dataclass_fields__", {}):
+            v = getattr(msg, name)
+            if isinstance(v, float):
+                yield v
+            elif isinstance(v, np.ndarray) and v.dtype.kind == "f":
+                yield from v.tolist()
+            elif hasattr(v, "__dataclass_fields__"):
+                yield from floats(v)
+            elif isinstance(v, list):
+                for item in v:
+                    if hasattr(item, "__dataclass_fields__"):
+                        yield from floats(item)
+    with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            assert all(np.isfinite(list(floats(msg)))), conn.topic
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return counts
+
+
+# -- 1. the sim dies mid-episode ------------------------------------------------------------------
+
+def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ros_env, free_domain_id,
+                                                                       tmp_path, dmp_file, figures):
+    from sensor_msgs.msg import JointState
+
+    from ballcup_ros.bag import BagReader
+    from ballcup_ros.nodes._ros import qos
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    sim = spawn.exe("sim", env=env)
+    others = [spawn.exe("torque", env=env), spawn.exe("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env)]
+    for child in (sim, *others):
+        child.wait_for("ready", timeout=30, stream="stderr")
+    out = tmp_path / "runs"
+    learner = spawn(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=3",
+                                       "-p", f"output_dir:={out}", "-p", f"dmp_file:={dmp_file}",
+                                       "-p", "robot_timeout:=60.0"], name="learner", env=env)
+    learner.wait_for(r"episode +1/3", timeout=120)
+    # watch the states of episode 2 and kill the sim when its movement is under way
+    watcher = ComposedGraph(factories=[], domain_id=free_domain_id)
+    try:
+        seen = []
+        watcher.client.create_subscription(JointState, "/joint_states", lambda m: seen.append(1), qos("stream"))
+        deadline = time.monotonic() + 60
+        while len(seen) < 300 and time.monotonic() < deadline:
+            watcher.executor.spin_once(timeout_sec=0.05)
+        assert len(seen) >= 300, learner.output()
+    finally:
+        watcher.close()
+    sim.send_signal(signal.SIGKILL)
+    m = learner.wait_for(r"episode aborted: no /joint_states for (\d+\.\d+) s", timeout=30, stream="stderr")
+    noticed_after = float(m.group(1))
+    assert noticed_after < 1.0                            # the data-gap detector fired
+    assert learner.poll() is None                         # waiting for the robot
+    restarted = spawn.exe("sim", env=env)                  # the robot comes back
+    assert learner.wait(timeout=180) == 0, learner.output()
+    run = _run_dir(out)
+    bag = BagReader(run / "episodes.mcap")
+    assert bag.complete and bag.damage is None
+    episodes = _records(bag, "episode")
+    aborted = _records(bag, "aborted")
+    assert [e["kind"] for e in episodes] == ["explore"] * 3 + ["evaluate"]   # every episode kept
+    assert [e["index"] for e in episodes[:3]] == [0, 1, 2]
+    assert len(aborted) >= 1 and aborted[0]["index"] == 1 and "/joint_states" in aborted[0]["reason"]
+    assert episodes[1]["attempts"] == 1 + len([a for a in aborted if a["index"] == 1])
+    history = json.loads((run / "history.json").read_text())
+    assert len(history["returns"]) == 3                   # the aborted try was never fed
+    live = [json.loads(msg.message.data)["kind"] for msg in bag.messages(["/learner/episode"])]
+    assert live.count("aborted") == len(aborted)
+    _assert_bag_finite(run / "episodes.mcap")
+    for child in (restarted, *others):
+        assert child.stop() == 0 and not child.killed, child.output()
+    figures["sim killed mid-episode: noticed after [s]"] = noticed_after
+    figures["sim killed mid-episode: episodes lost"] = 3 - len(history["returns"])
+
+
+# -- 2. signals to the learner: the bag is finished -------------------------------------------------
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_learner_stopped_by_a_signal_leaves_a_bag_mcap_reads_without_repair(spawn, tmp_path, dmp_file, sig):
+    from mcap.reader import make_reader
+
+    from ballcup_ros.bag import BagReader
+    out = tmp_path / "runs"
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=50", "-p", f"output_dir:={out}",
+                      "-p", f"dmp_file:={dmp_file}")
+    child.wait_for(r"episode +1/50", timeout=120)
+    child.send_signal(sig)
+    assert child.wait(timeout=30) == 0, child.output()
+    run = _run_dir(out)
+    with open(run / "episodes.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count > 0
+        n = sum(1 for _ in reader.iter_messages())
+    assert n == summary.statistics.message_count
+    bag = BagReader(run / "episodes.mcap")
+    assert bag.complete and bag.damage is None
+    history = json.loads((run / "history.json").read_text())
+    assert len(_records(bag, "episode")) == len(history["returns"]) >= 1
+    assert (run / "learning_curve.png").stat().st_size > 0 and (run / "summary.txt").exists()
+
+
+# -- 3. message loss and delay in realtime ------------------------------------------------------------
+
+def _realtime_graph(spawn, env, dmp_file, sim_args=(), dmp_args=(), relay_args=()):
+    children = [spawn.exe("sim", "--ros-args", "-p", "mode:=realtime", *sim_args, env=env),
+                spawn.exe("torque", "--ros-args", "-p", "timing:=realtime", env=env),
+                spawn.exe("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", *dmp_args, env=env),
+                spawn.exe("relay", "--ros-args", *relay_args, env=env)]
+    for child in children:
+        child.wait_for("ready", timeout=30, stream="stderr")
+    return children
+
+
+def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id, tmp_path, dmp_file, figures):
+    """20 % of /joint_states lost between the realtime sim and everyone else: the learner runs
+    its episode, flags its gaps in the record (gaps, max_gap) and learns from it; the movement
+    keeps its duration (the dmp node indexes the reference by stamp)."""
+    from ballcup_ros.bag import BagReader
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    children = _realtime_graph(
+        spawn, env, dmp_file, sim_args=["-r", "/joint_states:=/raw/joint_states"],
+        relay_args=["-p", "input_topic:=/raw/joint_states", "-p", "output_topic:=/joint_states",
+                    "-p", "message_type:=sensor_msgs/msg/JointState", "-p", "drop:=0.2", "-p", "seed:=4"])
+    out = tmp_path / "runs"
+    learner = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
+                                           "-p", "evaluate_final:=false", "-p", f"output_dir:={out}",
+                                           "-p", f"dmp_file:={dmp_file}"], env=env, timeout=120)
+    assert learner.returncode == 0, learner.output()
+    run = _run_dir(out)
+    bag = BagReader(run / "episodes.mcap")
+    (ep,) = _records(bag, "episode")
+    assert ep["kind"] == "explore" and ep["attempts"] == 1 and not _records(bag, "aborted")
+    assert ep["gaps"]["joint_states"] > 100                # ~20 % of ~2000 ticks
+    assert 0.002 < ep["max_gap"] < 0.1
+    assert "data gaps" in learner.stdout()
+    ticks = (ep["last_stamp_ns"] - ep["first_stamp_ns"]) // 2_000_000 + 1
+    assert 2001 <= ticks <= 2001 + 10                      # 3 s movement + 1 s settle, not stretched
+    figures["realtime, 20 % /joint_states lost: missing ticks, max gap [s]"] = (ep["gaps"]["joint_states"], ep["max_gap"])
+    for child in children:
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
+def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, free_domain_id, dmp_file, figures):
+    """/dmp/reference delivered 0.2 s late (beyond the 0.05 s watchdog): the torque node holds
+    the arm where it is instead of following stale references."""
+    from ballcup_ros.dmp import DMP
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    children = _realtime_graph(
+        spawn, env, dmp_file, dmp_args=["-r", "/dmp/reference:=/raw/dmp/reference"],
+        relay_args=["-p", "input_topic:=/raw/dmp/reference", "-p", "output_topic:=/dmp/reference",
+                    "-p", "message_type:=trajectory_msgs/msg/JointTrajectory", "-p", "delay:=0.2"])
+    client = ComposedGraph(factories=[], domain_id=free_domain_id)
+    try:
+        client.robot.wait_for_robot(20)
+        dmp = DMP.load(dmp_file)
+        rec = client.robot.run(dmp.weights)
+        torque = client.status("/torque/status")
+    finally:
+        client.close()
+    _, q_plan, _, _ = dmp.rollout()
+    moved = float(np.max(np.abs(rec.q - rec.q[0])))
+    assert np.ptp(q_plan, axis=0).max() > 0.3              # what the movement would have done
+    assert moved < 0.02, moved                             # what the arm did: it held
+    assert torque["watchdog_holds"] >= 1
+    figures["realtime, references 0.2 s late: arm moved [rad]"] = round(moved, 4)
+    for child in children:
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
+# -- 7. every node stops promptly -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("exe, args", [
+    ("dmp", []), ("relay", []),
+    ("sim", ["-p", "mode:=realtime"]),                     # busy: 500 Hz
+])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_every_node_exits_promptly_on_signals(spawn, ros_env, free_domain_id, exe, args, sig):
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    child = spawn.exe(exe, "--ros-args", *args, env=env)
+    child.wait_for("ready", timeout=30, stream="stderr")
+    child.send_signal(sig)
+    assert child.wait(timeout=5.0) == 0, child.output()
+
+
+def test_a_hung_node_is_ended_by_the_signal_watch(spawn, tmp_path):
+    """A process whose main thread hangs in a wait (like rclpy's shutdown futex wait, stack.md)
+    still ends within the grace period after SIGTERM."""
+    script = tmp_path / "hang.py"
+    script.write_text(
+        "import sys, threading\n"
+        "from ballcup_ros.nodes._ros import SignalWatch\n"
+        "with SignalWatch('hang', grace=1.0, status=0):\n"
+        "    print('ready', file=sys.stderr, flush=True)\n"
+        "    lock = threading.Lock()\n"
+        "    lock.acquire()\n"
+        "    lock.acquire()\n")                         # waits forever
+    child = spawn([sys.executable, str(script)])
+    child.wait_for("ready", timeout=30, stream="stderr")
+    t0 = time.monotonic()
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(timeout=10) == 0, child.output()
+    assert "exiting now" in child.stderr()
+    assert time.monotonic() - t0 < 10
