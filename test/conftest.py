@@ -299,6 +299,42 @@ def _no_leftover_children():
     _kill_leftovers()
 
 
+def _live_children() -> list[tuple[int, str]]:
+    """(pid, command) of every process whose parent is this pytest process and that still
+    runs (zombies, already dead, are left to their Popen)."""
+    me, out = os.getpid(), []
+    for entry in os.listdir("/proc") if os.path.isdir("/proc") else ():
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            state, ppid = stat[stat.rindex(")") + 2:].split()[:2]
+            if int(ppid) == me and state != "Z":
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                out.append((int(entry), cmd.strip()))
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+@pytest.fixture(autouse=True)
+def _no_child_survives_the_test(request):
+    """After every test (and its fixtures' teardown) no child process of pytest may still run:
+    a leaked node would keep publishing on its domain. Leftovers are killed and the test errors."""
+    yield
+    left = _live_children()
+    if left:
+        for pid, _ in left:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except OSError:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+        pytest.fail(f"{request.node.nodeid} left child processes running (killed now): {left}")
+
+
 @pytest.fixture(scope="session")
 def session_domain_id() -> int | None:
     return _domain_or_none()

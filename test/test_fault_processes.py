@@ -115,8 +115,9 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
 
 # -- 2. signals to the learner: the bag is finished -------------------------------------------------
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_learner_stopped_by_a_signal_leaves_a_bag_mcap_reads_without_repair(spawn, tmp_path, dmp_file, sig):
+def test_learner_stopped_by_a_signal_leaves_a_bag_mcap_reads_without_repair(spawn, tmp_path, dmp_file):
+    # SIGTERM here; SIGINT takes the same path (test_learner.py stops the learner with both)
+    sig = signal.SIGTERM
     from mcap.reader import make_reader
 
     from ballcup_ros.bag import BagReader

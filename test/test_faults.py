@@ -463,3 +463,29 @@ def test_bad_parameter_stops_the_executable_with_status_2(spawn, tmp_path, exe, 
     assert child.returncode == 2, child.output()
     assert f"parameter '{name}'" in child.stderr() and "expected" in child.stderr()
     assert "ready" not in child.stderr() and not (tmp_path / "runs").exists()
+
+
+# -- 6. a short soak ---------------------------------------------------------------------------
+
+def _bench_soak():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_soak.py"
+    spec = importlib.util.spec_from_file_location("bench_soak", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_short_soak_has_no_failures(free_domain_id, figures):
+    """20 episodes direct and 3 over topics (benchmarks/bench_soak.py runs 1000 and 200): none
+    fails, none is aborted, memory stays within a generous bound."""
+    soak = _bench_soak()
+    direct = soak.soak_direct(20)
+    topics = soak.soak_topics(3, domain_id=free_domain_id)
+    for r in (direct, topics):
+        assert r["failures"] == [] and r["completed"] == r["episodes"], r["failures"]
+        assert r["aborted_tries"] == 0
+        assert r["rss_end_mb"] - r["rss_start_mb"] < 300
+    figures["short soak (direct, topics): RSS growth [MB]"] = (
+        round(direct["rss_end_mb"] - direct["rss_start_mb"], 1), round(topics["rss_end_mb"] - topics["rss_start_mb"], 1))

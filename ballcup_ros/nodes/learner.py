@@ -34,7 +34,8 @@ Calls
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), evaluate_final,
-  robot_timeout, record
+  robot_timeout, data_timeout (s without /joint_states during an episode -> aborted),
+  gap_limit (s: longest data gap an episode may have and still count), record
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
@@ -43,8 +44,8 @@ Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   summary.txt, history.json
 
 Exit status: 0 when the run ends or is stopped by SIGINT/SIGTERM (the bag and plots are
-written), 1 when the robot is absent at start-up or lost for longer than robot_timeout,
-2 for a bad parameter.
+written), 1 when the robot is absent at start-up or lost for longer than robot_timeout, or
+one episode was aborted 5 times (the bag and plots are still written), 2 for a bad parameter.
 
 usage: ros2 run ballcup_ros learner [--ros-args -p episodes:=100 -p seed:=0 ...]
 """
@@ -280,7 +281,7 @@ def main(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import String
 
-    from ..learning import LearningLoop
+    from ..learning import EpisodeAborted, LearningLoop
     from ..policy_search import make_optimizer
     from ..sim_config import load_sim_config
     from ..toy import CupGeometry
@@ -413,6 +414,15 @@ def main(argv=None) -> int:
             pass
         except RobotTimeout as exc:
             print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            status = 1
+        except EpisodeAborted as exc:
+            print(f"[learner] error: giving up after {loop.max_attempts} aborted tries of one "
+                  f"episode: {exc}", file=sys.stderr)
+            status = 1
+        except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
+            import traceback
+            traceback.print_exc()
+            print(f"[learner] error: {type(exc).__name__}: {exc}; writing what was learned", file=sys.stderr)
             status = 1
         history = loop.history(evaluation, seed, algorithm, options)
         drain_until = time.monotonic() + 0.3       # the recorder takes what is still queued

@@ -18,6 +18,7 @@ Parameters (config/torque.yaml)
                     latest reference (zero-order hold) under the watchdog
   kp, kd            7 gains each (N m/rad, N m s/rad)
   watchdog_timeout  s (stamp time) without a fresh reference in realtime -> hold the current posture
+  position_margin   rad: references are stopped this short of the URDF position limits
   joint_names, armature, cup.*, ball.* come from config/sim.yaml (the robot's payload)
 
 Faults: references or joint states with non-finite values, wrong lengths or unknown joints are
