@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py"]
+BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py", "bench_soak.py"]
 
 if __name__ == "__main__":
     failed = []

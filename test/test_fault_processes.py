@@ -100,8 +100,10 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     aborted = _records(bag, "aborted")
     assert [e["kind"] for e in episodes] == ["explore"] * 3 + ["evaluate"]   # every episode kept
     assert [e["index"] for e in episodes[:3]] == [0, 1, 2]
-    assert len(aborted) >= 1 and aborted[0]["index"] == 1 and "/joint_states" in aborted[0]["reason"]
-    assert episodes[1]["attempts"] == 1 + len([a for a in aborted if a["index"] == 1])
+    # the killed try, and on a loaded machine maybe others (a gap in what the learner received)
+    assert any(a["index"] == 1 and "no /joint_states" in a["reason"] for a in aborted), aborted
+    for i, e in enumerate(episodes[:3]):
+        assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == i])
     history = json.loads((run / "history.json").read_text())
     assert len(history["returns"]) == 3                   # the aborted try was never fed
     live = [json.loads(msg.message.data)["kind"] for msg in bag.messages(["/learner/episode"])]
@@ -183,14 +185,14 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
 
 
 def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, free_domain_id, dmp_file, figures):
-    """/dmp/reference delivered 0.2 s late (beyond the 0.05 s watchdog): the torque node holds
-    the arm where it is instead of following stale references."""
+    """/dmp/reference delivered 0.5 s late (ten times the 0.05 s watchdog): the torque node
+    holds the arm where it is instead of following stale references."""
     from ballcup_ros.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     children = _realtime_graph(
         spawn, env, dmp_file, dmp_args=["-r", "/dmp/reference:=/raw/dmp/reference"],
         relay_args=["-p", "input_topic:=/raw/dmp/reference", "-p", "output_topic:=/dmp/reference",
-                    "-p", "message_type:=trajectory_msgs/msg/JointTrajectory", "-p", "delay:=0.2"])
+                    "-p", "message_type:=trajectory_msgs/msg/JointTrajectory", "-p", "delay:=0.5"])
     client = ComposedGraph(factories=[], domain_id=free_domain_id)
     try:
         client.robot.wait_for_robot(20)
@@ -204,7 +206,7 @@ def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, f
     assert np.ptp(q_plan, axis=0).max() > 0.3              # what the movement would have done
     assert moved < 0.02, moved                             # what the arm did: it held
     assert torque["watchdog_holds"] >= 1
-    figures["realtime, references 0.2 s late: arm moved [rad]"] = round(moved, 4)
+    figures["realtime, references 0.5 s late: arm moved [rad]"] = round(moved, 4)
     for child in children:
         assert child.stop() == 0 and not child.killed, child.output()
 

@@ -295,9 +295,9 @@ def test_weights_beyond_the_limits_are_refused_before_the_arm_moves(graph, dmp_f
 
 
 def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
-    """Episodes explored with 10x the learner's exploration: every command within the torque
-    limits, every measured position within the position limits, every refused movement
-    refused before it moved."""
+    """Episodes explored with ~30x the learner's exploration (about half of such movements
+    would pass a limit): every command within the torque limits, every measured position within
+    the position limits, the others refused before they moved."""
     from std_msgs.msg import Float64MultiArray
 
     from ballcup_ros.learning import exploration_sigma
@@ -309,10 +309,12 @@ def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
     sub = graph.client.create_subscription(Float64MultiArray, "/effort_controller/commands",
                                            lambda m: commands.append(np.array(m.data)), qos("stream"))
     rng = np.random.default_rng(11)
-    sigma = exploration_sigma(dmp, 150.0)
+    sigma = exploration_sigma(dmp, 400.0)
     ran = refused = 0
     worst_pos = np.inf
-    for _ in range(4):
+    for _ in range(16):
+        if ran >= 2 and refused >= 1:
+            break
         w = dmp.weights + (rng.standard_normal(dmp.n_weights) * sigma).reshape(7, -1)
         try:
             rec = graph.robot.run(w)
@@ -324,7 +326,7 @@ def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
     graph.spin(0.2)
     graph.client.destroy_subscription(sub)
     tau = np.array(commands)
-    assert ran >= 1 and len(tau) > 0
+    assert ran >= 1 and refused >= 1 and len(tau) > 0
     assert np.all(np.abs(tau) <= lim.effort + 1e-9)
     assert worst_pos > 0
     figures["limits: explored episodes run / refused"] = f"{ran} / {refused}"
