@@ -25,7 +25,7 @@ import numpy as np
 from .robot import JointLimits, joint_limits
 
 __all__ = ["SafetyLimits", "Violation", "TrajectoryRejected", "check_trajectory", "check_dmp",
-           "ReferenceGuard", "DEFAULT_POSITION_MARGIN"]
+           "ReferenceGuard", "StateGuard", "DEFAULT_POSITION_MARGIN"]
 
 #: rad kept free between a reference and each joint's position limit
 DEFAULT_POSITION_MARGIN = 0.05
@@ -228,3 +228,50 @@ class ReferenceGuard:
         parts += [f"{names[j]} velocity {qd[j]:.3f} rad/s clipped at {qd2[j]:.3f}"
                   for j in np.flatnonzero((qd2 != qd) & ~stopped)]
         return q2, qd2, qdd2, "; ".join(parts)
+
+
+class StateGuard:
+    """Watches the measured state: trips when a joint moves faster than its velocity limit or
+    stands beyond its position limit (the URDF's, not the margin), and stays tripped until the
+    arm is slow again (every joint below ``resume_fraction`` of its velocity limit) and within
+    the position limits. What to do while tripped is the caller's (the torque node in realtime
+    brakes: gravity compensation and damping to rest).
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+        ``velocity`` is used as is; the position limits are ``lower - margin``, ``upper + margin``
+        (the URDF's own).
+    resume_fraction : float
+        In (0, 1).
+    """
+
+    def __init__(self, limits: SafetyLimits, resume_fraction: float = 0.1):
+        if not 0 < resume_fraction < 1:
+            raise ValueError(f"resume_fraction must be in (0, 1), got {resume_fraction!r}")
+        self.names = limits.names
+        self._lo = (limits.lower - limits.margin).tolist()
+        self._hi = (limits.upper + limits.margin).tolist()
+        self._v = limits.velocity.tolist()
+        self._resume = [resume_fraction * v for v in self._v]
+        self.tripped: Optional[str] = None
+        self.trips = 0
+
+    def __call__(self, q, qd) -> Optional[str]:
+        """Update with the measured ``q`` (rad), ``qd`` (rad/s), (n,) each; returns the reason
+        while tripped, else None."""
+        ql, vl = q.tolist(), qd.tolist()
+        inside = all(a <= x <= b for a, x, b in zip(self._lo, ql, self._hi))
+        if self.tripped is None:
+            if inside and all(-c <= x <= c for c, x in zip(self._v, vl)):
+                return None
+            parts = [f"{n} position {x:.3f} rad beyond [{a:.3f}, {b:.3f}]"
+                     for n, a, x, b in zip(self.names, self._lo, ql, self._hi) if not a <= x <= b]
+            parts += [f"{n} speed {x:.2f} rad/s beyond {c:.2f}" for n, c, x in zip(self.names, self._v, vl)
+                      if abs(x) > c]
+            self.tripped = "; ".join(parts)
+            self.trips += 1
+            return self.tripped
+        if inside and all(abs(x) <= c for c, x in zip(self._resume, vl)):
+            self.tripped = None
+        return self.tripped

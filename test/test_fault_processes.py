@@ -211,6 +211,42 @@ def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, f
         assert child.stop() == 0 and not child.killed, child.output()
 
 
+def test_delayed_commands_still_track_within_the_limits(spawn, ros_env, free_domain_id, dmp_file, figures):
+    """Torque commands delivered 10 ms (5 ticks) late to the realtime sim: the episode completes,
+    the arm stays within its position limits and no applied torque exceeds the effort limits.
+    (The tracking degrades - the computed-torque loop is not designed for actuation delay; the
+    RMS error is reported, not asserted.)"""
+    from ballcup_ros.dmp import DMP
+    from ballcup_ros.robot import joint_limits
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    children = [spawn.exe("sim", "--ros-args", "-p", "mode:=realtime", env=env),
+                spawn.exe("torque", "--ros-args", "-p", "timing:=realtime",
+                          "-r", "/effort_controller/commands:=/raw/commands", env=env),
+                spawn.exe("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env),
+                spawn.exe("relay", "--ros-args", "-p", "input_topic:=/raw/commands",
+                          "-p", "output_topic:=/effort_controller/commands",
+                          "-p", "message_type:=std_msgs/msg/Float64MultiArray", "-p", "delay:=0.01", env=env)]
+    for child in children:
+        child.wait_for("ready", timeout=30, stream="stderr")
+    client = ComposedGraph(factories=[], domain_id=free_domain_id)
+    try:
+        client.robot.wait_for_robot(20)
+        rec = client.robot.run(DMP.load(dmp_file).weights)
+        relay = client.status("/relay/status")
+        torque = client.status("/torque/status")
+    finally:
+        client.close()
+    lim = joint_limits()
+    rms = float(np.sqrt(np.nanmean((rec.q - rec.q_ref) ** 2)))
+    assert np.all(np.isfinite(rec.q)) and len(rec) > 1500
+    assert np.all(rec.q > lim.lower) and np.all(rec.q < lim.upper)
+    assert np.all(np.abs(rec.effort) <= lim.effort + 1e-9)
+    assert relay["forwarded"] > 1000 and relay["dropped"] == 0
+    figures["realtime, commands 10 ms late: tracking RMS [rad], safety stops"] = (round(rms, 4), torque["safety_stops"])
+    for child in children:
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
 # -- 7. every node stops promptly -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("exe, args", [

@@ -11,8 +11,9 @@ from ballcup_ros.dmp import DMP
 from ballcup_ros.episode import DirectRobot, default_dmp
 from ballcup_ros.learning import LearningLoop
 from ballcup_ros.monitor import SilenceDetector, gap_summary, may_hold_nonfinite
-from ballcup_ros.safety import (ReferenceGuard, SafetyLimits, TrajectoryRejected, check_dmp,
-                                check_trajectory)
+from ballcup_ros.robot import joint_limits
+from ballcup_ros.safety import (ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
+                                check_dmp, check_trajectory)
 
 
 @pytest.fixture(scope="module")
@@ -273,3 +274,23 @@ def test_nonfinite_screen_never_misses_and_decoding_confirms():
                 assert not message_is_finite(deserialize_message(data, type(clean))), path
                 tried += 1
     assert tried > 100
+
+
+def test_state_guard_trips_beyond_a_limit_and_resumes_at_rest_inside(limits):
+    guard = StateGuard(limits, resume_fraction=0.1)
+    urdf = joint_limits()
+    q = (urdf.lower + urdf.upper) / 2
+    slow = np.zeros(7)
+    assert guard(q, slow) is None
+    fast = slow.copy()
+    fast[2] = 1.01 * urdf.velocity[2]
+    assert "wam_j3 speed" in guard(q, fast) and guard.trips == 1
+    half = slow.copy()
+    half[2] = 0.5 * urdf.velocity[2]
+    assert guard(q, half) is not None                    # still moving: stays tripped
+    assert guard(q, slow) is None                        # at rest inside: resumes
+    out = q.copy()
+    out[3] = urdf.upper[3] + 0.01
+    assert "wam_j4 position" in guard(out, slow)
+    assert guard(out, slow) is not None and guard.trips == 2   # at rest, but outside
+    assert guard(q, slow) is None

@@ -28,7 +28,10 @@ are clipped and counted.
 Safety: every reference passes a guard (ballcup_ros.safety.ReferenceGuard) that stops its
 positions position_margin short of the URDF position limits and clips its velocities at the
 velocity limits (counted as "guarded", throttled warning); torques are saturated at the
-URDF effort limits.
+URDF effort limits. In realtime, a measured speed beyond a velocity limit or a position beyond a
+position limit (ballcup_ros.safety.StateGuard) makes the node brake - gravity compensation and
+damping, tau = g(q) - kd qd - until every joint is below 10 % of its velocity limit and inside
+its limits (counted as "safety_stops", error logged).
 
 usage: ros2 run ballcup_ros torque [--ros-args ...]   |   python -m ballcup_ros torque
 """
@@ -42,7 +45,7 @@ import numpy as np
 
 from ..dynamics import TORQUE_SCHEMA, InverseDynamics
 from ..joint_map import JointStateMapper
-from ..safety import SafetyLimits, ReferenceGuard
+from ..safety import ReferenceGuard, SafetyLimits, StateGuard
 from ._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = TORQUE_SCHEMA
@@ -67,15 +70,17 @@ def make_node(**node_kwargs):
             self.mode, self.timing = p["mode"], p["timing"]
             self.timeout_ns = int(p["watchdog_timeout"] * 1e9)
             self.mapper = JointStateMapper(self.ctrl.joint_names)
-            self.guard = ReferenceGuard(SafetyLimits.from_urdf(margin=p["position_margin"]))
+            limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+            self.guard = ReferenceGuard(limits)
+            self.state_guard = StateGuard(limits)
             self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
                               clipped=0, no_state_for_reference=0, watchdog_holds=0,
-                              guarded=0)
+                              guarded=0, safety_stops=0)
             self._states: OrderedDict[int, tuple] = OrderedDict()   # stamp -> (q, qd)
             self._pending: OrderedDict[int, tuple] = OrderedDict()  # stamp -> reference
             self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
             self._hold = None           # posture held by the watchdog
-            self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard")}
+            self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard", "stop")}
             self.pub = self.create_publisher(Float64MultiArray, "/effort_controller/commands",
                                              qos("state"))
             self._cmd = Float64MultiArray()
@@ -187,6 +192,18 @@ def make_node(**node_kwargs):
 
         # -- realtime: zero-order hold + watchdog --------------------------------------
         def _realtime(self, stamp, q, qd):
+            tripped = self.state_guard.tripped
+            reason = self.state_guard(q, qd)
+            if reason is not None:
+                # beyond a velocity or position limit: brake (gravity + damping to rest) until
+                # the arm is slow and inside its limits again
+                if tripped is None:
+                    self.stats["safety_stops"] += 1
+                    if self._warn["stop"]():
+                        self.get_logger().error(f"safety stop: {reason}; braking until the arm is at rest")
+                self._hold = None
+                self._publish(self.ctrl.gravity(q) - self.ctrl.kd * qd)
+                return
             ref = self._ref
             if ref is None or stamp - ref[0] > self.timeout_ns:
                 if self._hold is None:
