@@ -10,6 +10,7 @@ progress, plots). :func:`learn` runs it on the direct path for scripts and bench
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
@@ -200,16 +201,21 @@ class LearningLoop:
         Tries per episode before giving up (the error is re-raised).
     weights_only : bool
         True when ``robot.run`` takes the (n_joints, n_basis) weights instead of a DMP.
+    keep_records : bool
+        Keep each learning episode's time series in ``logs[i].result.record`` (default False:
+        ``on_episode`` receives it, the logs keep only the score, so memory stays flat over
+        long runs).
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
-                 max_attempts: int = 5, weights_only: bool = False):
+                 max_attempts: int = 5, weights_only: bool = False, keep_records: bool = False):
         if optimizer.n_params != dmp.n_weights:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
         self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
         self.on_episode, self.on_abort = on_episode, on_abort
         self.max_attempts, self.weights_only = max_attempts, weights_only
+        self.keep_records = keep_records
         self.logs: list[EpisodeLog] = []
 
     def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
@@ -243,6 +249,10 @@ class LearningLoop:
         params = self.optimizer.ask()
         log = self._run(params, len(self.logs), "explore")
         self.optimizer.tell(params, max(log.reward, 0.0))
+        if not self.keep_records and log.result.record is not None:
+            # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
+            # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)
+            log.result = dataclasses.replace(log.result, record=None)
         self.logs.append(log)
         return log
 
