@@ -30,7 +30,8 @@ Subscribes
   /joint_states, /ball/pose, /cup/pose, /dmp/reference, /dmp/done (see ros_robot.py) and, for
   the bag, /effort_controller/commands
 Calls
-  /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start
+  /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start, /dmp/stop (when an
+  episode is aborted)
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, options (JSON), evaluate_final,
