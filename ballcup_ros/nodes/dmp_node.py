@@ -17,7 +17,8 @@ Publishes
 Services
   /dmp/start      std_srvs/Trigger              start the movement with the latest weights; message
                                                 = JSON {"motion_id", "weights_seq", "weights_hash",
-                                                "start", "goal", "duration", "n_basis", "dmp_file"}.
+                                                "start", "goal", "duration", "n_basis", "dmp_file",
+                                                "first_stamp_ns" (the state it answered first)}.
                                                 A movement that would break a limit (position limits
                                                 less position_margin, velocity limits, feed-forward
                                                 torque limits; the whole rollout is checked first)
@@ -278,7 +279,8 @@ def make_node(**node_kwargs):
                     "weights_hash": self.weights_digest, "start": self.dmp.start.tolist(),
                     "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
                     "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
-                    "settle_time": self.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file}
+                    "settle_time": self.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
+                    "first_stamp_ns": None if self.latest is None else self.latest[0]}
             self._begin("movement", traj)
             response.success, response.message = True, json.dumps(info)
             return response

@@ -100,7 +100,7 @@ class RosRobot:
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
-                           bad_done=0, robot_lost=0, stopped_motions=0)
+                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
@@ -325,9 +325,22 @@ class RosRobot:
         TrajectoryRejected
             The dmp node refused the movement (a limit); the robot did not move.
         """
-        reset_info = self.reset()
-        digest = self.send_weights(weights)
-        start_info = self._start_with(digest, timeout=5.0)
+        for attempt in range(3):
+            reset_info = self.reset()
+            digest = self.send_weights(weights)
+            start_info = self._start_with(digest, timeout=5.0)
+            expected = reset_info.get("episode_start_ns")
+            first = start_info.get("first_stamp_ns")
+            if expected is None or first is None or first == expected:
+                break
+            # DDS does not order the reset state and the /dmp/start request: the dmp node
+            # started on an older state (e.g. a dead sim's last one); stop and start again
+            self.faults["stale_starts"] += 1
+            if self.stop_motion():
+                try:
+                    self._wait_done(start_info["motion_id"], 2.0)
+                except RobotTimeout:
+                    pass
         self.js_silence.arm()
         self._watching = True
         try:
