@@ -37,6 +37,8 @@ CORE_MODULES = [
     "ballcup_ros.goto",
     "ballcup_ros.joint_map",
     "ballcup_ros.robot",
+    "ballcup_ros.safety",
+    "ballcup_ros.monitor",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"
