@@ -45,6 +45,10 @@ class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
 
 
+#: a movement's first state may be this much (stamp time, ns) after the reset's in realtime
+STALE_START_NS = 1_000_000_000
+
+
 class RobotLost(RobotError):
     """No /joint_states for ``data_timeout`` s during an episode: the robot (sim or driver) is gone."""
 
@@ -331,10 +335,12 @@ class RosRobot:
             start_info = self._start_with(digest, timeout=5.0)
             expected = reset_info.get("episode_start_ns")
             first = start_info.get("first_stamp_ns")
-            if expected is None or first is None or first == expected:
+            # DDS does not order the reset state and the /dmp/start request: the dmp node may
+            # start on an older state (e.g. a dead sim's last one). Its first state must be the
+            # reset's (lockstep) or a little later (realtime: the sim runs on): else stop, restart
+            if (expected is None or first is None or expected <= first <= expected + STALE_START_NS
+                    or attempt == 2):
                 break
-            # DDS does not order the reset state and the /dmp/start request: the dmp node
-            # started on an older state (e.g. a dead sim's last one); stop and start again
             self.faults["stale_starts"] += 1
             if self.stop_motion():
                 try:
