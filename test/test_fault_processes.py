@@ -75,7 +75,7 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
                                        "-p", f"output_dir:={out}", "-p", f"dmp_file:={dmp_file}",
                                        "-p", "robot_timeout:=60.0"], name="learner", env=env)
     learner.wait_for(r"episode +1/3", timeout=120)
-    # watch the states of episode 2 and kill the sim when its movement is under way
+    # watch the states and kill the sim when a movement is under way
     watcher = ComposedGraph(factories=[], domain_id=free_domain_id)
     try:
         seen = []
@@ -100,10 +100,11 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     aborted = _records(bag, "aborted")
     assert [e["kind"] for e in episodes] == ["explore"] * 3 + ["evaluate"]   # every episode kept
     assert [e["index"] for e in episodes[:3]] == [0, 1, 2]
-    # the killed try, and on a loaded machine maybe others (a gap in what the learner received)
-    assert any(a["index"] == 1 and "no /joint_states" in a["reason"] for a in aborted), aborted
-    for i, e in enumerate(episodes[:3]):
-        assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == i])
+    # the killed try (episode 2, 3 or the evaluation, whichever ran when the sim died), and on a loaded
+    # machine maybe others (a gap in what the learner received)
+    assert any(a["index"] in (1, 2, 3) and "no /joint_states" in a["reason"] for a in aborted), aborted
+    for i, e in enumerate(episodes):
+        assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == min(i, 3)])
     history = json.loads((run / "history.json").read_text())
     assert len(history["returns"]) == 3                   # the aborted try was never fed
     live = [json.loads(msg.message.data)["kind"] for msg in bag.messages(["/learner/episode"])]
