@@ -19,4 +19,5 @@ EXECUTABLES = {
     "make_demo": "ballcup_ros.nodes.make_demo:main",
     "fit": "ballcup_ros.nodes.fit:main",
     "replay": "ballcup_ros.nodes.replay:main",
+    "relay": "ballcup_ros.nodes.relay:main",
 }

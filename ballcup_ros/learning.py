@@ -10,6 +10,7 @@ progress, plots). :func:`learn` runs it on the direct path for scripts and bench
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
@@ -102,6 +103,12 @@ class EpisodeAborted(RuntimeError):
     """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
 
 
+def _rejected_result(exc) -> EpisodeResult:
+    """The score of a movement the robot refused to run (a limit): return 0, no catch."""
+    return EpisodeResult(reward=0.0, success=False, t_c=None, miss_distance=None,
+                         record=None, score=None)
+
+
 @dataclass
 class EpisodeLog:
     """One episode as the loop saw it.
@@ -121,6 +128,12 @@ class EpisodeLog:
     wall_time : float
         s spent on the episode (all attempts).
     result : EpisodeResult
+        (``record`` and ``score`` are None for a rejected movement)
+    rejected : str or None
+        Why the robot refused the movement (a limit it would break,
+        :class:`ballcup_ros.safety.TrajectoryRejected`); None when it ran. A rejected
+        episode has return 0 and *is* fed to the optimizer: it is the true outcome of the
+        explored parameters (deterministic, nothing went wrong), unlike an aborted episode.
     """
 
     index: int
@@ -133,6 +146,7 @@ class EpisodeLog:
     attempts: int
     wall_time: float
     result: EpisodeResult = field(repr=False)
+    rejected: Optional[str] = None
 
 
 @dataclass
@@ -202,7 +216,9 @@ class LearningLoop:
     robot : object
         A transport with ``run(dmp) -> EpisodeRecord`` (DirectRobot) or ``run(weights) ->
         EpisodeRecord`` (RosRobot; see ``weights_only``) that raises :class:`EpisodeAborted`
-        (or RobotError) when an episode's data is unusable.
+        (or RobotError) when an episode's data is unusable, and
+        :class:`ballcup_ros.safety.TrajectoryRejected` when it refuses the movement (a limit):
+        such an episode is scored 0 and fed to the optimizer (see ``EpisodeLog.rejected``).
     dmp : DMP
         The policy; its weights are replaced by the optimizer's parameters per episode.
     optimizer : EpisodicOptimizer
@@ -210,7 +226,8 @@ class LearningLoop:
     cup : CupGeometry
         For scoring.
     on_episode : callable, optional
-        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode.
+        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode (``record``
+        is None for a rejected movement, ``log.rejected`` says why).
     on_abort : callable, optional
         ``on_abort(params, error, attempt)`` after an aborted try.
     max_attempts : int
@@ -223,12 +240,17 @@ class LearningLoop:
     first_index : int
         Index of the first episode this loop runs (> 0 when a run is resumed:
         ``ballcup_ros.resume``).
+    keep_records : bool
+        Keep each learning episode's time series in ``logs[i].result.record`` (default False:
+        ``on_episode`` receives it, the logs keep only the score, so memory stays flat over
+        long runs).
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
                  max_attempts: int = 5, weights_only: bool = False,
-                 crossing_offset: float | None = None, first_index: int = 0):
+                 crossing_offset: float | None = None, first_index: int = 0,
+                 keep_records: bool = False):
         if optimizer.n_params != dmp.n_weights:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
         self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
@@ -238,15 +260,21 @@ class LearningLoop:
         self.crossing_offset = (default_crossing_offset() if crossing_offset is None
                                 else float(crossing_offset))
         self.first_index = int(first_index)
+        self.keep_records = keep_records
         self.logs: list[EpisodeLog] = []
 
     def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
+        from .safety import TrajectoryRejected
         self.dmp.weights_flat = params
         t0 = time.perf_counter()
+        rejected = None
         for attempt in range(1, self.max_attempts + 1):
             try:
                 record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
                 result = evaluate(record, self.cup, self.crossing_offset)
+                break
+            except TrajectoryRejected as exc:
+                record, result, rejected = None, _rejected_result(exc), str(exc)
                 break
             except EpisodeAborted as exc:
                 if self.on_abort is not None:
@@ -256,7 +284,7 @@ class LearningLoop:
         log = EpisodeLog(index=index, params=params.copy(), reward=result.reward,
                          success=result.success, t_c=result.t_c, miss_distance=result.miss_distance,
                          kind=kind, attempts=attempt, wall_time=time.perf_counter() - t0,
-                         result=result)
+                         result=result, rejected=rejected)
         if self.on_episode is not None:
             self.on_episode(log, record)
         return log
@@ -267,6 +295,10 @@ class LearningLoop:
         log = self._run(params, self.first_index + len(self.logs), "explore")
         credit = reward_credit(self.dmp, log.t_c) if self.optimizer.uses_credit else None
         self.optimizer.tell(params, max(log.reward, 0.0), credit=credit)
+        if not self.keep_records and log.result.record is not None:
+            # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
+            # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)
+            log.result = dataclasses.replace(log.result, record=None)
         self.logs.append(log)
         return log
 

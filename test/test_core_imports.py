@@ -44,6 +44,8 @@ CORE_MODULES = [
     "ballcup_ros.cartesian",
     "ballcup_ros.sarsa",
     "ballcup_ros.swingup",
+    "ballcup_ros.safety",
+    "ballcup_ros.monitor",
 ]
 
 _BLOCK_RCLPY = "import sys\nsys.modules['rclpy'] = None   # any import of rclpy fails\n"
