@@ -219,7 +219,8 @@ def _store(rec: dict, i: int, sim) -> None:
     sim.write_observation(rec, i)
 
 
-def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None) -> EpisodeResult:
+def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
+            crossing_offset: float | None = None) -> EpisodeResult:
     """Run one episode of ``dmp`` on the simulated arm, directly (no ROS), and score it.
 
     Parameters
@@ -231,6 +232,10 @@ def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None) -> Episod
         perturbations enabled and seeded by it.
     seed : int, optional
         Seed of the simulator's perturbations (ignored when ``sim`` is given).
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane: None = the learner's
+        default (the ball radius, :func:`default_crossing_offset`); 0.0 = the rim plane itself
+        (the seed's r(t_c) with the ball centre, as the demonstration's miss is quoted).
 
     Returns
     -------
@@ -242,4 +247,5 @@ def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None) -> Episod
         sim = (BallCupSim() if seed is None else
                BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(seed)))
     robot = DirectRobot(sim)
-    return evaluate(robot.run(dmp if dmp is not None else default_dmp()), robot.cup_geometry)
+    return evaluate(robot.run(dmp if dmp is not None else default_dmp()), robot.cup_geometry,
+                    crossing_offset)

@@ -293,8 +293,10 @@ class LearningLoop:
         """One learning episode: ask, run (retrying aborts), score, tell."""
         params = self.optimizer.ask()
         log = self._run(params, self.first_index + len(self.logs), "explore")
-        credit = reward_credit(self.dmp, log.t_c) if self.optimizer.uses_credit else None
-        self.optimizer.tell(params, max(log.reward, 0.0), credit=credit)
+        if getattr(self.optimizer, "uses_credit", False):
+            self.optimizer.tell(params, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
+        else:
+            self.optimizer.tell(params, max(log.reward, 0.0))
         if not self.keep_records and log.result.record is not None:
             # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
             # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)

@@ -13,6 +13,7 @@ learner:
       n_best: 3                 # rollouts reused by importance sampling (see docs/learning.md)
       exploration: adaptive     # fixed | adaptive | decay
       credit: episode           # episode | time: weight each basis by the return-to-go (docs/power.md)
+      decay: 0.99               # exploration decay: sigma = sigma0 * decay^episode
     options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
                                 # (see docs/power.md, docs/baselines.md)
     crossing_offset: 0.02       # m: reward's crossing plane above the rim plane; 0.02 = the ball radius

@@ -64,7 +64,7 @@ def test_shipped_dmp_is_the_fit_of_the_shipped_demonstration(fitted):
 def test_imitated_demonstration_misses_on_the_nominal_sim(figures):
     from ballcup_ros import rollout
     from ballcup_ros.reward import rim_heights
-    res = rollout()
+    res = rollout(crossing_offset=0.0)     # the miss as issue 4 quotes it: ball centre, rim plane
     rec = res.record
     h = rim_heights(rec.ball_pos, rec.cup_pos, rec.cup_axis)
     assert h.max() > 0.0                                   # the ball goes above the rim ...

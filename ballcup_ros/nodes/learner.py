@@ -34,7 +34,7 @@ Calls
   episode is aborted)
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
-  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit,
+  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
   options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
   /joint_states during an episode -> aborted), gap_limit (s: longest data gap an episode may
   have and still count), record, resume_from (a bag of an earlier run: continue it; see below)
@@ -94,6 +94,8 @@ SCHEMA = [
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
     Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
     Param("power.credit", str, "episode or time (return-to-go per basis)", one_of("episode", "time")),
+    Param("power.decay", float, "per-episode factor of sigma with exploration decay",
+          in_range(0.0, 1.0, lo_open=True)),
     Param("options", str, "JSON object of further options of the algorithm", _json_object),
     Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
     Param("evaluate_final", bool, "run the mean policy at the end"),
