@@ -27,13 +27,14 @@ __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optim
 
 #: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
 #: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
-DEFAULT_SIGMA = 15.0
+DEFAULT_SIGMA = 30.0
 #: how sigma is spread over the DMP weights: "phase" or "uniform"
 SIGMA_SCALINGS = ("phase", "uniform")
 DEFAULT_SIGMA_SCALING = "phase"
 #: default options per algorithm (the learner node's config/learner.yaml mirrors these)
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "adaptive", "credit": "episode"},
+    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "decay", "decay": 0.97,
+              "credit": "episode"},
     "reinforce": {"sigma": DEFAULT_SIGMA},
     "enac": {"sigma": DEFAULT_SIGMA},
     "erwr": {"sigma": DEFAULT_SIGMA},

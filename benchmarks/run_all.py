@@ -1,10 +1,11 @@
-"""Run every benchmark in turn (figures to docs/): `make bench`. Long: about 10-15 minutes."""
+"""Run every benchmark in turn (figures to docs/): `make bench`. Long: about 1.5-2 hours (SARSA and the algorithm comparison take most)."""
 import subprocess
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py", "bench_soak.py"]
+BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py", "bench_algorithms.py",
+              "bench_sarsa.py", "bench_soak.py"]
 
 if __name__ == "__main__":
     failed = []

@@ -7,13 +7,13 @@ learner:
     use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
     dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
     algorithm: power            # power | reinforce | enac | erwr | fd | cmaes
-    sigma: 15.0                 # exploration std (weight units), every algorithm ...
+    sigma: 30.0                 # exploration std (weight units), every algorithm ...
     sigma_scaling: phase        # ... divided by the phase at each basis centre (phase) or not (uniform)
     power:
       n_best: 3                 # rollouts reused by importance sampling (see docs/learning.md)
-      exploration: adaptive     # fixed | adaptive | decay
+      exploration: decay        # fixed | adaptive | decay
       credit: episode           # episode | time: weight each basis by the return-to-go (docs/power.md)
-      decay: 0.99               # exploration decay: sigma = sigma0 * decay^episode
+      decay: 0.97               # with exploration decay: sigma = sigma0 * decay^episode (docs/learning.md)
     options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
                                 # (see docs/power.md, docs/baselines.md)
     crossing_offset: 0.02       # m: reward's crossing plane above the rim plane; 0.02 = the ball radius
