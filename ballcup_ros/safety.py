@@ -110,6 +110,9 @@ class TrajectoryRejected(ValueError):
         self.violations = list(violations)
         super().__init__("trajectory rejected: " + "; ".join(str(v) for v in self.violations))
 
+    def __reduce__(self):            # pickles with its violations (worker processes)
+        return (type(self), (self.violations,))
+
     def as_dict(self) -> dict:
         return {"rejected": True, "reason": str(self),
                 "violations": [v.as_dict() for v in self.violations]}

@@ -49,11 +49,15 @@ def perturbed_success_rate(weights, n_eval: int) -> float:
     from ballcup_ros.sim import BallCupSim
     dmp = default_dmp()
     dmp.weights = np.asarray(weights)
+    from ballcup_ros.safety import TrajectoryRejected
     caught = 0
     for j in range(n_eval):
         sim = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(EVAL_SEED0 + j))
         robot = DirectRobot(sim)
-        caught += evaluate(robot.run(dmp), robot.cup_geometry).success
+        try:
+            caught += evaluate(robot.run(dmp), robot.cup_geometry).success
+        except TrajectoryRejected:          # the policy left the joint limits: not run, no catch
+            pass
     return caught / n_eval if n_eval else float("nan")
 
 
@@ -61,12 +65,19 @@ def one_run(job):
     algorithm, seed, episodes, options, n_eval = job
     from ballcup_ros.learning import learn
     t0 = time.perf_counter()
-    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
-    rate = perturbed_success_rate(h.weights, n_eval)
+    try:
+        h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
+        rate = perturbed_success_rate(h.weights, n_eval)
+    except Exception as exc:                # one failed run must not lose the others
+        return {"algorithm": algorithm, "seed": seed, "options": options, "error": repr(exc),
+                "returns": [0.0] * episodes, "successes": [0] * episodes, "first_catch": None,
+                "regular_success": None, "eval_success_rate": 0.0, "rejected": 0,
+                "wall_time": time.perf_counter() - t0}
     return {"algorithm": algorithm, "seed": seed, "options": options,
             "returns": h.returns.tolist(), "successes": h.successes.astype(int).tolist(),
             "first_catch": h.first_catch, "regular_success": h.regular_success,
-            "eval_success_rate": rate, "wall_time": time.perf_counter() - t0}
+            "eval_success_rate": rate, "rejected": sum(1 for e in h.episodes if e.rejected),
+            "wall_time": time.perf_counter() - t0}
 
 
 def run_jobs(jobs, workers):
