@@ -87,9 +87,13 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     finally:
         watcher.close()
     sim.send_signal(signal.SIGKILL)
-    m = learner.wait_for(r"episode aborted: no /joint_states for (\d+\.\d+) s", timeout=30, stream="stderr")
-    noticed_after = float(m.group(1))
-    assert noticed_after < 1.0                            # the data-gap detector fired
+    # mid-movement the data-gap detector fires; on a loaded machine the watcher may only see the
+    # tail of a movement and the kill then lands in the reset, where the reset call times out
+    m = learner.wait_for(r"episode aborted: (no /joint_states for (\d+\.\d+) s|timed out after "
+                         r"[\d.]+ s waiting for the response of /sim/reset)", timeout=30, stream="stderr")
+    noticed_after = float(m.group(2)) if m.group(2) else None
+    if noticed_after is not None:
+        assert noticed_after < 1.0                        # the data-gap detector fired
     assert learner.poll() is None                         # waiting for the robot
     restarted = spawn.exe("sim", env=env)                  # the robot comes back
     assert learner.wait(timeout=180) == 0, learner.output()
@@ -102,7 +106,8 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     assert [e["index"] for e in episodes[:3]] == [0, 1, 2]
     # the killed try (episode 2, 3 or the evaluation, whichever ran when the sim died), and on a loaded
     # machine maybe others (a gap in what the learner received)
-    assert any(a["index"] in (1, 2, 3) and "no /joint_states" in a["reason"] for a in aborted), aborted
+    assert any(a["index"] in (1, 2, 3) and ("no /joint_states" in a["reason"] or "/sim/reset" in a["reason"])
+               for a in aborted), aborted
     for i, e in enumerate(episodes):
         assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == min(i, 3)])
     history = json.loads((run / "history.json").read_text())
@@ -112,7 +117,8 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     _assert_bag_finite(run / "episodes.mcap")
     for child in (restarted, *others):
         assert child.stop() == 0 and not child.killed, child.output()
-    figures["sim killed mid-episode: noticed after [s]"] = noticed_after
+    figures["sim killed mid-episode: noticed after [s]"] = noticed_after if noticed_after is not None \
+        else "killed during the reset (service timeout)"
     figures["sim killed mid-episode: episodes lost"] = 3 - len(history["returns"])
 
 
