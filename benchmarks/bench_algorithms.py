@@ -90,9 +90,10 @@ def run_jobs(jobs, workers):
 def censored_quartiles(values, budget):
     """Median and interquartile range of episode counts where None = never within ``budget``
     (counted as infinitely late): returns three strings, '>budget' where censored."""
-    x = np.array([math.inf if v is None else float(v) for v in values])
-    q = np.percentile(x, [25, 50, 75], method="inverted_cdf") if len(x) else [math.nan] * 3
-    return [f">{budget}" if math.isinf(v) else f"{v:.0f}" for v in q]
+    never = 1e9                              # later than any budget; keeps the interpolation finite
+    x = np.array([never if v is None else float(v) for v in values])
+    q = np.percentile(x, [25, 50, 75]) if len(x) else [math.nan] * 3
+    return [f">{budget}" if v > budget else f"{v:g}" for v in q]
 
 
 def tune(algorithms, episodes, workers):
@@ -214,6 +215,11 @@ def main(argv=None) -> int:
     jobs = [(a, s, args.episodes, tuning.get(a, {}), args.eval) for s in seeds for a in algorithms]
     results = run_jobs(jobs, args.workers)
     wall = time.perf_counter() - t0
+    write_report(results, algorithms, args, wall, tuning, scores, out_md, fig)
+    return 0
+
+
+def write_report(results, algorithms, args, wall, tuning, scores, out_md, fig):
     plot(results, algorithms, fig, f"{args.seeds} seeds, from the shipped demonstration")
     text = report(results, algorithms, args, wall, tuning, out_md, fig)
     if scores:
@@ -225,7 +231,6 @@ def main(argv=None) -> int:
     out_md.write_text(text + "\n" + marker + tail)
     out_md.with_suffix(".json").write_text(json.dumps(results))
     print(text)
-    return 0
 
 
 if __name__ == "__main__":
