@@ -150,8 +150,24 @@ class EpisodeLog:
     rejected: Optional[str] = None
 
 
+class CatchIndices:
+    """``first_catch`` and ``regular_success`` of any history with a ``successes`` sequence."""
+
+    successes: np.ndarray
+
+    @property
+    def first_catch(self) -> Optional[int]:
+        """1-based number of the first episode that caught the ball, or None."""
+        return first_catch_index(self.successes)
+
+    @property
+    def regular_success(self) -> Optional[int]:
+        """1-based number of the last episode of the first window of 10 with >= 8 catches."""
+        return regular_success_index(self.successes)
+
+
 @dataclass
-class History:
+class History(CatchIndices):
     """What a learning run produced.
 
     Attributes
@@ -180,16 +196,6 @@ class History:
     algorithm: str
     options: dict
     crossing_offset: Optional[float] = None
-
-    @property
-    def first_catch(self) -> Optional[int]:
-        """1-based number of the first episode that caught the ball, or None."""
-        return first_catch_index(self.successes)
-
-    @property
-    def regular_success(self) -> Optional[int]:
-        """1-based number of the last episode of the first window of 10 with >= 8 catches."""
-        return regular_success_index(self.successes)
 
 
 def first_catch_index(successes) -> Optional[int]:

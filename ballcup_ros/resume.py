@@ -33,11 +33,12 @@ import json
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
 from .bag import BagError, BagReader, BagWriter
+from .policy_search import _plain
 
 __all__ = ["STATE_RECORD", "RESUMED_RECORD", "ResumePoint", "ResumeError", "state_record",
            "resumed_record", "load_resume_point", "resume_optimizer", "ResumeWriter"]
@@ -191,15 +192,3 @@ class ResumeWriter:
 
     def close(self) -> None:
         self.writer.close()
-
-
-def _plain(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return x

@@ -37,6 +37,7 @@ import numpy as np
 from . import ballistic
 from .params import (Param, ParameterError, in_range, load_parameter_file, non_negative, one_of,
                      positive, validate)
+from .learning import CatchIndices
 from .reward import score_episode
 from .sarsa import Discretiser, SarsaAgent
 
@@ -530,7 +531,7 @@ class SarsaEpisodeLog:
 
 
 @dataclass
-class SarsaHistory:
+class SarsaHistory(CatchIndices):
     """What a SARSA run produced (the fields ``learn()`` users read from PoWER's History).
 
     Attributes
@@ -559,16 +560,6 @@ class SarsaHistory:
     seed: Optional[int]
     algorithm: str
     options: dict
-
-    @property
-    def first_catch(self) -> Optional[int]:
-        from .learning import first_catch_index
-        return first_catch_index(self.successes)
-
-    @property
-    def regular_success(self) -> Optional[int]:
-        from .learning import regular_success_index
-        return regular_success_index(self.successes)
 
     @property
     def weights(self) -> np.ndarray:

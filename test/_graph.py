@@ -75,3 +75,12 @@ class ComposedGraph:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
         self.rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture(scope="module")
+def graph(dmp_file):
+    """The control graph composed in the test process, on the swing DMP, once per test module."""
+    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"])
+    g.robot.wait_for_robot(15)
+    yield g
+    g.close()

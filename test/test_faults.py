@@ -16,20 +16,12 @@ from ballcup_ros.dmp import DMP
 from ballcup_ros.episode import DirectRobot
 from ballcup_ros.robot import joint_limits
 
-from _graph import ComposedGraph, dmp_file, swing_dmp  # noqa: F401 (fixture)
+from _graph import ComposedGraph, dmp_file, graph, swing_dmp  # noqa: F401 (fixtures)
 
 pytestmark = pytest.mark.ros
 
 NAMES = [f"wam_j{i}" for i in range(1, 8)]
 NAN, INF = float("nan"), float("inf")
-
-
-@pytest.fixture(scope="module")
-def graph(dmp_file):
-    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"])
-    g.robot.wait_for_robot(15)
-    yield g
-    g.close()
 
 
 # -- messages of every subscribed topic ---------------------------------------------------------

@@ -7,17 +7,9 @@ import pytest
 from ballcup_ros.episode import DirectRobot
 from ballcup_ros.sim import BallCupSim
 
-from _graph import ComposedGraph, dmp_file  # noqa: F401 (fixture)
+from _graph import ComposedGraph, dmp_file, graph  # noqa: F401 (fixtures)
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture(scope="module")
-def graph(dmp_file):
-    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"])
-    g.robot.wait_for_robot(15)
-    yield g
-    g.close()
 
 
 def cup_reference(q_ref):

@@ -307,6 +307,19 @@ def _confirm_on_console():
     input("[learner] untangle the string, let the ball hang still, then press Enter ")
 
 
+def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:
+    """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
+    and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
+    next episode)."""
+    from std_msgs.msg import String
+    msg = String(data=json.dumps(data, allow_nan=False))
+    publisher.publish(msg)
+    if writer is not None:
+        writer.write("/learner/episode", "std_msgs/msg/String", msg, stamp_ns)
+        writer.write_metadata(name, {k: json.dumps(v) for k, v in data.items()})
+        writer.flush()
+
+
 def _run_dir(base: str, seed: int) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     path = Path(base) / f"{stamp}-seed{seed}"
@@ -429,13 +442,8 @@ def main(argv=None) -> int:
         def on_episode(ep, record):
             for _ in range(5):                           # the recorder takes the episode's tail
                 executor.spin_once(timeout_sec=0.002)
-            data = episode_record(ep, record, seed, algorithm)
-            msg = String(data=json.dumps(data, allow_nan=False))
-            episode_pub.publish(msg)
-            if writer is not None:
-                writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
-                writer.write_metadata("episode", {k: json.dumps(v) for k, v in data.items()})
-                writer.flush()                          # a kill -9 loses at most the next episode
+            publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed, algorithm),
+                           ros_robot.latest_js_ns or 0)
             if ep.kind == "explore":
                 line = progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
                 if ep.rejected:
@@ -455,12 +463,7 @@ def main(argv=None) -> int:
             w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
             data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
                     "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}
-            msg = String(data=json.dumps(data))
-            episode_pub.publish(msg)
-            if writer is not None:
-                writer.write("/learner/episode", "std_msgs/msg/String", msg, ros_robot.latest_js_ns or 0)
-                writer.write_metadata("aborted", {k: json.dumps(v) for k, v in data.items()})
-                writer.flush()
+            publish_record(episode_pub, writer, "aborted", data, ros_robot.latest_js_ns or 0)
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
         loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),

@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     from ..swingup import SarsaRun, build_episode
     from . import sim_node, torque_node
     from ._ros import qos
-    from .learner import _confirm_on_console, _Recorder, _run_dir
+    from .learner import _confirm_on_console, _Recorder, _run_dir, publish_record
     from .ros_robot import Interrupted, RobotError, RobotTimeout
     from .sarsa_robot import SarsaRosRobot
 
@@ -177,13 +177,8 @@ def main(argv=None) -> int:
         def on_episode(ep, record):
             for _ in range(5):                           # the recorder takes the episode's tail
                 executor.spin_once(timeout_sec=0.002)
-            data = episode_record(ep, record, seed)
-            msg = String(data=json.dumps(data))
-            episode_pub.publish(msg)
-            if writer is not None:
-                writer.write("/learner/episode", "std_msgs/msg/String", msg, robot.latest_js_ns or 0)
-                writer.write_metadata("episode", {k: json.dumps(v) for k, v in data.items()})
-                writer.flush()                          # a kill -9 loses at most the next episode
+            publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed),
+                           robot.latest_js_ns or 0)
             if ep.kind == "explore":
                 print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance)
                       + f"  {ep.outcome}", flush=True)
