@@ -7,7 +7,7 @@ seed: ``learn(episodes, seed, algorithm)``; then the final mean policy runs on t
 perturbed simulators for every algorithm (the sim's seeded perturbations: ball start offset,
 string length, ball mass, sensor noise, command delay; perturbation seeds 10000..10019).
 
-Tuning (``--tune``): every algorithm gets the same effort - its ``sigma`` from {8, 15, 25} on
+Tuning (``--tune``): every algorithm gets the same effort - its ``sigma`` from {8, 15, 30} (30 = the shipped default) on
 three tuning seeds (100, 101, 102, disjoint from the benchmark seeds), picked by the mean return
 of the last 10 episodes; the other options are the defaults chosen on the toy task
 (docs/baselines.md). The choice is written to docs/figures/algorithms_tuning.json and used by
@@ -37,7 +37,7 @@ from _timing import machine, table  # noqa: E402
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 ALGORITHMS = ["power", "reinforce", "enac", "erwr", "fd", "cmaes"]
 TUNING_SEEDS = [100, 101, 102]
-TUNING_SIGMAS = [8.0, 15.0, 25.0]
+TUNING_SIGMAS = [8.0, 15.0, 30.0]
 EVAL_SEED0 = 10_000
 TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
 
