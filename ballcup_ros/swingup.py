@@ -106,11 +106,15 @@ SARSA_SCHEMA = [
     Param("bins.xd", "float[]", "m/s, inner bin edges of the cup velocity", _increasing),
     Param("bins.phi", "float[]", "rad, inner bin edges of the ball angle", _increasing),
     Param("bins.phid", "float[]", "rad/s, inner bin edges of the ball's angular velocity", _increasing),
+    Param("reward.energy", float, "weight of the potential-based energy shaping", non_negative),
     Param("reward.progress", float, "per string length of new maximum height", non_negative),
     Param("reward.handoff", float, "for reaching the ballistic hand-off", non_negative),
     Param("reward.catch", float, "times the rim reward", non_negative),
     Param("reward.success", float, "for a catch", non_negative),
     Param("reward.workspace", float, "for leaving the workspace (<= 0)", in_range(-1e6, 0.0)),
+    Param("reward.timeout", float, "for no hand-off within swing_timeout (<= 0)", in_range(-1e6, 0.0)),
+    Param("centring.kp", float, "1/s^2, centring spring added to every action", non_negative),
+    Param("centring.kd", float, "1/s, centring damper added to every action", non_negative),
     Param("catch.apex_margin", float, "m", in_range(0.0, 0.5)),
     Param("catch.slack_margin", float, "m", in_range(0.0, 0.05)),
     Param("catch.hold_time", float, "s", in_range(0.5, 10.0)),
@@ -236,6 +240,7 @@ class SwingUpCatch:
         self.h_max = None
         self.pending_reward = 0.0
         self.shaped_return = 0.0
+        self.potential_prev: Optional[float] = None
         self.sa: Optional[tuple[int, int]] = None
         self.action = 2
         self.states: list[np.ndarray] = []
@@ -328,13 +333,17 @@ class SwingUpCatch:
         if self.prev is not None and self._handoff(obs):
             self.phase = "catch"
             self.t_handoff = self.time
+            self._shape(state)
             self.pending_reward += cfg["reward.handoff"]
             return self._catch(obs)
         if abs(state[0]) > cfg["x_limit"]:
+            self._shape(state)
             return self._fail("workspace", cfg["reward.workspace"])
         if self.time >= cfg["swing_timeout"]:
-            return self._fail("timeout", 0.0)
+            self._shape(state)
+            return self._fail("timeout", cfg["reward.timeout"])
         if self.k % self.decision_ticks == 0:
+            self._shape(state)
             s = self.disc.index(state)
             a = self.agent.act(s, explore=self.explore)
             if self.sa is not None and self.learn:
@@ -346,7 +355,23 @@ class SwingUpCatch:
             self.states.append(state)
             self.actions.append(a)
         free = np.abs(self.e) > 0
-        return self.ref.step(self.accel[self.action] * self.e, free)
+        acc = self.accel[self.action] - cfg["centring.kp"] * state[0] - cfg["centring.kd"] * state[1]
+        return self.ref.step(acc * self.e, free)
+
+    def potential(self, state: np.ndarray) -> float:
+        """The ball's swing energy in the cup's frame, in units of the energy it takes to
+        reach the top at rest: (1 - cos phi) / 2 + L phid^2 / (4 g); 0 hanging at rest."""
+        phi, phid = float(state[2]), float(state[3])
+        return 0.5 * (1.0 - math.cos(phi)) + self.length * phid * phid / (4.0 * _G)
+
+    def _shape(self, state: np.ndarray) -> None:
+        """Add the potential-based shaping reward w (gamma Phi(s') - Phi(s)) of the decision
+        in progress (Ng et al. 1999) to the pending reward; Phi = :meth:`potential`."""
+        w = self.cfg["reward.energy"]
+        pot = self.potential(state)
+        if w and self.potential_prev is not None:
+            self.pending_reward += w * (self.cfg["gamma"] * pot - self.potential_prev)
+        self.potential_prev = pot
 
     def _ball_velocity(self, obs: Observation) -> np.ndarray:
         return ballistic.velocity_from_positions(self.prev.ball_pos, obs.ball_pos, self.dt)
@@ -452,6 +477,7 @@ class SwingUpCatch:
 
 
 _HORIZONTAL = np.array([True, True, False])
+_G = 9.81            # m/s^2, for the potential's units only
 
 
 def _limit(acc: np.ndarray, amax: float) -> np.ndarray:

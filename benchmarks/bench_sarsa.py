@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import sys
 import time
@@ -92,9 +93,12 @@ def plot(results, path):
     plt.close(fig)
 
 
-def _med(xs):
-    vals = [x for x in xs if x is not None]
-    return f"{float(np.median(vals)):.0f}" if vals else "-"
+def _med(xs, budget):
+    """Median episode; a run that never got there counts as later than its ``budget``."""
+    if not xs:
+        return "-"
+    m = float(np.median([math.inf if x is None else x for x in xs]))
+    return f">{budget}" if m > budget else f"{m:.0f}"
 
 
 def write_doc(results, args, wall):
@@ -157,9 +161,14 @@ def write_doc(results, args, wall):
         "axes and its orientation are held by a PD law; **differential IK** on the Pinocchio model",
         "(rim-centre frame Jacobian J, drift dJ qd, damped least squares, a posture task in the null",
         "space) gives the joint accelerations, integrated into the joint reference (`CupReference`).",
+        f"A weak centring spring-damper is added to every action, a = a_i - {cfg['centring.kp']} x - {cfg['centring.kd']} xd",
+        "(`centring.kp`, `centring.kd`): it does not limit the swing (a held 3 m/s^2 balances it",
+        "0.6 m out) but keeps random exploration from drifting the cup out of its range.",
         "",
         "**Hand-off**: the string is slack (ball closer to the anchor than the string length measured",
-        f"at rest minus {cfg['catch.slack_margin']} m) and the ballistic apex is more than {cfg['catch.apex_margin']} m above the rim.",
+        f"at rest minus {cfg['catch.slack_margin']} m) and the ballistic apex is more than {cfg['catch.apex_margin']} m above the rim",
+        "(a lower apex leaves the catch too little flight time to reverse the cup's sideways motion:",
+        "with 0.03 m most hand-offs were missed by ~10 cm, see below).",
         "**Catch** (fixed, not learned): every tick, from the ball's position and velocity, the",
         "closed-form descending crossing of the rim's horizontal plane (`ballistic.crossing_down`);",
         "the cup's reference follows the cubic from its current state to that point at that time with",
@@ -174,11 +183,19 @@ def write_doc(results, args, wall):
         "**Rewards** (SARSA's, per decision; the reported return is still the rim reward):",
         "",
         table(["what", "reward"], [
+            ("energy shaping, every decision: w (gamma Phi(s') - Phi(s)), Phi = swing energy / energy to the top", f"w = {cfg['reward.energy']}"),
             ("a new maximum height of the ball over the anchor (per string length gained)", cfg["reward.progress"]),
             ("hand-off (ballistic flight with apex above the rim)", cfg["reward.handoff"]),
             ("at the end of a catch: times the rim reward exp(-100 d^2)", cfg["reward.catch"]),
             ("ball in the cup throughout the last 0.5 s", cfg["reward.success"]),
-            ("the cup left the workspace (terminal)", cfg["reward.workspace"])]),
+            ("the cup left the workspace (terminal)", cfg["reward.workspace"]),
+            ("no hand-off within the swing timeout (terminal)", cfg["reward.timeout"])]),
+        "",
+        "The shaping is potential-based (Ng, Harada and Russell 1999): its sum over a swing-up",
+        "telescopes to w (Phi_end - Phi_start), so it cannot be farmed by swinging back and forth and",
+        "leaves the best policy of the terminal rewards unchanged, but each decision that pumps energy",
+        "into the swing is paid at once - SARSA no longer has to pass the whole swing-up's credit back",
+        "from its end. Phi = (1 - cos phi)/2 + L phid^2/(4 g) (0 hanging at rest, 1 at the top at rest).",
         "",
         "The catch's outcome is the reward of the last swing-up decision (delivered when the episode",
         "ends): the swing-up learns to hand off balls the fixed catch can catch.",
@@ -204,18 +221,19 @@ def write_doc(results, args, wall):
         table(["seed", "run", "episodes", "first catch", "regular success", "catches", "last 50",
                "greedy policy", "outcomes", "s"], rows),
         "",
-        f"- nominal, first catch (median over seeds): episode {_med([x['first_catch'] for x in nom])}; "
+        f"- nominal, first catch (median over seeds): episode {_med([x['first_catch'] for x in nom], args.episodes)}; "
+        f"regular success (8 of 10): episode {_med([x['regular_success'] for x in nom], args.episodes)}; "
         f"catch rate over the last 50: {100 * np.mean([x['last50_rate'] for x in nom]):.0f} %",
-        f"- changed model from the nominal table, first catch: {_med([x['first_catch'] for x in chg])} extra episodes; "
+        f"- changed model from the nominal table, first catch: {_med([x['first_catch'] for x in chg], args.changed_episodes)} extra episodes; "
         f"catch rate over its last 50: {100 * np.mean([x['last50_rate'] for x in chg]):.0f} %",
     ]
     if scr:
-        lines.append(f"- changed model from an empty table, first catch: {_med([x['first_catch'] for x in scr])}; "
+        lines.append(f"- changed model from an empty table, first catch: {_med([x['first_catch'] for x in scr], args.changed_episodes)}; "
                      f"catch rate over its last 50: {100 * np.mean([x['last50_rate'] for x in scr]):.0f} %")
     if power:
         lines.append(f"- PoWER from the shipped demonstration (docs/learning.md, {len(power)} seeds x "
                      f"{len(power[0]['successes'])} episodes, the same simulator and reward): "
-                     f"{sum(1 for x in p_fc if x)} of {len(power)} seeds catch, first catch {_med(p_fc)}; "
+                     f"{sum(1 for x in p_fc if x)} of {len(power)} seeds catch, first catch {_med(p_fc, len(power[0]['successes']))}; "
                      f"catch rate over the last 50: {100 * np.mean(p_rate):.0f} %")
     lines += [
         "- the seed's anchors (Nemec et al.): 220-300 episodes in simulation, 40-90 more on the real robot.",

@@ -33,13 +33,18 @@ sarsa_learner:
       phi: [-1.5, -0.75, 0.0, 0.75, 1.5]        # rad, ball angle from the cup's downward axis (6 bins)
       phid: [-6.0, -2.5, 0.0, 2.5, 6.0]         # rad/s, its rate (6 bins)  -> 3*3*6*6 = 324 states
     reward:
-      progress: 1.0             # per unit of new maximum ball height over the anchor (in string lengths)
+      energy: 2.0               # weight of the shaping w (gamma Phi(s') - Phi(s)), Phi = swing energy (1 = top at rest)
+      progress: 0.0             # per unit of new maximum ball height over the anchor (in string lengths)
       handoff: 1.0              # the ball reaches a ballistic flight whose apex is above the rim
       catch: 2.0                # times the rim reward exp(-100 d^2) of the episode
       success: 5.0              # ball in the cup throughout the last 0.5 s
       workspace: -1.0           # the cup left +-x_limit
+      timeout: -1.0             # no hand-off within swing_timeout
+    centring:                   # a spring-damper added to every action: a = a_i - kp x - kd xd
+      kp: 5.0                   # 1/s^2
+      kd: 2.0                   # 1/s
     catch:
-      apex_margin: 0.03         # m: hand off when the slack ball's apex is this far above the rim
+      apex_margin: 0.10         # m: hand off when the slack ball's apex is this far above the rim
       slack_margin: 0.005       # m: the string counts as slack this much shorter than at rest
       hold_time: 1.0            # s after the predicted crossing before the episode ends
       max_acceleration: 15.0    # m/s^2, limit of the catching motion (horizontal)

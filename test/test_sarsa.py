@@ -12,6 +12,8 @@ from ballcup_ros.sim import BallCupSim
 from ballcup_ros.swingup import (build_episode, learn_sarsa, load_sarsa_config, make_discretiser,
                                  run_direct)
 
+from _swingup import PUMPING_OPTIONS, pumping
+
 
 # -- ballistic flight ---------------------------------------------------------------------------
 
@@ -144,13 +146,9 @@ def test_discretisation_covers_the_reachable_state_range():
     ctrl = InverseDynamics()
     visited = []
     for seed, pump in ((0, True), (1, False), (2, False)):
-        ep, _ = build_episode(load_sarsa_config({"epsilon": 1.0}), np.random.default_rng(seed))
+        ep, _ = build_episode(load_sarsa_config({"epsilon": 1.0, **PUMPING_OPTIONS}), np.random.default_rng(seed))
         if pump:
-            def act(s, explore=True, ep=ep):
-                x, xd, phi, phid = ep.state          # the continuous state behind s
-                u = -3.0 * np.sign(phid * np.cos(phi)) - 5.0 * x - 2.0 * xd
-                return int(np.argmin(np.abs(ep.accel - u)))
-            ep.agent.act = act
+            pumping(ep)
         run_direct(sim, ctrl, ep)
         visited += ep.states
     states = np.array(visited)
@@ -253,6 +251,8 @@ def test_learn_dispatches_to_sarsa():
     ("traces", "dutch", "'replacing'"),
     ("epsilon_min", 0.5, "<= epsilon"),
     ("sim_overrides", "[1, 2]", "JSON object"),
+    ("reward.timeout", 1.0, "[-1000000.0, 0.0]"),
+    ("centring.kp", -5.0, ">= 0"),
     ("no_such_parameter", 1, "a known parameter"),
 ])
 def test_bad_parameters_are_rejected_naming_them(name, value, words):
@@ -274,3 +274,77 @@ def test_bad_agent_arguments_are_rejected():
         agent.update(0, 0, float("nan"))
     with pytest.raises(ValueError, match="episodes"):
         learn_sarsa(0)
+
+
+# -- the swing-up's rewards and actions ------------------------------------------------------------
+
+def _episode(**options):
+    ep, _ = build_episode(load_sarsa_config(options), np.random.default_rng(0))
+    ep.begin(np.zeros(7))
+    ep.length = 0.4
+    return ep
+
+
+def test_potential_is_the_pendulums_energy_in_units_of_reaching_the_top():
+    """Phi = E / (2 m g L) with E = m g L (1 - cos phi) + m L^2 phid^2 / 2, the textbook
+    pendulum energy: 0 hanging at rest, 1 at the top at rest, 1 at the bottom with the speed
+    that just reaches the top (phid = sqrt(4 g / L)), 1/2 horizontal at rest."""
+    ep = _episode()
+    g, L = 9.81, 0.4
+    assert ep.potential(np.array([0.0, 0.0, 0.0, 0.0])) == 0.0
+    assert ep.potential(np.array([0.0, 0.0, np.pi, 0.0])) == pytest.approx(1.0)
+    assert ep.potential(np.array([0.0, 0.0, -np.pi / 2, 0.0])) == pytest.approx(0.5)
+    assert ep.potential(np.array([0.0, 0.0, 0.0, np.sqrt(4 * g / L)])) == pytest.approx(1.0)
+    phi, phid = 1.1, -3.0
+    energy = g * L * (1 - np.cos(phi)) + 0.5 * L ** 2 * phid ** 2       # per unit mass
+    assert ep.potential(np.array([0.0, 0.0, phi, phid])) == pytest.approx(energy / (2 * g * L))
+
+
+def test_energy_shaping_is_potential_based_so_it_telescopes():
+    """With gamma = 1 the shaping rewards of a swing sum to w (Phi_last - Phi_first) whatever
+    happened in between (Ng et al. 1999): they cannot be farmed by swinging back and forth."""
+    w = 2.5
+    ep = _episode(gamma=1.0, **{"reward.energy": w})
+    rng = np.random.default_rng(3)
+    states = np.column_stack([np.zeros((40, 2)), rng.uniform(-3, 3, 40), rng.uniform(-8, 8, 40)])
+    for s in states:
+        ep._shape(s)
+    expected = w * (ep.potential(states[-1]) - ep.potential(states[0]))
+    assert ep.pending_reward == pytest.approx(expected)
+    # with gamma < 1 each step's reward is w (gamma Phi' - Phi)
+    ep = _episode(gamma=0.9, **{"reward.energy": w})
+    ep._shape(states[0])
+    ep._shape(states[1])
+    assert ep.pending_reward == pytest.approx(w * (0.9 * ep.potential(states[1]) - ep.potential(states[0])))
+    # pumping (energy up) pays, braking costs
+    ep = _episode(**{"reward.energy": w})
+    ep._shape(np.array([0.0, 0.0, 0.5, 1.0]))
+    ep._shape(np.array([0.0, 0.0, 0.6, 2.0]))
+    assert ep.pending_reward > 0
+
+
+def test_centring_spring_is_added_to_the_chosen_acceleration():
+    """a = a_i - kp x - kd xd along the swing direction, every tick; x and xd from the cup's
+    measured positions."""
+    from ballcup_ros.swingup import Observation
+    kp, kd = 5.0, 2.0
+    ep = _episode(**{"centring.kp": kp, "centring.kd": kd})
+    asked = []
+
+    class Ref:
+        def step(self, acc, free):
+            asked.append(np.array(acc))
+            return np.zeros(7), np.zeros(7), np.zeros(7)
+
+    ep.ref = Ref()
+    ep.agent.act = lambda s, explore=True: 3                  # +3 m/s^2
+    axis = np.array([0.0, 0.0, 1.0])
+    cup = np.array([0.7, 0.0, 1.3])
+    for dy in (0.0, 0.01):
+        c = cup + [0.0, dy, 0.0]
+        ball = c - ep.kin.rim_height * axis - [0.0, 0.0, 0.4]
+        assert ep.tick(Observation(np.zeros(7), np.zeros(7), ball, c, axis)) is not None
+    a3 = load_sarsa_config()["accelerations"][3]
+    assert asked[0] == pytest.approx([0.0, a3, 0.0])
+    xd = 0.01 / ep.dt
+    assert asked[1] == pytest.approx([0.0, a3 - kp * 0.01 - kd * xd, 0.0])

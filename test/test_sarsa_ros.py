@@ -11,25 +11,15 @@ from ballcup_ros.sim_config import load_sim_config
 from ballcup_ros.swingup import build_episode, load_sarsa_config, run_direct
 
 from _graph import ComposedGraph
+from _swingup import PUMPING_OPTIONS, pumping
 
 pytestmark = pytest.mark.ros
-
-
-def _pumping(ep):
-    """A hand-written energy-pumping swing-up in place of the table's choice (the catch phase
-    then runs too), so that the comparison covers both phases."""
-    def act(s, explore=True):
-        x, xd, phi, phid = ep.state
-        u = -3.0 * np.sign(phid * np.cos(phi)) - 5.0 * x - 2.0 * xd
-        return int(np.argmin(np.abs(ep.accel - u)))
-    ep.agent.act = act
-    return ep
 
 
 def test_direct_and_ros_give_the_same_sarsa_episodes(free_domain_id):
     from ballcup_ros.nodes import sim_node, torque_node
     from ballcup_ros.nodes.sarsa_robot import SarsaRosRobot
-    cfg = load_sarsa_config({"epsilon": 1.0})
+    cfg = load_sarsa_config({"epsilon": 1.0, **PUMPING_OPTIONS})
     g = ComposedGraph(factories=[sim_node.make_node, torque_node.make_node], domain_id=free_domain_id)
     try:
         robot = SarsaRosRobot(g.client, g.executor, load_sim_config()["joint_names"])
@@ -38,7 +28,7 @@ def test_direct_and_ros_give_the_same_sarsa_episodes(free_domain_id):
             ros_ep, _ = build_episode(cfg, np.random.default_rng(seed))
             direct_ep, _ = build_episode(cfg, np.random.default_rng(seed))
             if pump:
-                _pumping(ros_ep), _pumping(direct_ep)
+                pumping(ros_ep), pumping(direct_ep)
             ros = robot.run(ros_ep)
             direct = run_direct(BallCupSim(), InverseDynamics(), direct_ep)
             assert ros.info["gaps"] == {"joint_states": 0, "ball": 0, "cup": 0}
