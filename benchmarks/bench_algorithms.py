@@ -7,16 +7,18 @@ seed: ``learn(episodes, seed, algorithm)``; then the final mean policy runs on t
 perturbed simulators for every algorithm (the sim's seeded perturbations: ball start offset,
 string length, ball mass, sensor noise, command delay; perturbation seeds 10000..10019).
 
-Tuning (``--tune``): every algorithm gets the same effort - its ``sigma`` from {8, 15, 30} (30 = the shipped default) on
-three tuning seeds (100, 101, 102, disjoint from the benchmark seeds), picked by the mean return
-of the last 10 episodes; the other options are the defaults chosen on the toy task
-(docs/baselines.md). The choice is written to docs/figures/algorithms_tuning.json and used by
-the benchmark run.
+Tuning (``--tune``): every algorithm gets the same effort - its ``sigma`` from {8, 15, 30}
+(30 = the shipped default) on three tuning seeds (100, 101, 102, disjoint from the benchmark
+seeds), picked by the mean return of the last 10 episodes; where the best sigma is at an edge of
+what was tried, half the smallest (or twice the largest) is tried too, at most twice. The other
+options are the defaults chosen on the toy task (docs/baselines.md). The choice is written to
+docs/figures/algorithms_tuning.json and used by the benchmark run. ``--reuse`` keeps the tuning
+scores and benchmark runs of the previous run's files that match and runs only the rest.
 
 Writes docs/algorithms.md and docs/figures/algorithms_curves.png (``--quick``: a smoke run that
 writes to a temporary folder unless ``--out`` is given).
 usage: python benchmarks/bench_algorithms.py [--seeds 10] [--episodes 100] [--eval 20]
-       [--algorithms power,reinforce,enac,erwr,fd,cmaes] [--workers 2] [--tune] [--quick]
+       [--algorithms power,reinforce,enac,erwr,fd,cmaes] [--workers 2] [--tune] [--reuse] [--quick]
 """
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 ALGORITHMS = ["power", "reinforce", "enac", "erwr", "fd", "cmaes"]
 TUNING_SEEDS = [100, 101, 102]
 TUNING_SIGMAS = [8.0, 15.0, 30.0]
+#: how often the sigma grid may grow past an edge where the best value sits
+MAX_EXTENSIONS = 2
 EVAL_SEED0 = 10_000
 TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
 
@@ -71,13 +75,18 @@ def one_run(job):
     except Exception as exc:                # one failed run must not lose the others
         return {"algorithm": algorithm, "seed": seed, "options": options, "error": repr(exc),
                 "returns": [0.0] * episodes, "successes": [0] * episodes, "first_catch": None,
-                "regular_success": None, "eval_success_rate": 0.0, "rejected": 0,
+                "regular_success": None, "eval_success_rate": 0.0, "n_eval": n_eval, "rejected": 0,
                 "wall_time": time.perf_counter() - t0}
     return {"algorithm": algorithm, "seed": seed, "options": options,
             "returns": h.returns.tolist(), "successes": h.successes.astype(int).tolist(),
             "first_catch": h.first_catch, "regular_success": h.regular_success,
-            "eval_success_rate": rate, "rejected": sum(1 for e in h.episodes if e.rejected),
+            "eval_success_rate": rate, "n_eval": n_eval, "rejected": sum(1 for e in h.episodes if e.rejected),
             "wall_time": time.perf_counter() - t0}
+
+
+def _job_key(job) -> str:
+    algorithm, seed, episodes, options, n_eval = job
+    return json.dumps([algorithm, seed, episodes, {k: float(v) for k, v in options.items()}, n_eval])
 
 
 def run_jobs(jobs, workers):
@@ -96,18 +105,43 @@ def censored_quartiles(values, budget):
     return [f">{budget}" if v > budget else f"{v:g}" for v in q]
 
 
-def tune(algorithms, episodes, workers):
-    jobs = [(a, s, episodes, {"sigma": sg}, 0) for a in algorithms for sg in TUNING_SIGMAS
-            for s in TUNING_SEEDS]
-    results = run_jobs(jobs, workers)
-    choice, scores = {}, {}
-    for a in algorithms:
-        for sg in TUNING_SIGMAS:
+def tune(algorithms, episodes, workers, known=None):
+    """Each algorithm's sigma, by the same rule for all: start from TUNING_SIGMAS; while the best
+    is at an edge of what was tried, try half the smallest (or twice the largest) sigma too, at
+    most MAX_EXTENSIONS times. Score: mean return of the last 10 episodes over TUNING_SEEDS.
+    ``known`` maps "<algorithm> sigma=<sigma>" to scores of an earlier run with the same seeds
+    and episodes (reused, not re-run). Returns (choice, scores)."""
+    scores = dict(known or {})
+    grids = {a: list(TUNING_SIGMAS) for a in algorithms}
+    for _ in range(MAX_EXTENSIONS + 1):
+        todo = [(a, sg) for a in algorithms for sg in grids[a] if _key(a, sg) not in scores]
+        results = run_jobs([(a, s, episodes, {"sigma": sg}, 0) for a, sg in todo for s in TUNING_SEEDS], workers)
+        for a, sg in todo:
             rs = [r for r in results if r["algorithm"] == a and r["options"]["sigma"] == sg]
-            scores[f"{a} sigma={sg}"] = float(np.mean([np.mean(r["returns"][-10:]) for r in rs]))
-        best = max(TUNING_SIGMAS, key=lambda sg: scores[f"{a} sigma={sg}"])
-        choice[a] = {"sigma": best}
-    return choice, scores
+            scores[_key(a, sg)] = float(np.mean([np.mean(r["returns"][-10:]) for r in rs]))
+        grew = False
+        for a in algorithms:
+            best = max(grids[a], key=lambda sg: scores[_key(a, sg)])
+            if best == min(grids[a]):
+                grids[a].insert(0, best / 2)
+                grew = True
+            elif best == max(grids[a]):
+                grids[a].append(best * 2)
+                grew = True
+        if not grew:
+            break
+    choice = {a: {"sigma": max((sg for sg in grids[a] if _key(a, sg) in scores),
+                               key=lambda sg: scores[_key(a, sg)])} for a in algorithms}
+    return choice, {k: scores[k] for k in sorted(scores, key=_score_order)}
+
+
+def _key(algorithm, sigma) -> str:
+    return f"{algorithm} sigma={float(sigma)}"
+
+
+def _score_order(key: str):
+    a, sg = key.split(" sigma=")
+    return (ALGORITHMS.index(a) if a in ALGORITHMS else len(ALGORITHMS), float(sg))
 
 
 def plot(results, algorithms, path, title):
@@ -187,6 +221,8 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", default=",".join(ALGORITHMS))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tune", action="store_true", help="choose each algorithm's sigma first (same effort for all)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep the runs (and tuning scores) of the last run's files that match, run only the rest")
     ap.add_argument("--quick", action="store_true", help="smoke run: 2 seeds, 4 episodes, 1 evaluation episode")
     ap.add_argument("--out", default=None, help="markdown output (default docs/algorithms.md; --quick: a temp dir)")
     args = ap.parse_args(argv)
@@ -204,16 +240,30 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     tuning, scores = {}, {}
     if args.tune:
-        tuning, scores = tune(algorithms, args.episodes, args.workers)
+        known = {}
+        if args.reuse and TUNING_FILE.exists():
+            old = json.loads(TUNING_FILE.read_text())
+            if old.get("seeds") == TUNING_SEEDS and old.get("episodes") == args.episodes:
+                known = old["scores"]
+        tuning, scores = tune(algorithms, args.episodes, args.workers, known)
         TUNING_FILE.parent.mkdir(parents=True, exist_ok=True)
         TUNING_FILE.write_text(json.dumps({"choice": tuning, "scores": scores, "seeds": TUNING_SEEDS,
-                                           "sigmas": TUNING_SIGMAS, "episodes": args.episodes}, indent=1))
+                                           "sigmas": sorted({float(k.split("sigma=")[1]) for k in scores}),
+                                           "episodes": args.episodes}, indent=1))
         print("tuning:", json.dumps(scores, indent=1), flush=True)
     elif not args.quick and TUNING_FILE.exists():
         tuning = json.loads(TUNING_FILE.read_text())["choice"]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [(a, s, args.episodes, tuning.get(a, {}), args.eval) for s in seeds for a in algorithms]
-    results = run_jobs(jobs, args.workers)
+    done = {}
+    if args.reuse and out_md.with_suffix(".json").exists():
+        for r in json.loads(out_md.with_suffix(".json").read_text()):
+            if r.get("n_eval", args.eval) == args.eval and "error" not in r:
+                done[_job_key((r["algorithm"], r["seed"], len(r["returns"]), r["options"], args.eval))] = r
+    todo = [j for j in jobs if _job_key(j) not in done]
+    print(f"{len(jobs) - len(todo)} runs reused, {len(todo)} to run", flush=True)
+    fresh = {_job_key(j): r for j, r in zip(todo, run_jobs(todo, args.workers))}
+    results = [done.get(_job_key(j)) or fresh[_job_key(j)] for j in jobs]
     wall = time.perf_counter() - t0
     write_report(results, algorithms, args, wall, tuning, scores, out_md, fig)
     return 0

@@ -15,3 +15,34 @@ def test_algorithm_benchmark_quick_mode_reports_every_algorithm(spawn, tmp_path)
         assert f"| {algorithm} |" in text
     assert (tmp_path / "figures" / "algorithms_curves.png").stat().st_size > 1000
     assert out.with_suffix(".json").exists()
+
+
+def _bench_algorithms():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_algorithms", ROOT / "benchmarks" / "bench_algorithms.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(monkeypatch):
+    """A made-up score peaked at sigma 3 for one algorithm and 20 for another: the grid
+    {8, 15, 30} grows downwards (4, then 2) for the first and not for the second; scores known
+    from an earlier run are not run again."""
+    import math
+    bench = _bench_algorithms()
+    peak = {"power": 20.0, "erwr": 3.0}
+    ran = []
+
+    def fake_run_jobs(jobs, workers):
+        ran.extend((a, o["sigma"]) for a, _s, _e, o, _n in jobs)
+        return [{"algorithm": a, "options": o, "returns": [-abs(math.log(o["sigma"] / peak[a]))] * 10}
+                for a, _s, _e, o, _n in jobs]
+
+    monkeypatch.setattr(bench, "run_jobs", fake_run_jobs)
+    choice, scores = bench.tune(["power", "erwr"], 10, 1, known={"power sigma=30.0": -0.4})
+    assert choice == {"power": {"sigma": 15.0}, "erwr": {"sigma": 4.0}}
+    assert sorted({sg for a, sg in ran if a == "erwr"}) == [2.0, 4.0, 8.0, 15.0, 30.0]
+    assert sorted({sg for a, sg in ran if a == "power"}) == [8.0, 15.0]      # 30 was known
+    assert len(ran) == len(bench.TUNING_SEEDS) * 7
+    assert scores["power sigma=30.0"] == -0.4 and "erwr sigma=2.0" in scores
