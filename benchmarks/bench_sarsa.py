@@ -10,8 +10,8 @@ episodes and the greedy policy's outcome, beside PoWER's figures from docs/learn
 
 Writes docs/sarsa.md (design + results), docs/sarsa_results.json and
 docs/figures/sarsa_learning.png.
-usage: python benchmarks/bench_sarsa.py [--seeds 2] [--episodes 300] [--changed-episodes 150]
-       [--workers 1] [--no-scratch] [--from-json]
+usage: python benchmarks/bench_sarsa.py [--seeds 3] [--episodes 300] [--changed-episodes 150]
+       [--workers 2] [--no-scratch] [--from-json]
 """
 from __future__ import annotations
 
@@ -252,10 +252,10 @@ def write_doc(results, args, wall):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--changed-episodes", type=int, default=150)
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-scratch", action="store_true", help="skip the changed-model run from an empty table")
     ap.add_argument("--from-json", action="store_true", help="rewrite the docs from docs/sarsa_results.json")
     args = ap.parse_args(argv)
@@ -263,6 +263,9 @@ def main(argv=None) -> int:
     if args.from_json:
         saved = json.loads((DOCS / "sarsa_results.json").read_text())
         results, wall = saved["results"], saved["wall_time"]
+        args.seeds = len(results)                     # describe the run the file holds
+        args.episodes = len(results[0]["nominal"]["successes"])
+        args.changed_episodes = len(results[0]["changed_from_nominal"]["successes"])
     else:
         jobs = [(s, args.episodes, args.changed_episodes, not args.no_scratch) for s in range(args.seeds)]
         if args.workers > 1:
@@ -277,7 +280,10 @@ def main(argv=None) -> int:
     fig.parent.mkdir(parents=True, exist_ok=True)
     plot(results, fig)
     text = write_doc(results, args, wall)
-    (DOCS / "sarsa.md").write_text(text)
+    out = DOCS / "sarsa.md"
+    marker = "<!-- bench_sarsa:end -->"            # the hand-written reading below it is kept
+    old = out.read_text() if out.exists() else ""
+    out.write_text(text + "\n" + marker + (old.split(marker, 1)[1] if marker in old else "\n"))
     print(text)
     return 0
 
