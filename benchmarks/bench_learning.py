@@ -80,7 +80,7 @@ def plot(results, path, title):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--first-seed", type=int, default=10,
                     help="seeds first-seed .. first-seed + seeds - 1 (default 10..19, held out from "
