@@ -98,7 +98,7 @@ def _med(xs, budget):
     if not xs:
         return "-"
     m = float(np.median([math.inf if x is None else x for x in xs]))
-    return f">{budget}" if m > budget else f"{m:.0f}"
+    return f">{budget}" if m > budget else f"{m:g}"
 
 
 def write_doc(results, args, wall):
