@@ -10,6 +10,7 @@ mean policy is then run on the same 20 perturbed simulators as in docs/algorithm
 Writes docs/robustness.md and docs/robustness.json (the hand-written text after the
 ``bench_robust:end`` marker is kept).
 usage: python benchmarks/bench_robust.py [--seeds 10] [--first-seed 10] [--episodes 100] [--eval 20] [--workers 2]
+       [--out docs/robustness.md]
 """
 from __future__ import annotations
 
@@ -94,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--eval", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=str(DOCS / "robustness.md"), help="markdown output (a .json beside it)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     jobs = [(s, args.episodes, p, args.eval) for p in (False, True)
@@ -105,7 +107,7 @@ def main(argv=None) -> int:
         results = [one_run(j) for j in jobs]
     wall = time.perf_counter() - t0
     text = report(results, args, wall)
-    out = DOCS / "robustness.md"
+    out = Path(args.out)
     old = out.read_text() if out.exists() else ""
     out.write_text(text + "\n" + MARKER + (old.split(MARKER, 1)[1] if MARKER in old else "\n"))
     out.with_suffix(".json").write_text(json.dumps(results))

@@ -46,3 +46,16 @@ def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(mo
     assert sorted({sg for a, sg in ran if a == "power"}) == [8.0, 15.0]      # 30 was known
     assert len(ran) == len(bench.TUNING_SEEDS) * 7
     assert scores["power sigma=30.0"] == -0.4 and "erwr sigma=2.0" in scores
+
+
+def test_robustness_benchmark_smoke_run_reports_both_ways_of_learning(spawn, tmp_path):
+    out = tmp_path / "robustness.md"
+    child = spawn.run([sys.executable, str(ROOT / "benchmarks" / "bench_robust.py"), "--seeds", "1",
+                       "--episodes", "2", "--eval", "1", "--workers", "1", "--out", str(out)], timeout=300)
+    assert child.returncode == 0, child.output()
+    text = out.read_text()
+    assert "| deterministic simulator | " in text and "| perturbed simulator | " in text
+    import json
+    runs = json.loads(out.with_suffix(".json").read_text())
+    assert sorted(r["perturbed"] for r in runs) == [False, True]
+    assert all(len(r["successes"]) == 2 for r in runs)
