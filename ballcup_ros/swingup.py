@@ -330,20 +330,22 @@ class SwingUpCatch:
             self.h_max = hgt
         state = self.features(obs)
         self.state = state
-        if self.prev is not None and self._handoff(obs):
+        handoff = self.prev is not None and self._handoff(obs)
+        outside = abs(state[0]) > cfg["x_limit"]
+        timeout = self.time >= cfg["swing_timeout"]
+        decision = self.k % self.decision_ticks == 0
+        if handoff or outside or timeout or decision:      # a SARSA transition ends here
+            self._shape(state)
+        if handoff:
             self.phase = "catch"
             self.t_handoff = self.time
-            self._shape(state)
             self.pending_reward += cfg["reward.handoff"]
             return self._catch(obs)
-        if abs(state[0]) > cfg["x_limit"]:
-            self._shape(state)
+        if outside:
             return self._fail("workspace", cfg["reward.workspace"])
-        if self.time >= cfg["swing_timeout"]:
-            self._shape(state)
+        if timeout:
             return self._fail("timeout", cfg["reward.timeout"])
-        if self.k % self.decision_ticks == 0:
-            self._shape(state)
+        if decision:
             s = self.disc.index(state)
             a = self.agent.act(s, explore=self.explore)
             if self.sa is not None and self.learn:

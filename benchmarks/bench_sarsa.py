@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import multiprocessing as mp
 import sys
 import time
@@ -27,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import machine, table  # noqa: E402
+from bench_algorithms import censored_quartiles  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 #: the "real robot": what differs from the model the controller was built on
@@ -95,10 +95,7 @@ def plot(results, path):
 
 def _med(xs, budget):
     """Median episode; a run that never got there counts as later than its ``budget``."""
-    if not xs:
-        return "-"
-    m = float(np.median([math.inf if x is None else x for x in xs]))
-    return f">{budget}" if m > budget else f"{m:g}"
+    return censored_quartiles(xs, budget)[1] if xs else "-"
 
 
 def write_doc(results, args, wall):

@@ -307,6 +307,32 @@ def _confirm_on_console():
     input("[learner] untangle the string, let the ball hang still, then press Enter ")
 
 
+def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> "_Recorder":
+    """Subscribe a :class:`_Recorder` writing into ``writer`` to the recorded topics and wait
+    (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
+    warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
+    from .ros_robot import RobotTimeout
+    recorder = _Recorder(node, writer, latest_ns)
+    try:
+        spin_until(recorder.matched, timeout, "the recorded topics")
+    except RobotTimeout as exc:
+        log.warn(f"recording may miss the start: {exc}")
+    return recorder
+
+
+def take_episode_tail(executor) -> None:
+    """Let the recorder take the messages of the episode's last ticks still in the queues."""
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.002)
+
+
+def drain(executor, seconds: float = 0.3) -> None:
+    """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        executor.spin_once(timeout_sec=0.02)
+
+
 def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:
     """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
     and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
@@ -428,11 +454,8 @@ def main(argv=None) -> int:
             writer = BagWriter(run_dir / "episodes.mcap", metadata=bag_meta)
             if point is not None:
                 writer.write_metadata(RESUMED_RECORD, resumed_record(point))
-            recorder = _Recorder(node, writer, lambda: ros_robot.latest_js_ns)
-            try:
-                ros_robot.spin_until(recorder.matched, params["robot_timeout"], "the recorded topics")
-            except RobotTimeout as exc:
-                log.warn(f"recording may miss the start: {exc}")
+            recorder = start_recording(node, writer, lambda: ros_robot.latest_js_ns, ros_robot.spin_until,
+                                       params["robot_timeout"], log)
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
 
         from ..reporting import Progress
@@ -440,8 +463,7 @@ def main(argv=None) -> int:
         records = {}
 
         def on_episode(ep, record):
-            for _ in range(5):                           # the recorder takes the episode's tail
-                executor.spin_once(timeout_sec=0.002)
+            take_episode_tail(executor)
             publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed, algorithm),
                            ros_robot.latest_js_ns or 0)
             if ep.kind == "explore":
@@ -500,9 +522,7 @@ def main(argv=None) -> int:
         history = loop.history(evaluation, seed, algorithm, options)
         if point is not None:
             history = point.merged(history)
-        drain_until = time.monotonic() + 0.3       # the recorder takes what is still queued
-        while time.monotonic() < drain_until:
-            executor.spin_once(timeout_sec=0.02)
+        drain(executor)
         _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
         writer = None
     finally:

@@ -100,7 +100,8 @@ def main(argv=None) -> int:
     from ..swingup import SarsaRun, build_episode
     from . import sim_node, torque_node
     from ._ros import qos
-    from .learner import _confirm_on_console, _Recorder, _run_dir, publish_record
+    from .learner import (_confirm_on_console, _run_dir, drain, publish_record, start_recording,
+                          take_episode_tail)
     from .ros_robot import Interrupted, RobotError, RobotTimeout
     from .sarsa_robot import SarsaRosRobot
 
@@ -163,11 +164,8 @@ def main(argv=None) -> int:
                 "episodes": str(params["episodes"]), "use_sim": str(params["use_sim"]),
                 "sim_overrides": params["sim_overrides"], "q_table_in": params["q_table_in"],
                 "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
-            recorder = _Recorder(node, writer, lambda: robot.latest_js_ns)
-            try:
-                robot.robot.spin_until(recorder.matched, params["robot_timeout"], "the recorded topics")
-            except RobotTimeout as exc:
-                log.warn(f"recording may miss the start: {exc}")
+            recorder = start_recording(node, writer, lambda: robot.latest_js_ns, robot.robot.spin_until,
+                                       params["robot_timeout"], log)
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
 
         from ..reporting import Progress
@@ -175,8 +173,7 @@ def main(argv=None) -> int:
         best = {}
 
         def on_episode(ep, record):
-            for _ in range(5):                           # the recorder takes the episode's tail
-                executor.spin_once(timeout_sec=0.002)
+            take_episode_tail(executor)
             publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed),
                            robot.latest_js_ns or 0)
             if ep.kind == "explore":
@@ -222,9 +219,7 @@ def main(argv=None) -> int:
         episode.agent.save(q_out, episode.disc, extra={"seed": seed, "episodes": len(history.returns),
                                                         "sim_overrides": sim_overrides,
                                                         "q_table_in": params["q_table_in"]})
-        drain_until = time.monotonic() + 0.3
-        while time.monotonic() < drain_until:
-            executor.spin_once(timeout_sec=0.02)
+        drain(executor)
         _write_outputs(run_dir, history, best, time.monotonic() - t0, writer, q_out)
         writer = None
     finally:
