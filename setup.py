@@ -2,14 +2,14 @@
 from glob import glob
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "ballcup_ros"
 HERE = Path(__file__).resolve().parent
 
 # the one list of executables (also read by `python -m ballcup_ros`)
 _ns: dict = {}
-exec((HERE / PACKAGE / "executables.py").read_text(encoding="utf-8"), _ns)
+exec((HERE / PACKAGE / "ros" / "executables.py").read_text(encoding="utf-8"), _ns)
 EXECUTABLES = _ns["EXECUTABLES"]
 
 
@@ -20,7 +20,7 @@ def _files(pattern):
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.nodes"],
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
     # config/, urdf/ and data/ are symlinked into the package so that importlib.resources
     # finds them wherever the package is installed
     package_data={PACKAGE: ["config/*", "urdf/*", "data/*"]},

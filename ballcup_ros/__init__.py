@@ -1,7 +1,7 @@
 """ballcup_ros: robot ball-in-a-cup learning (Kober & Peters) on ROS 2 Jazzy.
 
 The algorithm core (``sim``, ``dynamics``, ``dmp``, ``power``, ``reward``, ``episode``, ``learning``)
-imports without rclpy; the ROS 2 nodes live in ``ballcup_ros.nodes``.
+imports without rclpy; the ROS 2 nodes live in ``ballcup_ros.ros.nodes``.
 Heavy submodules are imported lazily, so ``import ballcup_ros`` stays cheap.
 """
 from __future__ import annotations
@@ -12,10 +12,10 @@ __version__ = "0.1.0"
 
 _LAZY = {
     # name -> module that defines it
-    "BallCupSim": "ballcup_ros.sim",
-    "InverseDynamics": "ballcup_ros.dynamics",
-    "rollout": "ballcup_ros.episode",
-    "learn": "ballcup_ros.learning",
+    "BallCupSim": "ballcup_ros.sim.simulator",
+    "InverseDynamics": "ballcup_ros.robot.dynamics",
+    "rollout": "ballcup_ros.task.episode",
+    "learn": "ballcup_ros.learning.loop",
 }
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .executables import EXECUTABLES
+from ballcup_ros.ros.executables import EXECUTABLES
 
 
 def _usage() -> str:
@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     if target is None:
         print(f"ballcup_ros: unknown executable {name!r}\n{_usage()}", file=sys.stderr)
         return 2
-    from .ros_env import apply_dds_defaults
+    from ballcup_ros.ros.dds import apply_dds_defaults
     if not ({"-h", "--help"} & set(rest[: rest.index("--ros-args")] if "--ros-args" in rest else rest)):
         apply_dds_defaults()        # before anything imports rclpy; children inherit it
     module, func = target.split(":")

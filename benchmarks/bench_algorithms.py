@@ -2,7 +2,7 @@
 
 Every algorithm starts from the same policy (the DMP weights imitated from the shipped
 demonstration), gets the same reward, the same exploration scale rule (``sigma`` spread by the
-phase, ``ballcup_ros.learning.exploration_sigma``) and the same episode budget. Per algorithm and
+phase, ``ballcup_ros.learning.loop.exploration_sigma``) and the same episode budget. Per algorithm and
 seed: ``learn(episodes, seed, algorithm)``; then the final mean policy runs on the same 20
 perturbed simulators for every algorithm (the sim's seeded perturbations: ball start offset,
 string length, ball mass, sensor noise, command delay; perturbation seeds 10000..10019).
@@ -49,11 +49,11 @@ TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
 def perturbed_success_rate(weights, n_eval: int) -> float:
     """Share of ``n_eval`` perturbed episodes (perturbation seeds EVAL_SEED0 + j) the policy
     with ``weights`` (n_joints, n_basis) catches."""
-    from ballcup_ros.episode import DirectRobot, default_dmp, evaluate
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
+    from ballcup_ros.sim.simulator import BallCupSim
     dmp = default_dmp()
     dmp.weights = np.asarray(weights)
-    from ballcup_ros.safety import TrajectoryRejected
+    from ballcup_ros.robot.safety import TrajectoryRejected
     caught = 0
     for j in range(n_eval):
         sim = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(EVAL_SEED0 + j))
@@ -67,7 +67,7 @@ def perturbed_success_rate(weights, n_eval: int) -> float:
 
 def one_run(job):
     algorithm, seed, episodes, options, n_eval = job
-    from ballcup_ros.learning import learn
+    from ballcup_ros.learning.loop import learn
     t0 = time.perf_counter()
     try:
         h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
@@ -180,7 +180,7 @@ def report(results, algorithms, args, wall, tuning, out_md: Path, fig: Path) -> 
         rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
         ev = [r["eval_success_rate"] for r in rs]
         caught = sum(r["first_catch"] is not None for r in rs)
-        from ballcup_ros.learning import DEFAULT_OPTIONS
+        from ballcup_ros.learning.loop import DEFAULT_OPTIONS
         sigma = rs[0]["options"].get("sigma", DEFAULT_OPTIONS.get(a, {}).get("sigma", "-")) if rs else "-"
         rows.append((a, sigma, f"{caught}/{len(rs)}",
                      f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="markdown output (default docs/algorithms.md; --quick: a temp dir)")
     args = ap.parse_args(argv)
     algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
-    from ballcup_ros.policy_search import available_optimizers
+    from ballcup_ros.learning.policy_search import available_optimizers
     unknown = [a for a in algorithms if a not in available_optimizers()]
     if unknown:
         ap.error(f"--algorithms: unknown {unknown}; available: {available_optimizers()}")

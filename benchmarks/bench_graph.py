@@ -41,9 +41,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import machine, median, percentile, table  # noqa: E402
 
-from ballcup_ros.dmp import DMP  # noqa: E402
-from ballcup_ros.episode import DirectRobot  # noqa: E402
-from ballcup_ros.sim_config import load_sim_config  # noqa: E402
+from ballcup_ros.motion.dmp import DMP  # noqa: E402
+from ballcup_ros.task.episode import DirectRobot  # noqa: E402
+from ballcup_ros.sim.config import load_sim_config  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "speed_graph.md"
@@ -119,7 +119,7 @@ class Graph:
         from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from ballcup_ros.nodes.ros_robot import RosRobot
+        from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
 
         self.rclpy, self.ctx = rclpy, Context()
         rclpy.init(args=["bench", "--ros-args", *ros_args], context=self.ctx, domain_id=domain_id,
@@ -175,8 +175,8 @@ def timed_episode(graph: Graph, weights, direct_ball) -> tuple[float, int, float
 # -- the benchmark --------------------------------------------------------------------------------
 
 def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
-    from ballcup_ros.nodes import control_graph
-    from ballcup_ros.ros_env import claim_domain_id
+    from ballcup_ros.ros.nodes import control_graph
+    from ballcup_ros.ros.dds import claim_domain_id
 
     direct = DirectRobot()
     direct_rec = direct.run(dmp)
@@ -258,7 +258,7 @@ def profile(fn, top: int = 10) -> str:
 
 
 def realtime(args, dmp, dmp_file, children, env) -> dict:
-    from ballcup_ros.ros_env import claim_domain_id
+    from ballcup_ros.ros.dds import claim_domain_id
     env = dict(env, ROS_DOMAIN_ID=str(claim_domain_id()))
     children.start("sim", "--ros-args", "-p", "mode:=realtime", env=env)
     children.start("torque", "--ros-args", "-p", "timing:=realtime", env=env)
@@ -366,7 +366,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-doc", action="store_true", help="print only, do not write docs/")
     args = ap.parse_args(argv)
 
-    from ballcup_ros.ros_env import apply_dds_defaults
+    from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults()                        # before rclpy: loopback only, a domain of our own
     env = dict(os.environ)
 

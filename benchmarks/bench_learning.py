@@ -28,7 +28,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 def one_seed(job):
     seed, episodes, algorithm, options = job
-    from ballcup_ros.learning import learn
+    from ballcup_ros.learning.loop import learn
     t0 = time.perf_counter()
     h = learn(episodes=episodes, seed=seed, algorithm=algorithm, **options)
     ev = h.evaluation

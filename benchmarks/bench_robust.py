@@ -35,9 +35,9 @@ LEARN_SIM_SEED0 = 20_000
 
 def one_run(job):
     seed, episodes, perturbed, n_eval = job
-    from ballcup_ros.episode import DirectRobot, default_dmp, evaluate
-    from ballcup_ros.learning import learn
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.sim.simulator import BallCupSim
     t0 = time.perf_counter()
     sim = (BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(LEARN_SIM_SEED0 + seed))
            if perturbed else BallCupSim())

@@ -46,8 +46,8 @@ def _summary(h, wall):
 
 def one_seed(job):
     seed, episodes, changed_episodes, scratch = job
-    from ballcup_ros.sim import BallCupSim
-    from ballcup_ros.swingup import learn_sarsa
+    from ballcup_ros.sim.simulator import BallCupSim
+    from ballcup_ros.learning.swingup import learn_sarsa
     out = {"seed": seed}
     t0 = time.perf_counter()
     nominal = learn_sarsa(episodes, seed)
@@ -99,7 +99,7 @@ def _med(xs, budget):
 
 
 def write_doc(results, args, wall):
-    from ballcup_ros.swingup import load_sarsa_config
+    from ballcup_ros.learning.swingup import load_sarsa_config
     cfg = load_sarsa_config()
     rows = []
     for r in results:
@@ -125,8 +125,8 @@ def write_doc(results, args, wall):
         "learned by tabular SARSA that brings the ball above the cup, and a **fixed catch** that predicts",
         "the ball's flight as a ballistic point mass once the string is slack and moves the cup under it.",
         "It runs on the same simulated arm, the same torque controller and the same reward as the",
-        "PoWER route (`ballcup_ros.swingup`, `ballcup_ros.sarsa`, `ballcup_ros.ballistic`,",
-        "`ballcup_ros.cartesian`; executable `sarsa_learner`; `learn(algorithm=\"sarsa\")`).",
+        "PoWER route (`ballcup_ros.learning.swingup`, `ballcup_ros.learning.sarsa`, `ballcup_ros.task.ballistic`,",
+        "`ballcup_ros.robot.kinematics`; executable `sarsa_learner`; `learn(algorithm=\"sarsa\")`).",
         "",
         "## Design (choices the paper leaves open)",
         "",

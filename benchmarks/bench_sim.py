@@ -15,8 +15,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import interleaved, machine, median, table  # noqa: E402
 
-from ballcup_ros.dynamics import InverseDynamics  # noqa: E402
-from ballcup_ros.sim import BallCupSim  # noqa: E402
+from ballcup_ros.robot.dynamics import InverseDynamics  # noqa: E402
+from ballcup_ros.sim.simulator import BallCupSim  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 N = 1500

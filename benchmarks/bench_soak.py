@@ -67,16 +67,16 @@ def _soak(loop, n: int, every: int = 10) -> dict:
 
 
 def _optimizer(dmp, seed: int):
-    from ballcup_ros.learning import optimizer_options
-    from ballcup_ros.policy_search import make_optimizer
+    from ballcup_ros.learning.loop import optimizer_options
+    from ballcup_ros.learning.policy_search import make_optimizer
     return make_optimizer("power", dmp.weights_flat, np.random.default_rng(seed),
                           **optimizer_options("power", dmp, {}))
 
 
 def soak_direct(n: int, seed: int = 0) -> dict:
     """``n`` PoWER episodes through DirectRobot; see the module docstring for the result."""
-    from ballcup_ros.episode import DirectRobot, default_dmp
-    from ballcup_ros.learning import LearningLoop
+    from ballcup_ros.task.episode import DirectRobot, default_dmp
+    from ballcup_ros.learning.loop import LearningLoop
     dmp = default_dmp()
     robot = DirectRobot()
     loop = LearningLoop(robot, dmp, _optimizer(dmp, seed), robot.cup_geometry)
@@ -90,14 +90,14 @@ def soak_topics(n: int, seed: int = 0, domain_id: int | None = None) -> dict:
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from ballcup_ros.episode import default_dmp
-    from ballcup_ros.learning import LearningLoop
-    from ballcup_ros.nodes import control_graph
-    from ballcup_ros.nodes.learner import _Robot
-    from ballcup_ros.nodes.ros_robot import RosRobot
-    from ballcup_ros.ros_env import apply_dds_defaults
-    from ballcup_ros.sim_config import load_sim_config
-    from ballcup_ros.toy import CupGeometry
+    from ballcup_ros.task.episode import default_dmp
+    from ballcup_ros.learning.loop import LearningLoop
+    from ballcup_ros.ros.nodes import control_graph
+    from ballcup_ros.ros.nodes.learner import _Robot
+    from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
+    from ballcup_ros.ros.dds import apply_dds_defaults
+    from ballcup_ros.sim.config import load_sim_config
+    from ballcup_ros.robot.cup import CupGeometry
     apply_dds_defaults()
     ctx = Context()
     rclpy.init(args=["soak"], context=ctx, domain_id=domain_id,

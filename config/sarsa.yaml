@@ -1,5 +1,5 @@
-# The SARSA swing-up + analytic catch (node `sarsa_learner`, and ballcup_ros.swingup.learn_sarsa).
-# Units: SI (m, s, rad). Validated at start-up by ballcup_ros.swingup.SARSA_SCHEMA (docs/sarsa.md).
+# The SARSA swing-up + analytic catch (node `sarsa_learner`, and ballcup_ros.learning.swingup.learn_sarsa).
+# Units: SI (m, s, rad). Validated at start-up by ballcup_ros.learning.swingup.SARSA_SCHEMA (docs/sarsa.md).
 sarsa_learner:
   ros__parameters:
     episodes: 300               # learning episodes (the whole run's total)

@@ -1,5 +1,5 @@
-# Parameters of the simulated robot and toy (node `sim`, and ballcup_ros.sim.BallCupSim).
-# Units: SI (m, kg, s, rad, N, N m). Validated at start-up by ballcup_ros.sim_config.
+# Parameters of the simulated robot and toy (node `sim`, and ballcup_ros.sim.simulator.BallCupSim).
+# Units: SI (m, kg, s, rad, N, N m). Validated at start-up by ballcup_ros.sim.config.
 sim:
   ros__parameters:
     mode: lockstep              # lockstep | realtime (node only)

@@ -1,4 +1,4 @@
-# Inverse-dynamics torque controller (node `torque`, and ballcup_ros.dynamics.InverseDynamics).
+# Inverse-dynamics torque controller (node `torque`, and ballcup_ros.robot.dynamics.InverseDynamics).
 torque:
   ros__parameters:
     mode: computed               # computed | gravity_comp

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ballcup_ros.dmp import DMP
-from ballcup_ros.sim_config import load_sim_config
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.sim.config import load_sim_config
 
 
 def swing_dmp(amplitude=None, duration=3.0, n_basis=31) -> DMP:
@@ -35,8 +35,8 @@ class ComposedGraph:
         from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from ballcup_ros.nodes import control_graph
-        from ballcup_ros.nodes.ros_robot import RosRobot
+        from ballcup_ros.ros.nodes import control_graph
+        from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
 
         self.rclpy = rclpy
         self.ctx = Context()

@@ -17,9 +17,9 @@ def make_standin(**node_kwargs):
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
 
-    from ballcup_ros.dynamics import InverseDynamics
-    from ballcup_ros.nodes._ros import ns_to_stamp, qos
-    from ballcup_ros.sim_config import load_sim_config
+    from ballcup_ros.robot.dynamics import InverseDynamics
+    from ballcup_ros.ros.nodes._ros import ns_to_stamp, qos
+    from ballcup_ros.sim.config import load_sim_config
 
     class StandIn(Node):
         def __init__(self):

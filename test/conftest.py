@@ -3,7 +3,7 @@ and child processes that never outlive the test that started them.
 
 At import time (pytest imports this file before any test module, so before anything imports
 rclpy) the project's DDS defaults are applied to ``os.environ`` for the whole session through
-:func:`ballcup_ros.ros_env.apply_dds_defaults`: discovery on localhost, the shipped Fast DDS
+:func:`ballcup_ros.ros.dds.apply_dds_defaults`: discovery on localhost, the shipped Fast DDS
 profile (127.0.0.1 + shared memory), Fast DDS. Where ``ROS_DOMAIN_ID`` is unset, this file
 claims a domain id in 1..100 that no other test session on this machine holds (an exclusive
 ``flock`` on ``$TMPDIR/ballcup_ros-domain-locks/<id>.lock``, released when the session ends,
@@ -51,7 +51,7 @@ from typing import Iterable, Mapping, Sequence
 
 import pytest
 
-from ballcup_ros import ros_env as _ros_env
+from ballcup_ros.ros import dds as _ros_env
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -64,7 +64,7 @@ STOP_GRACE = 5.0
 # --------------------------------------------------------------------------------------------
 # ROS domain ids, claimed per session on this machine
 # --------------------------------------------------------------------------------------------
-# the claim lives in ballcup_ros.ros_env, so entry points and test sessions share one registry
+# the claim lives in ballcup_ros.ros.dds, so entry points and test sessions share one registry
 claim_domain_id = _ros_env.claim_domain_id
 release_domain_id = _ros_env.release_domain_id
 _held = _ros_env._held

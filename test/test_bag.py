@@ -1,4 +1,4 @@
-"""ballcup_ros.bag: ros2-profile MCAP bags, checked with independent readers (mcap's own reader
+"""ballcup_ros.io.bag: ros2-profile MCAP bags, checked with independent readers (mcap's own reader
 for the summary/Statistics, rosbags with its built-in Jazzy type store for every message), and
 crash safety tested for real (a writer process killed with SIGKILL; truncated copies)."""
 from __future__ import annotations
@@ -17,8 +17,8 @@ from mcap.records import Chunk, Message
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-from ballcup_ros import bag as bagmod
-from ballcup_ros.bag import BagError, BagReader, BagWriter, message_definition, repair
+from ballcup_ros.io import bag as bagmod
+from ballcup_ros.io.bag import BagError, BagReader, BagWriter, message_definition, repair
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 SEP = "=" * 80
@@ -96,7 +96,7 @@ def test_core_bag_module_works_without_rclpy(spawn, tmp_path):
     code = textwrap.dedent(f"""
         import sys
         sys.modules['rclpy'] = None
-        from ballcup_ros.bag import BagWriter, BagReader
+        from ballcup_ros.io.bag import BagWriter, BagReader
         with BagWriter({str(tmp_path / 'n.mcap')!r}, metadata={{'seed': '1'}}) as w:
             w.write('/js', 'sensor_msgs/msg/JointState', {{'position': [1.0, 2.0]}}, 5)
         r = BagReader({str(tmp_path / 'n.mcap')!r})
@@ -348,7 +348,7 @@ def test_flushed_data_is_readable_while_the_writer_is_open(tmp_path):
 CHILD = textwrap.dedent("""
     import sys, time
     from mcap_ros2._dynamic import serialize_dynamic
-    from ballcup_ros.bag import BagWriter, message_definition
+    from ballcup_ros.io.bag import BagWriter, message_definition
 
     path, n_episodes, pause_episode, chunk_size = (sys.argv[1], int(sys.argv[2]),
                                                    int(sys.argv[3]), int(sys.argv[4]))

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballcup_ros.cmaes import CMAES, _decode
-from ballcup_ros.enac import ENAC, enac_gradient
-from ballcup_ros.erwr import ERWR, erwr_weights
-from ballcup_ros.finite_differences import FiniteDifferences, fd_gradient
-from ballcup_ros.policy_search import (EpisodicOptimizer, available_optimizers, make_optimizer,
+from ballcup_ros.learning.cmaes import CMAES, _decode
+from ballcup_ros.learning.enac import ENAC, enac_gradient
+from ballcup_ros.learning.erwr import ERWR, erwr_weights
+from ballcup_ros.learning.finite_differences import FiniteDifferences, fd_gradient
+from ballcup_ros.learning.policy_search import (EpisodicOptimizer, available_optimizers, make_optimizer,
                                        optimizer_from_state)
-from ballcup_ros.reinforce import Reinforce, reinforce_gradient
+from ballcup_ros.learning.reinforce import Reinforce, reinforce_gradient
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,7 +85,7 @@ def test_registry():
 def test_imports_without_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None\n"
             "import numpy as np\n"
-            "from ballcup_ros.policy_search import make_optimizer\n"
+            "from ballcup_ros.learning.policy_search import make_optimizer\n"
             f"for name in {NAMES!r}:\n"
             "    make_optimizer(name, np.zeros(2), 0, sigma=1.0).ask()\n"
             "assert sys.modules['rclpy'] is None\n"

@@ -1,4 +1,4 @@
-"""DDS stays on loopback: ballcup_ros.ros_env's defaults, the shipped Fast DDS profile, and a real
+"""DDS stays on loopback: ballcup_ros.ros.dds's defaults, the shipped Fast DDS profile, and a real
 rclpy graph on the session's domain (received through the middleware, not seen from another
 domain, listening only on 127.0.0.1)."""
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from ballcup_ros import resources
-from ballcup_ros import ros_env as ros_env_module
-from ballcup_ros.ros_env import NETWORK_SWITCH, apply_dds_defaults, pick_domain_id
+from ballcup_ros.common import resources
+from ballcup_ros.ros import dds as ros_env_module
+from ballcup_ros.ros.dds import NETWORK_SWITCH, apply_dds_defaults, pick_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "config" / "fastdds_loopback.xml"
@@ -112,7 +112,7 @@ def test_default_environ_is_os_environ(monkeypatch):
 
 
 def test_pick_domain_id_stays_in_1_to_100_and_claims_it():
-    from ballcup_ros.ros_env import release_domain_id
+    from ballcup_ros.ros.dds import release_domain_id
     ids = []
     for _ in range(200):
         domain = pick_domain_id()

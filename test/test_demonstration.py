@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from ballcup_ros import demonstration as dm
-from ballcup_ros import resources
-from ballcup_ros.bag import BagReader
+from ballcup_ros.imitation import demonstration as dm
+from ballcup_ros.common import resources
+from ballcup_ros.io.bag import BagReader
 
 BAG = resources.data_path("demonstration.mcap")
 PLAN = resources.data_path("demonstration_plan.json")
@@ -30,7 +30,7 @@ def demo(saved):
 def test_ik_reaches_the_planned_cup_path(demo):
     import mujoco
 
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.sim.simulator import BallCupSim
     assert demo.ik.within_limits
     assert demo.ik.position_error.max() < 1e-5            # m, Pinocchio's rim frame on the plan
     assert demo.ik.orientation_error.max() < 1e-5         # rad, opening kept as at the start
@@ -48,7 +48,7 @@ def test_ik_reaches_the_planned_cup_path(demo):
     assert max(err) < 1e-5
     # the path moves in the x-z plane in front of the robot, within the arm's speeds
     assert np.ptp(p[:, 0]) > 0.1 and np.ptp(p[:, 2]) > 0.1 and np.ptp(p[:, 1]) < 1e-9
-    from ballcup_ros.robot import joint_limits
+    from ballcup_ros.robot.description import joint_limits
     assert np.all(np.abs(demo.reference.qd).max(axis=0) < joint_limits().velocity)
 
 
@@ -76,7 +76,7 @@ def test_the_plan_catches_on_the_planners_model_and_misses_on_the_nominal_toy(sa
 
 
 def test_the_arm_tracks_the_demonstration_within_its_torque_limits(demo, saved):
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.sim.simulator import BallCupSim
     tr = dm.track_direct(demo.reference, sim=BallCupSim(dm.nominal_recording_config(saved["seed"])))
     assert tr.clipped == 0
     assert tr.max_torque_ratio.max() < 0.8
@@ -88,7 +88,7 @@ def test_the_shipped_bag_is_what_its_plan_and_seed_regenerate(demo, saved):
     """The bag was streamed through sim + torque + teacher (ROS); the same reference run
     directly on the same seeded sim gives the same joint states (bit for bit until the
     ball's first impacts, then to 1e-9 rad)."""
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.sim.simulator import BallCupSim
     r = BagReader(BAG)
     assert r.topics() == {"/joint_states": "sensor_msgs/msg/JointState",
                           "/ball/pose": "geometry_msgs/msg/PoseStamped",

@@ -1,4 +1,4 @@
-"""Tests of ballcup_ros.dmp: the discrete DMP, its imitation methods, rollout, persistence
+"""Tests of ballcup_ros.motion.dmp: the discrete DMP, its imitation methods, rollout, persistence
 and cross-validation of the basis count. No ROS, no timing assertions."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballcup_ros.dmp import (ALPHA_X, ALPHA_Z, BETA_Z, DEFAULT_METHOD, DMP, METHODS,
+from ballcup_ros.motion.dmp import (ALPHA_X, ALPHA_Z, BETA_Z, DEFAULT_METHOD, DMP, METHODS,
                              cross_validate_n_basis, imitation_error)
 
 DT = 0.002
@@ -104,8 +104,8 @@ def test_import_without_rclpy():
     code = textwrap.dedent("""
         import sys
         sys.modules['rclpy'] = None          # any 'import rclpy' now raises ImportError
-        import ballcup_ros.dmp
-        from ballcup_ros.dmp import DMP, cross_validate_n_basis
+        import ballcup_ros.motion.dmp
+        from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
         t, q, qd, qdd = DMP(n_joints=2, n_basis=5).rollout()
         assert q.shape == (1501, 2)
         print('ok')

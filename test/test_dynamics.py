@@ -3,8 +3,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ballcup_ros.dynamics import InverseDynamics
-from ballcup_ros.sim import BallCupSim
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.sim.simulator import BallCupSim
 
 
 @pytest.fixture(scope="module")

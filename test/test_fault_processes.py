@@ -63,8 +63,8 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
                                                                        tmp_path, dmp_file, figures):
     from sensor_msgs.msg import JointState
 
-    from ballcup_ros.bag import BagReader
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.io.bag import BagReader
+    from ballcup_ros.ros.nodes._ros import qos
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     sim = spawn.exe("sim", env=env)
     others = [spawn.exe("torque", env=env), spawn.exe("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env)]
@@ -129,7 +129,7 @@ def test_learner_stopped_by_a_signal_leaves_a_bag_mcap_reads_without_repair(spaw
     sig = signal.SIGTERM
     from mcap.reader import make_reader
 
-    from ballcup_ros.bag import BagReader
+    from ballcup_ros.io.bag import BagReader
     out = tmp_path / "runs"
     child = spawn.exe("learner", "--ros-args", "-p", "episodes:=50", "-p", f"output_dir:={out}",
                       "-p", f"dmp_file:={dmp_file}")
@@ -166,7 +166,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
     """20 % of /joint_states lost between the realtime sim and everyone else: the learner runs
     its episode, flags its gaps in the record (gaps, max_gap) and learns from it; the movement
     keeps its duration (the dmp node indexes the reference by stamp)."""
-    from ballcup_ros.bag import BagReader
+    from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     children = _realtime_graph(
         spawn, env, dmp_file, sim_args=["-r", "/joint_states:=/raw/joint_states"],
@@ -194,7 +194,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
 def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, free_domain_id, dmp_file, figures):
     """/dmp/reference delivered 0.5 s late (ten times the 0.05 s watchdog): the torque node
     holds the arm where it is instead of following stale references."""
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     children = _realtime_graph(
         spawn, env, dmp_file, dmp_args=["-r", "/dmp/reference:=/raw/dmp/reference"],
@@ -225,8 +225,8 @@ def test_delayed_commands_still_track_within_the_limits(spawn, ros_env, free_dom
     oscillate, the torque node's state guard brakes, and a joint may reach its stop - tracking,
     safety stops and the worst excursion beyond a position limit are reported, not asserted
     (docs/reliability.md)."""
-    from ballcup_ros.dmp import DMP
-    from ballcup_ros.robot import joint_limits
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.robot.description import joint_limits
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     children = [spawn.exe("sim", "--ros-args", "-p", "mode:=realtime", env=env),
                 spawn.exe("torque", "--ros-args", "-p", "timing:=realtime",
@@ -280,7 +280,7 @@ def test_a_hung_node_is_ended_by_the_signal_watch(spawn, tmp_path):
     script = tmp_path / "hang.py"
     script.write_text(
         "import sys, threading\n"
-        "from ballcup_ros.nodes._ros import SignalWatch\n"
+        "from ballcup_ros.ros.nodes._ros import SignalWatch\n"
         "with SignalWatch('hang', grace=1.0, status=0):\n"
         "    print('ready', file=sys.stderr, flush=True)\n"
         "    lock = threading.Lock()\n"

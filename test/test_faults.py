@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from ballcup_ros.dmp import DMP
-from ballcup_ros.episode import DirectRobot
-from ballcup_ros.robot import joint_limits
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.task.episode import DirectRobot
+from ballcup_ros.robot.description import joint_limits
 
 from _graph import ComposedGraph, dmp_file, graph, swing_dmp  # noqa: F401 (fixtures)
 
@@ -158,7 +158,7 @@ def test_bad_input_on_every_subscribed_topic(graph, dmp_file, capfd, figures):
     from std_msgs.msg import Float64MultiArray, String
     from trajectory_msgs.msg import JointTrajectory
 
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.ros.nodes._ros import qos
     client = graph.client
     types = {"/effort_controller/commands": Float64MultiArray, "/joint_states": JointState,
              "/dmp/reference": JointTrajectory, "/dmp/weights": Float64MultiArray,
@@ -222,7 +222,7 @@ def test_joints_in_another_order_are_mapped_by_name(graph):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.ros.nodes._ros import qos
     client = graph.client
     js_pub = client.create_publisher(JointState, "/joint_states", qos("state"))
     ref_pub = client.create_publisher(JointTrajectory, "/dmp/reference", qos("state"))
@@ -246,7 +246,7 @@ def test_joints_in_another_order_are_mapped_by_name(graph):
 def test_reference_beyond_the_limits_is_stopped_short_of_them(graph):
     from trajectory_msgs.msg import JointTrajectory
 
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.ros.nodes._ros import qos
     lim = joint_limits()
     client = graph.client
     pub = client.create_publisher(JointTrajectory, "/dmp/reference", qos("state"))
@@ -269,7 +269,7 @@ def test_reference_beyond_the_limits_is_stopped_short_of_them(graph):
 
 
 def test_weights_beyond_the_limits_are_refused_before_the_arm_moves(graph, dmp_file):
-    from ballcup_ros.safety import TrajectoryRejected
+    from ballcup_ros.robot.safety import TrajectoryRejected
     dmp = DMP.load(dmp_file)
     sim, node = graph.node("sim"), graph.node("dmp")
     graph.robot.reset()
@@ -292,9 +292,9 @@ def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
     the position limits, the others refused before they moved."""
     from std_msgs.msg import Float64MultiArray
 
-    from ballcup_ros.learning import exploration_sigma
-    from ballcup_ros.nodes._ros import qos
-    from ballcup_ros.safety import TrajectoryRejected
+    from ballcup_ros.learning.loop import exploration_sigma
+    from ballcup_ros.ros.nodes._ros import qos
+    from ballcup_ros.robot.safety import TrajectoryRejected
     lim = joint_limits()
     dmp = DMP.load(dmp_file)
     commands = []
@@ -366,9 +366,9 @@ def _bad_files(tmp_path):
 
 
 def _node_cases(tmp_path):
-    from ballcup_ros.dynamics import TORQUE_SCHEMA
-    from ballcup_ros.nodes import dmp_node, learner, relay
-    from ballcup_ros.sim_config import SIM_SCHEMA
+    from ballcup_ros.robot.dynamics import TORQUE_SCHEMA
+    from ballcup_ros.ros.nodes import dmp_node, learner, relay
+    from ballcup_ros.sim.config import SIM_SCHEMA
     files = _bad_files(tmp_path)
     a_file = tmp_path / "a_file"
     a_file.write_text("")
@@ -394,7 +394,7 @@ def _node_cases(tmp_path):
 
 
 def _make(node, ctx, overrides):
-    from ballcup_ros.nodes import dmp_node, learner, relay, sim_node, torque_node
+    from ballcup_ros.ros.nodes import dmp_node, learner, relay, sim_node, torque_node
     kw = {"context": ctx, "parameter_overrides": overrides}
     if node == "learner":
         import rclpy
@@ -417,7 +417,7 @@ def test_every_parameter_rejects_bad_values_naming_it(tmp_path, figures):
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from ballcup_ros.params import ParameterError
+    from ballcup_ros.common.params import ParameterError
     ctx = Context()
     rclpy.init(args=[], context=ctx)
     cases = _node_cases(tmp_path)

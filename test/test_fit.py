@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from ballcup_ros import resources
-from ballcup_ros.bag import BagWriter
-from ballcup_ros.nodes import fit as fit_cli
+from ballcup_ros.common import resources
+from ballcup_ros.io.bag import BagWriter
+from ballcup_ros.ros.nodes import fit as fit_cli
 
 BAG = resources.data_path("demonstration.mcap")
 JOINTS = ["wam_j1", "wam_j2", "wam_j3", "wam_j4", "wam_j5", "wam_j6", "wam_j7"]
@@ -47,7 +47,7 @@ def test_trimming_keeps_the_movement_and_a_margin_of_rest(fitted):
 
 
 def test_shipped_dmp_is_the_fit_of_the_shipped_demonstration(fitted):
-    from ballcup_ros.episode import default_dmp
+    from ballcup_ros.task.episode import default_dmp
     dmp, rep = fitted
     shipped = default_dmp()
     assert shipped.n_basis == 31
@@ -63,7 +63,7 @@ def test_shipped_dmp_is_the_fit_of_the_shipped_demonstration(fitted):
 
 def test_imitated_demonstration_misses_on_the_nominal_sim(figures):
     from ballcup_ros import rollout
-    from ballcup_ros.reward import rim_heights
+    from ballcup_ros.task.reward import rim_heights
     res = rollout(crossing_offset=0.0)     # the miss as issue 4 quotes it: ball centre, rim plane
     rec = res.record
     h = rim_heights(rec.ball_pos, rec.cup_pos, rec.cup_axis)
@@ -86,7 +86,7 @@ def test_cross_validation_picks_a_count(tmp_path):
 # -- command line and bad input ------------------------------------------------------------------
 
 def _run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "ballcup_ros.nodes.fit", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "ballcup_ros.ros.nodes.fit", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -94,7 +94,7 @@ def test_cli_writes_the_dmp(tmp_path):
     out = tmp_path / "dmp.yaml"
     res = _run("--ros-args", "-p", f"bag:={BAG}", "-p", "n_basis:=21", "-p", f"output:={out}")
     assert res.returncode == 0, res.stderr
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     dmp = DMP.load(out)
     assert dmp.n_basis == 21 and dmp.metadata["source_bag"] == str(BAG)
     assert dmp.metadata["source_bag_resolved"] == str(BAG.resolve())
@@ -160,7 +160,7 @@ def test_bad_bags_are_rejected(tmp_path, case, expected):
     elif case == "not_a_bag":
         path.write_text("this is not an MCAP file\n")
     elif case == "no_movement":
-        from ballcup_ros.bag import BagWriter as W
+        from ballcup_ros.io.bag import BagWriter as W
         with W(path) as w:
             for k in range(100):
                 s = 1_000_000_000 + k * 2_000_000

@@ -46,7 +46,7 @@ def test_every_registered_optimizer_10_episodes_bit_for_bit(name):
 
 
 def test_the_golden_set_covers_every_registered_optimizer():
-    from ballcup_ros.learning.registry import available_optimizers
+    from ballcup_ros.learning.policy_search import available_optimizers
     assert set(available_optimizers()) - {"sarsa"} == set(record_golden.OPTIMIZERS)
 
 

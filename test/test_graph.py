@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ballcup_ros.episode import DirectRobot
-from ballcup_ros.sim import BallCupSim
+from ballcup_ros.task.episode import DirectRobot
+from ballcup_ros.sim.simulator import BallCupSim
 
 from _graph import ComposedGraph, dmp_file, graph  # noqa: F401 (fixtures)
 
@@ -26,7 +26,7 @@ def cup_reference(q_ref):
 
 
 def test_streamed_reference_is_tracked(graph, dmp_file):
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     rec = graph.robot.run(DMP.load(dmp_file).weights)
     assert rec.info["gaps"] == {"joint_states": 0, "ball": 0, "cup": 0}
     err = rec.q - rec.q_ref                # each state against the reference that answered it
@@ -38,7 +38,7 @@ def test_streamed_reference_is_tracked(graph, dmp_file):
 
 
 def test_direct_and_ros_give_the_same_ball_path(graph, dmp_file):
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     dmp = DMP.load(dmp_file)
     status0 = graph.status("/sim/status")
     ros = graph.robot.run(dmp.weights)
@@ -54,7 +54,7 @@ def test_direct_and_ros_give_the_same_ball_path(graph, dmp_file):
 
 
 def test_stamps_and_clock_never_run_backwards(graph, dmp_file):
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     w = DMP.load(dmp_file).weights
     a = graph.robot.run(w)
     b = graph.robot.run(w)
@@ -68,7 +68,7 @@ def test_weights_of_another_shape_are_rejected(graph):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     dmp = graph.node("dmp")
     before, seq = dmp.stats["rejected_weights"], dmp.weights_seq
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.ros.nodes._ros import qos
     pub = graph.client.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
     bad = Float64MultiArray(data=[0.0] * (7 * 30))
     bad.layout.dim = [MultiArrayDimension(label="joints", size=7, stride=210),
@@ -81,8 +81,8 @@ def test_weights_of_another_shape_are_rejected(graph):
 
 
 def test_start_reply_names_the_weights(graph, dmp_file):
-    from ballcup_ros.dmp import DMP
-    from ballcup_ros.nodes.dmp_node import weights_hash
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.ros.nodes.dmp_node import weights_hash
     w = DMP.load(dmp_file).weights * 0.5
     rec = graph.robot.run(w)
     assert rec.info["start"]["weights_hash"] == weights_hash(w)
@@ -93,7 +93,7 @@ def test_start_reply_names_the_weights(graph, dmp_file):
 # -- the three nodes as separate processes ------------------------------------------------------
 
 def test_separate_processes_give_the_same_episode(spawn, ros_env, free_domain_id, dmp_file):
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))   # apart from the module's graph
     children = [spawn.exe("sim", env=env), spawn.exe("torque", env=env),
                 spawn.exe("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env)]
@@ -118,8 +118,8 @@ def test_separate_processes_give_the_same_episode(spawn, ros_env, free_domain_id
 # -- a different robot behind the same topics ----------------------------------------------------
 
 def test_dmp_and_torque_nodes_work_against_another_sim(dmp_file, free_domain_id):
-    from ballcup_ros.dmp import DMP
-    from ballcup_ros.nodes import dmp_node, torque_node
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.ros.nodes import dmp_node, torque_node
 
     from _standin import make_standin
     g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"],
@@ -147,8 +147,8 @@ def test_graph_survives_bad_commands_and_references(graph, dmp_file):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from ballcup_ros.dmp import DMP
-    from ballcup_ros.nodes._ros import qos
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.ros.nodes._ros import qos
 
     ctx_node = graph.client
     commands = []

@@ -78,7 +78,7 @@ def test_learner_bag_holds_every_episode_twice_and_decodes_independently(spawn, 
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from ballcup_ros.bag import BagReader
+    from ballcup_ros.io.bag import BagReader
     out = tmp_path / "runs"
     child = spawn.exe("learner", "--ros-args", "-p", "episodes:=2", "-p", f"output_dir:={out}",
                       "-p", f"dmp_file:={dmp_file}", "-p", "seed:=3")
@@ -105,7 +105,7 @@ def test_learner_bag_holds_every_episode_twice_and_decodes_independently(spawn, 
 
 
 def test_learner_killed_keeps_every_completed_episode(spawn, tmp_path, dmp_file):
-    from ballcup_ros.bag import BagReader, repair
+    from ballcup_ros.io.bag import BagReader, repair
     out = tmp_path / "runs"
     child = spawn.exe("learner", "--ros-args", "-p", "episodes:=100", "-p", f"output_dir:={out}",
                       "-p", f"dmp_file:={dmp_file}")

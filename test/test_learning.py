@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from ballcup_ros.episode import DirectRobot
-from ballcup_ros.learning import (EpisodeAborted, LearningLoop, learn, first_catch_index,
+from ballcup_ros.task.episode import DirectRobot
+from ballcup_ros.learning.loop import (EpisodeAborted, LearningLoop, learn, first_catch_index,
                                   regular_success_index)
-from ballcup_ros.policy_search import make_optimizer
+from ballcup_ros.learning.policy_search import make_optimizer
 
 from _graph import swing_dmp
 
@@ -73,7 +73,7 @@ def test_aborted_episodes_are_retried_with_the_same_weights_and_not_learned_from
 
 
 def test_phase_scaled_exploration_gives_each_basis_a_comparable_effect():
-    from ballcup_ros.learning import exploration_sigma
+    from ballcup_ros.learning.loop import exploration_sigma
     dmp = swing_dmp()
     uniform = exploration_sigma(dmp, 2.0, "uniform")
     phase = exploration_sigma(dmp, 2.0, "phase")
@@ -86,7 +86,7 @@ def test_phase_scaled_exploration_gives_each_basis_a_comparable_effect():
 
 
 def test_reward_credit_is_the_share_of_each_basis_before_the_reward():
-    from ballcup_ros.learning import reward_credit
+    from ballcup_ros.learning.loop import reward_credit
     dmp = swing_dmp()
     n = dmp.n_basis
     assert np.array_equal(reward_credit(dmp, None), np.zeros(dmp.n_weights))

@@ -52,8 +52,8 @@ def test_nodes_exit_promptly_on_signals(spawn, ros_env, free_domain_id, dmp_file
 
 
 def test_composed_executable_runs_an_episode(spawn, ros_env, free_domain_id, dmp_file):
-    from ballcup_ros.dmp import DMP
-    from ballcup_ros.episode import DirectRobot
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.task.episode import DirectRobot
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     child = spawn.exe("control_graph", "--ros-args", "-p", f"dmp:dmp_file:={dmp_file}", env=env)
     for _ in range(3):
@@ -69,7 +69,7 @@ def test_composed_executable_runs_an_episode(spawn, ros_env, free_domain_id, dmp
 
 
 def test_realtime_mode_tracks_and_the_watchdog_holds(spawn, ros_env, free_domain_id, dmp_file):
-    from ballcup_ros.dmp import DMP
+    from ballcup_ros.motion.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     children = [spawn.exe("sim", "--ros-args", "-p", "mode:=realtime", env=env),
                 spawn.exe("torque", "--ros-args", "-p", "timing:=realtime", env=env),

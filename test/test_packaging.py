@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 import ballcup_ros
-from ballcup_ros.executables import EXECUTABLES
+from ballcup_ros.ros.executables import EXECUTABLES
 
 REPO = Path(__file__).resolve().parents[1]
 PKG = "ballcup_ros"
@@ -153,7 +153,7 @@ def test_ament_index_and_share(install):
 
 @pytest.mark.slow
 def test_console_scripts_are_the_executables_table(install):
-    """The installed entry points are ballcup_ros.executables.EXECUTABLES, the table that
+    """The installed entry points are ballcup_ros.ros.executables.EXECUTABLES, the table that
     `python -m ballcup_ros` reads: both run the same function."""
     eps = list(install.prefix.glob("lib/python*/site-packages/ballcup_ros-*/entry_points.txt"))
     assert len(eps) == 1, eps
@@ -197,7 +197,7 @@ def test_ros2_run_style_start_with_help(install, spawn, exe):
 def test_installed_package_is_imported_with_its_data(install, spawn):
     """With the sourced install, Python imports the installed package (not the source tree or
     the venv's editable install) and finds its data inside the install tree."""
-    child = spawn.run(_py("import ballcup_ros, ballcup_ros.resources as r",
+    child = spawn.run(_py("import ballcup_ros, ballcup_ros.common.resources as r",
                           "print(ballcup_ros.__file__)",
                           "print(r.config_path('sim.yaml').resolve())",
                           "print(r.config_path('fastdds_loopback.xml').resolve())",

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballcup_ros.policy_search import (EpisodicOptimizer, available_optimizers, make_optimizer,
+from ballcup_ros.learning.policy_search import (EpisodicOptimizer, available_optimizers, make_optimizer,
                                        optimizer_from_state)
-from ballcup_ros.power import PoWER
+from ballcup_ros.learning.power import PoWER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,8 +37,8 @@ def test_toy_task_is_linear_and_its_optimum_is_one():
 
 def test_imports_without_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None\n"
-            "import ballcup_ros.power, ballcup_ros.reward, ballcup_ros.policy_search\n"
-            "from ballcup_ros.power import PoWER\n"
+            "import ballcup_ros.learning.power, ballcup_ros.task.reward, ballcup_ros.learning.policy_search\n"
+            "from ballcup_ros.learning.power import PoWER\n"
             "assert sys.modules['rclpy'] is None\n"
             "print('ok')\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)

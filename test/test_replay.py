@@ -23,9 +23,9 @@ from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
 from _graph import dmp_file  # noqa: F401 (fixture)
-from ballcup_ros import replay
-from ballcup_ros.bag import BagReader, BagWriter
-from ballcup_ros.sim_config import load_sim_config
+from ballcup_ros.io import replay
+from ballcup_ros.io.bag import BagReader, BagWriter
+from ballcup_ros.sim.config import load_sim_config
 
 PY = sys.executable
 SEED = 4
@@ -54,7 +54,7 @@ def learned(tmp_path_factory, dmp_file):
 
 
 def _segments(path: Path):
-    """Independent of ballcup_ros.bag: mcap's StreamReader over the file, messages grouped by
+    """Independent of ballcup_ros.io.bag: mcap's StreamReader over the file, messages grouped by
     the 'episode' metadata records that follow them: [[(topic, log_time, data), ...], ...]."""
     segments, current, channels = [], [], {}
     with open(path, "rb") as f:
@@ -118,7 +118,7 @@ def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from ballcup_ros.nodes.replay import _msg_class
+    from ballcup_ros.ros.nodes.replay import _msg_class
     _, bag = learned
     expected = _segments(bag)[1]                     # episode 2, from the raw file
     types = BagReader(bag).topics()
@@ -248,8 +248,8 @@ def _write_bag(path: Path, record, weights, dmp, *, joint_names=None, topics=Non
 @pytest.fixture(scope="module")
 def other_world(tmp_path_factory):
     """An episode of the shipped DMP recorded on a 0.35 m string and on the nominal 0.40 m."""
-    from ballcup_ros.episode import DirectRobot, default_dmp
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.task.episode import DirectRobot, default_dmp
+    from ballcup_ros.sim.simulator import BallCupSim
     dmp = default_dmp()
     d = tmp_path_factory.mktemp("worlds")
     out = {}
@@ -290,7 +290,7 @@ def test_rewards_recomputed_offline_from_the_recorded_poses(learned):
 
 LEARN_CHILD = textwrap.dedent("""
     import sys, time
-    from ballcup_ros.learning import learn
+    from ballcup_ros.learning.loop import learn
     def on_episode(log, record):
         print("EPISODE", log.index, flush=True)
         if log.index == 2:
@@ -300,8 +300,8 @@ LEARN_CHILD = textwrap.dedent("""
 
 
 def test_learn_killed_and_resumed_gives_the_uninterrupted_history(spawn, tmp_path):
-    from ballcup_ros.learning import learn
-    from ballcup_ros.resume import load_resume_point
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.learning.resume import load_resume_point
     bag = tmp_path / "killed.mcap"
     child = spawn([PY, "-c", LEARN_CHILD, str(bag)])
     child.wait_for("EPISODE 2", timeout=120)
@@ -353,7 +353,7 @@ def _offscreen_probe() -> str | None:
     """None when some MUJOCO_GL backend renders here, else why not (both tried)."""
     reasons = []
     for backend in ("egl", "osmesa"):
-        p = subprocess.run([PY, "-c", "from ballcup_ros.render import check_offscreen; "
+        p = subprocess.run([PY, "-c", "from ballcup_ros.io.render import check_offscreen; "
                             "print(check_offscreen())"], capture_output=True, text=True,
                            timeout=60, env=dict(os.environ, MUJOCO_GL=backend))
         if p.returncode == 0:

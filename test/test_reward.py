@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from ballcup_ros.reward import (RimCrossing, ball_in_cup, quaternion_z_axis, rim_heights,
+from ballcup_ros.task.reward import (RimCrossing, ball_in_cup, quaternion_z_axis, rim_heights,
                                 rim_reward, score_episode, success)
-from ballcup_ros.toy import CupGeometry
+from ballcup_ros.robot.cup import CupGeometry
 
 G = 9.81
 DT = 0.002                       # s, the control tick
@@ -224,7 +224,7 @@ def test_ball_in_cup_geometry():
 
 def test_ball_in_cup_agrees_with_the_simulator():
     pytest.importorskip("mujoco")
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.sim.simulator import BallCupSim
     sim = BallCupSim()
     sim.reset()
     rot = sim.cup_orientation
@@ -308,7 +308,7 @@ def test_validation_names_variable_and_shapes():
 
 def test_quaternion_axis_matches_simulator_cup_axis():
     mujoco = pytest.importorskip("mujoco")
-    from ballcup_ros.sim import BallCupSim
+    from ballcup_ros.sim.simulator import BallCupSim
     sim = BallCupSim()
     sim.reset()
     wxyz = np.zeros(4)

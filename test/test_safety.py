@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from ballcup_ros.dmp import DMP
-from ballcup_ros.episode import DirectRobot, default_dmp
-from ballcup_ros.learning import LearningLoop
-from ballcup_ros.monitor import SilenceDetector, gap_summary, may_hold_nonfinite
-from ballcup_ros.robot import joint_limits
-from ballcup_ros.safety import (ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.task.episode import DirectRobot, default_dmp
+from ballcup_ros.learning.loop import LearningLoop
+from ballcup_ros.io.monitor import SilenceDetector, gap_summary, may_hold_nonfinite
+from ballcup_ros.robot.description import joint_limits
+from ballcup_ros.robot.safety import (ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
                                 check_dmp, check_trajectory)
 
 
@@ -24,7 +24,7 @@ def limits():
 def test_limits_are_the_urdf_limits_as_pinocchio_reads_them(limits):
     import pinocchio as pin
 
-    from ballcup_ros import resources
+    from ballcup_ros.common import resources
     model = pin.buildModelFromUrdf(str(resources.urdf_path()))
     np.testing.assert_allclose(limits.lower, model.lowerPositionLimit + 0.05)
     np.testing.assert_allclose(limits.upper, model.upperPositionLimit - 0.05)
@@ -76,7 +76,7 @@ def test_non_finite_reference_is_a_violation(limits):
 
 
 def test_the_shipped_dmp_is_within_every_limit(limits):
-    from ballcup_ros.dynamics import InverseDynamics
+    from ballcup_ros.robot.dynamics import InverseDynamics
     check_dmp(default_dmp(), limits, dynamics=InverseDynamics())
 
 
@@ -94,7 +94,7 @@ def test_weights_that_drive_a_joint_past_its_limit_are_rejected(limits):
 def test_feed_forward_torque_limit(limits):
     """A movement within position and velocity limits whose acceleration needs more torque
     than the joint has: rejected only when the dynamics are checked."""
-    from ballcup_ros.dynamics import InverseDynamics
+    from ballcup_ros.robot.dynamics import InverseDynamics
     idyn = InverseDynamics()
     n, dt = 1001, 0.002
     t = np.arange(n) * dt
@@ -158,7 +158,7 @@ class _Robot:
 
 
 def test_rejected_episodes_score_zero_and_are_fed_to_the_optimizer():
-    from ballcup_ros.policy_search import make_optimizer
+    from ballcup_ros.learning.policy_search import make_optimizer
     dmp = DMP(7, 5, 0.4, 0.002)
     dmp.start = dmp.goal = np.array(default_dmp().start)
     t, q, _, _ = dmp.rollout()
@@ -253,7 +253,7 @@ def test_nonfinite_screen_never_misses_and_decoding_confirms():
 
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from ballcup_ros.nodes._ros import message_is_finite
+    from ballcup_ros.ros.nodes._ros import message_is_finite
     tried = 0
     for clean in _messages():
         data = serialize_message(clean)

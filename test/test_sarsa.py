@@ -5,11 +5,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from ballcup_ros import ballistic
-from ballcup_ros.params import ParameterError
-from ballcup_ros.sarsa import Discretiser, SarsaAgent
-from ballcup_ros.sim import BallCupSim
-from ballcup_ros.swingup import (build_episode, learn_sarsa, load_sarsa_config, make_discretiser,
+from ballcup_ros.task import ballistic
+from ballcup_ros.common.params import ParameterError
+from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.learning.swingup import (build_episode, learn_sarsa, load_sarsa_config, make_discretiser,
                                  run_direct)
 
 from _swingup import PUMPING_OPTIONS, pumping
@@ -20,7 +20,7 @@ from _swingup import PUMPING_OPTIONS, pumping
 def _launch(sim, offset, vel):
     """Arm held by gravity torques, the ball launched slack beside the cup; returns the ball's
     path, one row per control tick, and whether the string stayed slack throughout."""
-    from ballcup_ros.dynamics import InverseDynamics
+    from ballcup_ros.robot.dynamics import InverseDynamics
     ctrl = InverseDynamics()
     sim.reset()
     p0 = sim.anchor_pos + np.asarray(offset)
@@ -91,7 +91,7 @@ def test_cup_reference_realises_the_commanded_acceleration():
     """Constant sideways acceleration for 0.3 s: MuJoCo's kinematics of the reference postures
     (an independent library) show the rim moving a t^2 / 2 along y, nothing else, the cup's
     orientation held."""
-    from ballcup_ros.cartesian import CupKinematics, CupReference
+    from ballcup_ros.robot.kinematics import CupKinematics, CupReference
     sim = BallCupSim()
     kin = CupKinematics()
     ref = CupReference(kin, sim.q, sim.dt)
@@ -142,7 +142,7 @@ def test_discretisation_covers_the_reachable_state_range():
     cfg = load_sarsa_config()
     disc = make_discretiser(cfg)
     sim = BallCupSim()
-    from ballcup_ros.dynamics import InverseDynamics
+    from ballcup_ros.robot.dynamics import InverseDynamics
     ctrl = InverseDynamics()
     visited = []
     for seed, pump in ((0, True), (1, False), (2, False)):
@@ -234,7 +234,7 @@ def test_learning_is_deterministic_under_a_seed_and_learns_from_what_happened():
 
 
 def test_learn_dispatches_to_sarsa():
-    from ballcup_ros.learning import learn
+    from ballcup_ros.learning.loop import learn
     h = learn(algorithm="sarsa", episodes=2, seed=1, swing_timeout=0.5, evaluate_final=False)
     assert h.algorithm == "sarsa" and h.returns.shape == (2,) and h.successes.shape == (2,)
 
@@ -326,7 +326,7 @@ def test_energy_shaping_is_potential_based_so_it_telescopes():
 def test_centring_spring_is_added_to_the_chosen_acceleration():
     """a = a_i - kp x - kd xd along the swing direction, every tick; x and xd from the cup's
     measured positions."""
-    from ballcup_ros.swingup import Observation
+    from ballcup_ros.learning.swingup import Observation
     kp, kd = 5.0, 2.0
     ep = _episode(**{"centring.kp": kp, "centring.kd": kd})
     asked = []

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from ballcup_ros.dynamics import InverseDynamics
-from ballcup_ros.sim import BallCupSim
-from ballcup_ros.sim_config import load_sim_config
-from ballcup_ros.swingup import build_episode, load_sarsa_config, run_direct
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.learning.swingup import build_episode, load_sarsa_config, run_direct
 
 from _graph import ComposedGraph
 from _swingup import PUMPING_OPTIONS, pumping
@@ -17,8 +17,8 @@ pytestmark = pytest.mark.ros
 
 
 def test_direct_and_ros_give_the_same_sarsa_episodes(free_domain_id):
-    from ballcup_ros.nodes import sim_node, torque_node
-    from ballcup_ros.nodes.sarsa_robot import SarsaRosRobot
+    from ballcup_ros.ros.nodes import sim_node, torque_node
+    from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
     cfg = load_sarsa_config({"epsilon": 1.0, **PUMPING_OPTIONS})
     g = ComposedGraph(factories=[sim_node.make_node, torque_node.make_node], domain_id=free_domain_id)
     try:
@@ -51,8 +51,8 @@ def _exe(name):
 
 
 def test_sarsa_learner_runs_episodes_records_them_and_continues_from_its_table(spawn, tmp_path):
-    from ballcup_ros.bag import BagReader
-    from ballcup_ros.sarsa import SarsaAgent
+    from ballcup_ros.io.bag import BagReader
+    from ballcup_ros.learning.sarsa import SarsaAgent
     out = tmp_path / "runs"
     child = spawn.exe("sarsa_learner", "--ros-args", "-p", "episodes:=2", "-p", f"output_dir:={out}",
                       "-p", "seed:=7", "-p", "swing_timeout:=1.0")

@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from ballcup_ros.dynamics import InverseDynamics
-from ballcup_ros.params import ParameterError
-from ballcup_ros.sim import BallCupSim
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.common.params import ParameterError
+from ballcup_ros.sim.simulator import BallCupSim
 
 G = 9.81
 

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from ballcup_ros.bag import BagReader
+from ballcup_ros.io.bag import BagReader
 
 from _graph import ComposedGraph
 
@@ -19,7 +19,7 @@ TOPICS = {"/joint_states": "sensor_msgs/msg/JointState",
 
 
 def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
-    from ballcup_ros.nodes import sim_node, teach_in, torque_node
+    from ballcup_ros.ros.nodes import sim_node, teach_in, torque_node
     g = ComposedGraph(factories=[sim_node.make_node, torque_node.make_node])
     try:
         node = g.client
@@ -35,7 +35,7 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         assert np.abs(q - q[0]).max() < 0.01
         assert not (tmp_path / "held.mcap.partial").exists()
         # the bag reads like any demonstration; this one has no movement, and fit says so
-        from ballcup_ros.nodes import fit
+        from ballcup_ros.ros.nodes import fit
         with pytest.raises(fit.DemonstrationError, match="no movement"):
             fit.fit_bag(path)
     finally:
@@ -48,7 +48,7 @@ def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_
     for exe in ("sim", "torque"):
         spawn.exe(exe, env=env).wait_for("ready", timeout=30, stream="stderr")
     out = tmp_path / "demo.mcap"
-    child = spawn([sys.executable, "-m", "ballcup_ros.nodes.teach_in", "--ros-args",
+    child = spawn([sys.executable, "-m", "ballcup_ros.ros.nodes.teach_in", "--ros-args",
                    "-p", f"output:={out}"], env=env, stdin=subprocess.PIPE, name="teach_in")
     child.wait_for("press Enter to START", timeout=30)
     child.popen.stdin.write(b"\n")
@@ -67,12 +67,12 @@ def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_
 def test_teach_in_without_a_robot_fails_and_writes_nothing(spawn, ros_env, free_domain_id, tmp_path):
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     out = tmp_path / "none.mcap"
-    child = spawn.run([sys.executable, "-m", "ballcup_ros.nodes.teach_in", "--ros-args",
+    child = spawn.run([sys.executable, "-m", "ballcup_ros.ros.nodes.teach_in", "--ros-args",
                        "-p", f"output:={out}", "-p", "duration:=0.5", "-p", "timeout:=1.0"],
                       env=env, timeout=60)
     assert child.returncode == 1, child.output()
     assert "no service /torque/set_parameters" in child.stderr()
     assert list(tmp_path.glob("none.mcap*")) == []
-    bad = spawn.run([sys.executable, "-m", "ballcup_ros.nodes.teach_in", "--ros-args",
+    bad = spawn.run([sys.executable, "-m", "ballcup_ros.ros.nodes.teach_in", "--ros-args",
                      "-p", "duration:=-1.0"], env=env, timeout=60)
     assert bad.returncode == 2 and "duration" in bad.stderr()

@@ -1,0 +1,417 @@
+"""Episodic policy search on the DMP weights: the loop that orchestrates and logs.
+
+dmpbbo-style roles: the *task* scores a rollout (:func:`ballcup_ros.task.episode.evaluate`, the
+rim reward), the *task solver* turns parameters into a rollout (a robot transport: the
+direct :class:`~ballcup_ros.task.episode.DirectRobot` or the ROS ``RosRobot``), the *updater* is an
+:class:`~ballcup_ros.learning.policy_search.EpisodicOptimizer` (PoWER and the baselines). The
+:class:`LearningLoop` here only connects them, retries aborted episodes with the same
+parameters (never fed to the optimizer) and reports each episode to callbacks (recording,
+progress, plots). :func:`learn` runs it on the direct path for scripts and benchmarks.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.task.episode import EpisodeResult, evaluate
+from ballcup_ros.learning.policy_search import EpisodicOptimizer, make_optimizer
+
+__all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
+           "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
+           "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS", "reward_credit"]
+
+#: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
+#: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
+DEFAULT_SIGMA = 30.0
+#: how sigma is spread over the DMP weights: "phase" or "uniform"
+SIGMA_SCALINGS = ("phase", "uniform")
+DEFAULT_SIGMA_SCALING = "phase"
+#: default options per algorithm (the learner node's config/learner.yaml mirrors these)
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "decay", "decay": 0.97,
+              "credit": "episode"},
+    "reinforce": {"sigma": DEFAULT_SIGMA},
+    "enac": {"sigma": DEFAULT_SIGMA},
+    "erwr": {"sigma": DEFAULT_SIGMA},
+    "fd": {"sigma": DEFAULT_SIGMA},
+    "cmaes": {"sigma": DEFAULT_SIGMA},
+}
+
+
+def exploration_sigma(dmp: DMP, sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> np.ndarray:
+    """Per-weight exploration std, shape (n_joints * n_basis,), in the weights' flat order.
+
+    "uniform": ``sigma`` for every weight. "phase": ``sigma / c_i`` for basis i (the same for
+    every joint), with ``c_i`` the canonical phase at the basis centre. The forcing term is
+    ``sum psi_i w_i x / sum psi_i``: a weight acts scaled by the phase x, which decays from 1 to
+    ~0.016 over the movement, so uniform noise hardly moves the late part of the movement - the
+    part that places the cup under the falling ball. Dividing by the phase gives every basis a
+    comparable effect on the trajectory (measured: docs/learning.md).
+    """
+    if scaling not in SIGMA_SCALINGS:
+        raise ValueError(f"sigma_scaling: got {scaling!r}; allowed: {list(SIGMA_SCALINGS)}")
+    base = np.broadcast_to(np.asarray(sigma, dtype=float), (dmp.n_weights,)).copy()
+    if scaling == "phase":
+        base /= np.tile(dmp.centers, dmp.n_joints)
+    return base
+
+
+def optimizer_options(algorithm: str, dmp: DMP, options: dict) -> dict:
+    """The optimizer's options: :data:`DEFAULT_OPTIONS` overlaid by ``options``, with
+    ``sigma`` spread over the weights by ``sigma_scaling`` (popped from the options)."""
+    opts = {**DEFAULT_OPTIONS.get(algorithm, {}), **options}
+    scaling = opts.pop("sigma_scaling", DEFAULT_SIGMA_SCALING)
+    opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
+    return opts
+
+
+def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
+    """Share of each DMP weight's influence that precedes the reward at ``t_c``.
+
+    Weight i of a joint drives the forcing term through ``phi_i(t) = psi_i x / sum_j psi_j``
+    (:meth:`DMP.features`), so its share before the reward is
+    ``sum_{t <= t_c} phi_i(t) / sum_t phi_i(t)`` over the movement's control ticks: the
+    return-to-go weighting of PoWER's per-time-step update, with a reward only at ``t_c``
+    (Q(t) = r for t <= t_c, 0 after).
+
+    Parameters
+    ----------
+    dmp : DMP
+    t_c : float or None
+        s from the movement start; None (no rim crossing, return 0) gives zeros.
+
+    Returns
+    -------
+    ndarray, shape (n_joints * n_basis,)
+        In [0, 1], in the flat weight order (joint after joint; the same for every joint).
+    """
+    if t_c is None:
+        return np.zeros(dmp.n_weights)
+    t = np.arange(dmp.n_steps + 1) * dmp.dt
+    phi = dmp.features(t)                                   # (n_steps + 1, n_basis)
+    total = phi.sum(axis=0)
+    before = phi[t <= t_c].sum(axis=0)
+    share = np.divide(before, total, out=np.zeros_like(total), where=total > 0)
+    return np.tile(np.clip(share, 0.0, 1.0), dmp.n_joints)
+
+
+class EpisodeAborted(RuntimeError):
+    """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
+
+
+def _rejected_result(exc) -> EpisodeResult:
+    """The score of a movement the robot refused to run (a limit): return 0, no catch."""
+    return EpisodeResult(reward=0.0, success=False, t_c=None, miss_distance=None,
+                         record=None, score=None)
+
+
+@dataclass
+class EpisodeLog:
+    """One episode as the loop saw it.
+
+    Attributes
+    ----------
+    index : int
+        0-based count of episodes fed to the optimizer (or -1 for evaluations).
+    params : ndarray, (n_params,)
+        The explored DMP weights (flat, joint after joint).
+    reward, success, t_c, miss_distance :
+        From :func:`ballcup_ros.task.episode.evaluate`.
+    kind : str
+        "explore" (fed to the optimizer) or "evaluate" (the mean, no exploration).
+    attempts : int
+        1 + the number of aborted tries before this one.
+    wall_time : float
+        s spent on the episode (all attempts).
+    result : EpisodeResult
+        (``record`` and ``score`` are None for a rejected movement)
+    rejected : str or None
+        Why the robot refused the movement (a limit it would break,
+        :class:`ballcup_ros.robot.safety.TrajectoryRejected`); None when it ran. A rejected
+        episode has return 0 and *is* fed to the optimizer: it is the true outcome of the
+        explored parameters (deterministic, nothing went wrong), unlike an aborted episode.
+    """
+
+    index: int
+    params: np.ndarray
+    reward: float
+    success: bool
+    t_c: Optional[float]
+    miss_distance: Optional[float]
+    kind: str
+    attempts: int
+    wall_time: float
+    result: EpisodeResult = field(repr=False)
+    rejected: Optional[str] = None
+
+
+class CatchIndices:
+    """``first_catch`` and ``regular_success`` of any history with a ``successes`` sequence."""
+
+    successes: np.ndarray
+
+    @property
+    def first_catch(self) -> Optional[int]:
+        """1-based number of the first episode that caught the ball, or None."""
+        return first_catch_index(self.successes)
+
+    @property
+    def regular_success(self) -> Optional[int]:
+        """1-based number of the last episode of the first window of 10 with >= 8 catches."""
+        return regular_success_index(self.successes)
+
+
+@dataclass
+class History(CatchIndices):
+    """What a learning run produced.
+
+    Attributes
+    ----------
+    returns : ndarray, (n,)
+        Return of each learning episode, in order.
+    successes : ndarray of bool, (n,)
+    weights : ndarray, (n_joints, n_basis)
+        The final mean policy.
+    episodes : list of EpisodeLog
+    evaluation : EpisodeLog or None
+        The final run of the mean policy without exploration.
+    seed : int or None
+    algorithm : str
+    options : dict
+    crossing_offset : float or None
+        m, the reward's crossing plane above the rim plane (see :mod:`ballcup_ros.task.reward`).
+    """
+
+    returns: np.ndarray
+    successes: np.ndarray
+    weights: np.ndarray
+    episodes: list
+    evaluation: Optional[EpisodeLog]
+    seed: Optional[int]
+    algorithm: str
+    options: dict
+    crossing_offset: Optional[float] = None
+
+
+def first_catch_index(successes) -> Optional[int]:
+    """1-based index of the first True, or None."""
+    hits = np.flatnonzero(np.asarray(successes, dtype=bool))
+    return int(hits[0]) + 1 if hits.size else None
+
+
+def regular_success_index(successes, window: int = 10, required: int = 8) -> Optional[int]:
+    """1-based index of the last episode of the first ``window`` consecutive episodes with at
+    least ``required`` successes, or None."""
+    s = np.asarray(successes, dtype=int)
+    if s.size < window:
+        return None
+    counts = np.convolve(s, np.ones(window, dtype=int), mode="valid")
+    hits = np.flatnonzero(counts >= required)
+    return int(hits[0]) + window if hits.size else None
+
+
+class LearningLoop:
+    """Ask, run, score, tell - one episode at a time.
+
+    Parameters
+    ----------
+    robot : object
+        A transport with ``run(dmp) -> EpisodeRecord`` (DirectRobot) or ``run(weights) ->
+        EpisodeRecord`` (RosRobot; see ``weights_only``) that raises :class:`EpisodeAborted`
+        (or RobotError) when an episode's data is unusable, and
+        :class:`ballcup_ros.robot.safety.TrajectoryRejected` when it refuses the movement (a limit):
+        such an episode is scored 0 and fed to the optimizer (see ``EpisodeLog.rejected``).
+    dmp : DMP
+        The policy; its weights are replaced by the optimizer's parameters per episode.
+    optimizer : EpisodicOptimizer
+        Over ``dmp.weights_flat``.
+    cup : CupGeometry
+        For scoring.
+    on_episode : callable, optional
+        ``on_episode(log: EpisodeLog, record: EpisodeRecord)`` after each episode (``record``
+        is None for a rejected movement, ``log.rejected`` says why).
+    on_abort : callable, optional
+        ``on_abort(params, error, attempt)`` after an aborted try.
+    max_attempts : int
+        Tries per episode before giving up (the error is re-raised).
+    weights_only : bool
+        True when ``robot.run`` takes the (n_joints, n_basis) weights instead of a DMP.
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane; None = the shipped
+        default (:func:`ballcup_ros.task.episode.default_crossing_offset`, the ball radius).
+    first_index : int
+        Index of the first episode this loop runs (> 0 when a run is resumed:
+        ``ballcup_ros.learning.resume``).
+    keep_records : bool
+        Keep each learning episode's time series in ``logs[i].result.record`` (default False:
+        ``on_episode`` receives it, the logs keep only the score, so memory stays flat over
+        long runs).
+    """
+
+    def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
+                 on_episode: Callable | None = None, on_abort: Callable | None = None,
+                 max_attempts: int = 5, weights_only: bool = False,
+                 crossing_offset: float | None = None, first_index: int = 0,
+                 keep_records: bool = False):
+        if optimizer.n_params != dmp.n_weights:
+            raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
+        self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
+        self.on_episode, self.on_abort = on_episode, on_abort
+        self.max_attempts, self.weights_only = max_attempts, weights_only
+        from ballcup_ros.task.episode import default_crossing_offset
+        self.crossing_offset = (default_crossing_offset() if crossing_offset is None
+                                else float(crossing_offset))
+        self.first_index = int(first_index)
+        self.keep_records = keep_records
+        self.logs: list[EpisodeLog] = []
+
+    def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
+        from ballcup_ros.robot.safety import TrajectoryRejected
+        self.dmp.weights_flat = params
+        t0 = time.perf_counter()
+        rejected = None
+        for attempt in range(1, self.max_attempts + 1):
+            try:
+                record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
+                result = evaluate(record, self.cup, self.crossing_offset)
+                break
+            except TrajectoryRejected as exc:
+                record, result, rejected = None, _rejected_result(exc), str(exc)
+                break
+            except EpisodeAborted as exc:
+                if self.on_abort is not None:
+                    self.on_abort(params, exc, attempt)
+                if attempt == self.max_attempts:
+                    raise
+        log = EpisodeLog(index=index, params=params.copy(), reward=result.reward,
+                         success=result.success, t_c=result.t_c, miss_distance=result.miss_distance,
+                         kind=kind, attempts=attempt, wall_time=time.perf_counter() - t0,
+                         result=result, rejected=rejected)
+        if self.on_episode is not None:
+            self.on_episode(log, record)
+        return log
+
+    def step(self) -> EpisodeLog:
+        """One learning episode: ask, run (retrying aborts), score, tell."""
+        params = self.optimizer.ask()
+        log = self._run(params, self.first_index + len(self.logs), "explore")
+        if getattr(self.optimizer, "uses_credit", False):
+            self.optimizer.tell(params, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
+        else:
+            self.optimizer.tell(params, max(log.reward, 0.0))
+        if not self.keep_records and log.result.record is not None:
+            # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
+            # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)
+            log.result = dataclasses.replace(log.result, record=None)
+        self.logs.append(log)
+        return log
+
+    def evaluate_mean(self) -> EpisodeLog:
+        """Run the current mean policy without exploration (not fed to the optimizer)."""
+        return self._run(self.optimizer.mean, -1, "evaluate")
+
+    def history(self, evaluation: EpisodeLog | None, seed, algorithm: str, options: dict) -> History:
+        self.dmp.weights_flat = self.optimizer.mean
+        return History(returns=np.array([l.reward for l in self.logs]),
+                       successes=np.array([l.success for l in self.logs], dtype=bool),
+                       weights=self.dmp.weights.copy(), episodes=list(self.logs),
+                       evaluation=evaluation, seed=seed, algorithm=algorithm, options=dict(options),
+                       crossing_offset=self.crossing_offset)
+
+
+def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
+          dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
+          on_episode: Callable | None = None, crossing_offset: float | None = None,
+          record=None, resume_from=None,
+          **options) -> History:
+    """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
+
+    Runs the same episodes as the learner node: the same initial DMP, reward, settle time
+    and optimizer, one seeded numpy Generator (``numpy.random.default_rng(seed)``) for the
+    optimizer's exploration.
+
+    Parameters
+    ----------
+    episodes : int
+        Learning episodes (each fed to the optimizer), >= 1.
+    seed : int or None
+        Seed of the run's Generator (recorded in the history).
+    algorithm : str
+        A registered optimizer (``ballcup_ros.learning.policy_search.available_optimizers()``), or
+        "sarsa": the SARSA swing-up with the analytic catch
+        (:func:`ballcup_ros.learning.swingup.learn_sarsa`; ``options`` are ``config/sarsa.yaml`` names,
+        ``dmp`` is not used, the result a :class:`~ballcup_ros.learning.swingup.SarsaHistory`).
+    dmp : DMP, optional
+        Initial policy; default the shipped imitated demonstration.
+    sim : BallCupSim, optional
+        Default: the shipped configuration (deterministic).
+    evaluate_final : bool
+        Run the final mean policy once without exploration.
+    on_episode : callable, optional
+        ``on_episode(log, record)`` after every episode (progress, recording).
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane; None = the shipped
+        default (``config/learner.yaml``, the ball radius; see :mod:`ballcup_ros.task.reward`).
+    record : str or os.PathLike, optional
+        An MCAP file that gets, after every episode, the optimizer's state (a metadata record
+        ``state``, :func:`ballcup_ros.learning.resume.state_record`), flushed: a run killed at any
+        moment can be resumed from it.
+    resume_from : str or os.PathLike, optional
+        A bag with ``state`` records (written with ``record=`` or by the learner node):
+        continue that run from its last recorded episode k (``episodes`` stays the total
+        count: ``episodes - k`` more are run). The optimizer's options must be the same;
+        ``seed`` is replaced by the recorded one. The history holds all episodes.
+    **options
+        Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``), and
+        ``sigma_scaling`` ("phase", default, or "uniform"; see :func:`exploration_sigma`).
+
+    Returns
+    -------
+    History
+        ``.returns``, ``.successes`` (one per episode, in order), ``.weights`` (final mean,
+        (n_joints, n_basis)), ``.first_catch``, ``.regular_success``, ``.evaluation``.
+    """
+    if algorithm == "sarsa":            # the value-function route (docs/sarsa.md): its own runner
+        from ballcup_ros.learning.swingup import learn_sarsa
+        return learn_sarsa(episodes, seed, sim=sim, evaluate_final=evaluate_final,
+                           on_episode=on_episode, **options)
+    from ballcup_ros.task.episode import DirectRobot, default_dmp
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    dmp = default_dmp() if dmp is None else dmp
+    robot = DirectRobot(sim)
+    recorded = {**DEFAULT_OPTIONS.get(algorithm, {}), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
+    opts = optimizer_options(algorithm, dmp, options)
+    from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
+    point = None
+    if resume_from is not None:
+        point = load_resume_point(resume_from)
+        seed = point.seed
+    rng = np.random.default_rng(seed)
+    optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
+    if point is not None:
+        resume_optimizer(optimizer, point)
+        if point.n_episodes > episodes:
+            raise ValueError(f"episodes = {episodes}, but {resume_from} already holds "
+                             f"{point.n_episodes} episodes")
+    done = 0 if point is None else point.n_episodes
+    writer = None if record is None else ResumeWriter(record, seed=seed, algorithm=algorithm,
+                                                     options=recorded, parent=point)
+    try:
+        loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
+                            crossing_offset=crossing_offset, first_index=done)
+        for _ in range(episodes - done):
+            log = loop.step()
+            if writer is not None:
+                writer.write_state(log, optimizer)
+        evaluation = loop.evaluate_mean() if evaluate_final else None
+    finally:
+        if writer is not None:
+            writer.close()
+    history = loop.history(evaluation, seed, algorithm, recorded)
+    return history if point is None else point.merged(history)

@@ -1,0 +1,194 @@
+"""Resume and warm start: a learning run continued from the bag of an earlier one (no rclpy).
+
+After every learning episode (after the optimizer's ``tell``) the learner node and
+``learn(record=...)`` write an MCAP metadata record ``state``:
+
+=============  ==========================================================================
+key            value (str)
+=============  ==========================================================================
+index          0-based index of the episode just told
+n_episodes     episodes told so far (index + 1)
+return         the episode's return (JSON float)
+success        JSON bool
+state          JSON of ``EpisodicOptimizer.state_dict()``: mean, the importance-sampling
+               memory of best rollouts (PoWER), exploration sigma, the Generator's
+               ``bit_generator.state``, the episode count, the options
+=============  ==========================================================================
+
+A resumed run's bag starts with a record ``resumed`` (``parent``: the parent bag,
+``n_episodes``: k, ``returns`` / ``successes``: JSON lists of the k episodes before), so a
+resumed run can itself be resumed and its history is whole.
+
+Resuming from a bag whose last ``state`` record says k episodes: a fresh optimizer, built
+with the same options, loads that state and the run continues with episode k + 1. Because
+the state holds the Generator's state *after* episode k's ``tell`` (``ask`` draws nothing
+else), the continued run asks exactly the parameters the uninterrupted run asked: on the
+deterministic simulator the returns and weights are identical. An episode recorded after
+the last ``state`` record (the writer was killed between the two records) is simply run
+again - with the same parameters.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ballcup_ros.io.bag import BagError, BagReader, BagWriter
+from ballcup_ros.learning.policy_search import _plain
+
+__all__ = ["STATE_RECORD", "RESUMED_RECORD", "ResumePoint", "ResumeError", "state_record",
+           "resumed_record", "load_resume_point", "resume_optimizer", "ResumeWriter"]
+
+STATE_RECORD = "state"
+RESUMED_RECORD = "resumed"
+
+
+class ResumeError(BagError):
+    """A bag cannot be resumed from: no ``state`` records, gaps, another algorithm."""
+
+
+def state_record(log, optimizer) -> dict[str, str]:
+    """The ``state`` metadata record after ``optimizer.tell`` of the episode ``log``
+    (an :class:`ballcup_ros.learning.loop.EpisodeLog`)."""
+    return {"index": str(log.index), "n_episodes": str(optimizer.n_episodes),
+            "return": json.dumps(float(log.reward)), "success": json.dumps(bool(log.success)),
+            "state": json.dumps(optimizer.state_dict())}
+
+
+@dataclass
+class ResumePoint:
+    """Where a recorded run stands.
+
+    Attributes
+    ----------
+    bag : pathlib.Path
+    n_episodes : int
+        Learning episodes done (k).
+    state : dict
+        The optimizer's ``state_dict`` after episode k.
+    returns : list of float
+        The k returns, in order.
+    successes : list of bool
+    seed : int or None
+    algorithm : str
+    bag_metadata : dict
+        The parent's ``bag`` record (seed, algorithm, options, dmp_file, ...).
+    damage : str or None
+        The parent bag's damage report (a killed run's bag is damaged).
+    """
+
+    bag: Path
+    n_episodes: int
+    state: dict
+    returns: list
+    successes: list
+    seed: Optional[int]
+    algorithm: str
+    bag_metadata: dict
+    damage: Optional[str]
+
+    def merged(self, history):
+        """``history`` of the continued run with the k earlier episodes put in front."""
+        return replace(history,
+                       returns=np.concatenate([np.asarray(self.returns, dtype=float),
+                                               np.asarray(history.returns, dtype=float)]),
+                       successes=np.concatenate([np.asarray(self.successes, dtype=bool),
+                                                 np.asarray(history.successes, dtype=bool)]))
+
+
+def resumed_record(point: ResumePoint) -> dict[str, str]:
+    """The ``resumed`` metadata record a continued run writes first."""
+    return {"parent": str(point.bag), "n_episodes": str(point.n_episodes),
+            "returns": json.dumps([float(r) for r in point.returns]),
+            "successes": json.dumps([bool(s) for s in point.successes]),
+            "parent_damage": point.damage or ""}
+
+
+def load_resume_point(path: str | os.PathLike) -> ResumePoint:
+    """Read where the run recorded in ``path`` stands (damaged bags too: a killed run).
+
+    Raises
+    ------
+    ResumeError
+        No ``state`` record; records not consecutive; a state that disagrees with its record.
+    BagError
+        Not a bag.
+    """
+    path = Path(path)
+    reader = BagReader(path)
+    bag_meta = dict(reader.metadata("bag")[0][1]) if reader.metadata("bag") else {}
+    returns: list = []
+    successes: list = []
+    first = 0
+    resumed = reader.metadata(RESUMED_RECORD)
+    if resumed:
+        v = resumed[0][1]
+        returns = [float(x) for x in json.loads(v["returns"])]
+        successes = [bool(x) for x in json.loads(v["successes"])]
+        first = int(v["n_episodes"])
+    states = reader.metadata(STATE_RECORD)
+    if not states and not resumed:
+        extra = f" (bag damaged: {reader.damage})" if reader.damage else ""
+        raise ResumeError(f"{path}: no '{STATE_RECORD}' metadata records: not a learning run "
+                          f"recorded with the optimizer's state{extra}")
+    state = None
+    for i, (_, v) in enumerate(states):
+        index = int(v["index"])
+        if index != first + i:
+            raise ResumeError(f"{path}: '{STATE_RECORD}' record {i} is of episode index "
+                              f"{index}, expected {first + i}")
+        returns.append(float(json.loads(v["return"])))
+        successes.append(bool(json.loads(v["success"])))
+        state = v["state"]
+    if state is None:       # a resumed bag killed before its first episode
+        raise ResumeError(f"{path}: no '{STATE_RECORD}' record after its resume point; "
+                          f"resume from its parent {resumed[0][1].get('parent')!r}")
+    state = json.loads(state)
+    if int(state.get("n_episodes", -1)) != len(returns):
+        raise ResumeError(f"{path}: the last state has n_episodes = {state.get('n_episodes')}, "
+                          f"but {len(returns)} episodes are recorded")
+    seed = bag_meta.get("seed")
+    return ResumePoint(bag=path, n_episodes=len(returns), state=state, returns=returns,
+                       successes=successes, seed=int(seed) if seed not in (None, "", "None")
+                       else None, algorithm=str(state.get("algorithm")),
+                       bag_metadata=bag_meta, damage=reader.damage)
+
+
+def resume_optimizer(optimizer, point: ResumePoint) -> None:
+    """Load ``point``'s state into ``optimizer`` (made with the same algorithm and options).
+
+    Raises
+    ------
+    ResumeError
+        Another algorithm, parameter count or options (named by ``load_state_dict``).
+    """
+    try:
+        optimizer.load_state_dict(point.state)
+    except ValueError as exc:
+        raise ResumeError(f"cannot resume from {point.bag}: {exc}") from None
+
+
+class ResumeWriter:
+    """The ``state`` records of a direct-path run (``learn(record=...)``) in an MCAP file:
+    a ``bag`` record (seed, algorithm, options, parent), a ``resumed`` record when continuing
+    one, then one ``state`` record per episode, each flushed before the next episode."""
+
+    def __init__(self, path: str | os.PathLike, *, seed, algorithm: str, options: dict,
+                 parent: ResumePoint | None = None):
+        meta = {"seed": str(seed), "algorithm": algorithm,
+                "options": json.dumps(_plain(options)), "transport": "direct"}
+        if parent is not None:
+            meta.update(parent=str(parent.bag), resumed_at=str(parent.n_episodes))
+        self.writer = BagWriter(path, metadata=meta)
+        if parent is not None:
+            self.writer.write_metadata(RESUMED_RECORD, resumed_record(parent))
+
+    def write_state(self, log, optimizer) -> None:
+        self.writer.write_metadata(STATE_RECORD, state_record(log, optimizer))
+
+    def close(self) -> None:
+        self.writer.close()

@@ -1,0 +1,460 @@
+"""RosRobot - the episode over ROS 2 topics: the transport twin of ``episode.DirectRobot``.
+
+It talks to whatever robot graph is running: the project's ``sim``/``dmp``/``torque`` nodes
+(composed in the same process or not) or a real arm's driver plus motion capture plus the
+``dmp`` and ``torque`` nodes. It is not a node itself: it adds its subscriptions, publisher
+and clients to a node it is given and drives the executor it is given with ``spin_once``,
+so a learner can run episodes as plain sequential code without threads.
+
+Uses
+  /joint_states, /ball/pose, /cup/pose, /dmp/reference (subscribed, QoS stream), /dmp/done (QoS state)
+  /dmp/weights (published, QoS latched), /sim/reset (optional), /dmp/start, /dmp/goto_start,
+  /dmp/stop (on an aborted episode)
+
+Faults: during an episode, no /joint_states for ``data_timeout`` s (wall clock) raises
+:class:`RobotLost` (the sim or driver died; the active motion is stopped with /dmp/stop);
+samples with non-finite values or unknown joints are dropped (counted in the record's
+``info["rejected_samples"]``) and count as gaps; a malformed /dmp/done is ignored (counted);
+a movement the ``dmp`` node refuses raises :class:`ballcup_ros.robot.safety.TrajectoryRejected`.
+The record's ``info`` holds ``gaps`` (missing ticks per stream) and ``max_gap`` (s, the longest
+stretch without a complete sample, ``ballcup_ros.io.monitor.gap_summary``).
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from ballcup_ros.task.episode import EpisodeRecord
+from ballcup_ros.robot.joint_map import JointStateMapper
+from ballcup_ros.io.monitor import SilenceDetector, gap_summary
+from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.robot.safety import TrajectoryRejected, Violation
+from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+
+__all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
+
+
+class RobotTimeout(RuntimeError):
+    """The robot did not answer within the timeout (no joint states, no service, no done)."""
+
+
+class RobotError(RuntimeError):
+    """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
+
+
+#: a movement's first state may be this much (stamp time, ns) after the reset's in realtime
+STALE_START_NS = 1_000_000_000
+
+
+class RobotLost(RobotError):
+    """No /joint_states for ``data_timeout`` s during an episode: the robot (sim or driver) is gone."""
+
+
+class Interrupted(Exception):
+    """``should_stop()`` became true while waiting (SIGINT/SIGTERM in the learner)."""
+
+
+class RosRobot:
+    """Run episodes over topics.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node to attach the subscriptions, publisher and clients to.
+    executor : rclpy executor
+        Spun with ``spin_once`` while waiting (it must contain ``node``).
+    joint_names : list of str
+        The arm's joints, in the order of the recorded arrays.
+    n_basis : int
+        Basis functions per joint of the DMP the ``dmp`` node runs.
+    dt : float
+        Control period (s), to know the stamp of the final state.
+    confirm_reset : callable, optional
+        Called (no arguments) on a robot without ``/sim/reset`` after ``goto_start``: ask
+        the operator to untangle and settle the ball; must return when done.
+    data_timeout : float
+        s (wall clock) without /joint_states during an episode before :class:`RobotLost`.
+    """
+
+    def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
+                 confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
+                 data_timeout: float = 0.5):
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+        from std_srvs.srv import Trigger
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.node, self.executor = node, executor
+        self.joint_names = list(joint_names)
+        self.n_basis = n_basis
+        self.dt_ns = int(round(dt * 1e9))
+        self.confirm_reset = confirm_reset
+        self.on_message = on_message            # called as on_message(topic, msg) for recording
+        self.should_stop: Optional[Callable[[], bool]] = None   # checked while waiting
+        self._mapper = JointStateMapper(self.joint_names)
+        self._buf: dict[str, dict[int, object]] = {k: {} for k in ("js", "ball", "cup", "ref")}
+        self._done: list[dict] = []
+        self._done_wake = None                  # Future completed by the next /dmp/done
+        self.latest_js_ns: Optional[int] = None
+        self.js_silence = SilenceDetector(data_timeout)
+        self._watching = False                  # an episode's motion is active: watch silence
+        self._sim_robot = False                 # /sim/reset has answered once: it is a sim
+        self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
+                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0)
+        self._faults_at_reset = dict(self.faults)
+        self._trigger = Trigger
+        node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
+                                 qos("stream"))
+        # poses and references are kept as CDR bytes during the episode (no Python message
+        # objects in the control loop) and decoded afterwards
+        self._raw: dict[str, list] = {"ball": [], "cup": [], "ref": []}
+        self._types = {"ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
+        for topic, key in (("/ball/pose", "ball"), ("/cup/pose", "cup"), ("/dmp/reference", "ref")):
+            node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
+                                     qos("stream"), raw=True)
+        node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
+        self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
+        self._weights_msg = Float64MultiArray()
+        self._weights_msg.layout.dim = [
+            MultiArrayDimension(label="joints", size=len(self.joint_names), stride=len(self.joint_names) * n_basis),
+            MultiArrayDimension(label="basis", size=n_basis, stride=n_basis)]
+        self.reset_client = node.create_client(Trigger, "/sim/reset")
+        self.start_client = node.create_client(Trigger, "/dmp/start")
+        self.goto_client = node.create_client(Trigger, "/dmp/goto_start")
+        self.stop_client = node.create_client(Trigger, "/dmp/stop")
+
+    # -- plumbing ------------------------------------------------------------------------
+    def _keeper(self, topic, key):
+        buf = self._buf[key]
+
+        mapper = JointStateMapper(self.joint_names)
+
+        def keep(msg):
+            if self.on_message is not None:
+                self.on_message(topic, msg)
+            try:
+                mapper(msg.name, msg.position, msg.velocity)
+            except ValueError:
+                self.faults["rejected_joint_states"] += 1
+                return
+            ns = stamp_to_ns(msg.header.stamp)
+            buf[ns] = msg
+            self.latest_js_ns = ns
+            self.js_silence.note()
+        return keep
+
+    def _raw_keeper(self, topic, key):
+        buf = self._raw[key]
+
+        def keep(data: bytes):
+            buf.append(data)
+            if self.on_message is not None:
+                self.on_message(topic, data)
+        return keep
+
+    def _decode_raw(self) -> None:
+        from rclpy.serialization import deserialize_message
+        for key, chunks in self._raw.items():
+            typ, buf = self._types[key], self._buf[key]
+            for data in chunks:
+                try:
+                    msg = deserialize_message(data, typ)
+                except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample
+                    msg = None
+                if msg is None or not _finite_sample(key, msg, len(self.joint_names)):
+                    self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
+                    continue
+                buf[stamp_to_ns(msg.header.stamp)] = msg
+            chunks.clear()
+
+    def _on_done(self, msg):
+        try:
+            done = json.loads(msg.data)
+            if not isinstance(done, dict) or not isinstance(done.get("motion_id"), int):
+                raise ValueError("no motion_id")
+        except ValueError:
+            self.faults["bad_done"] += 1
+            return
+        self._done.append(done)
+        if self._done_wake is not None and not self._done_wake.done():
+            self._done_wake.set_result(True)
+        if self.on_message is not None:
+            self.on_message("/dmp/done", msg)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str,
+                   wake=None) -> None:
+        """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s.
+
+        ``wake``: optional rclpy Future that a callback completes when ``condition`` may have
+        become true; until then the executor spins in C++ (0.1 s at a time) rather than
+        coming back to Python after every event (~10 % faster over a lockstep episode)."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if self.should_stop is not None and self.should_stop():
+                raise Interrupted(f"interrupted while waiting for {what}")
+            if self._watching and self.js_silence.silent():
+                # this process may itself have been held up (a loaded machine): take what is
+                # queued before concluding that the robot went quiet
+                from rclpy.task import Future
+                self.executor.spin_until_future_complete(Future(), timeout_sec=0.1)
+            if self._watching and self.js_silence.silent():
+                self._watching = False
+                self.faults["robot_lost"] += 1
+                raise RobotLost(f"no /joint_states for {self.js_silence.silence():.2f} s "
+                                f"(data_timeout {self.js_silence.timeout} s) while waiting for {what}; "
+                                f"last stamp {self.latest_js_ns} ns, {len(self._buf['js'])} states this episode")
+            if time.monotonic() > deadline:
+                raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
+            if wake is not None and not wake.done():
+                self.executor.spin_until_future_complete(wake, timeout_sec=0.1)
+            else:
+                self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, timeout: float = 5.0):
+        """Call a Trigger service and spin until its response."""
+        if not client.wait_for_service(timeout_sec=0.0):
+            self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
+        future = client.call_async(self._trigger.Request())
+        self.spin_until(future.done, timeout, f"the response of {client.srv_name}")
+        return future.result()
+
+    # -- the robot -------------------------------------------------------------------------
+    def wait_for_robot(self, timeout: float = 10.0) -> None:
+        """Wait for a fresh /joint_states (one arriving after this call) and the dmp services;
+        RobotTimeout if absent.
+
+        A lockstep sim publishes only after a reset or a step, so where /sim/reset exists
+        and no state came within a moment, it is reset (which publishes the state)."""
+        count = self.js_silence.count
+        deadline = time.monotonic() + timeout
+
+        def fresh():
+            return self.js_silence.count > count
+        # a restarted sim's first state is usually published before anyone has matched it,
+        # and a killed one's services still look ready for a while: keep asking for a reset
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                self.spin_until(fresh, max(0.0, min(left, 0.5)), "/joint_states")
+                break
+            except RobotTimeout:
+                if left <= 0.5:
+                    raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for /joint_states") from None
+            if self.reset_client.service_is_ready():
+                try:
+                    self.reset(min(2.0, max(0.1, deadline - time.monotonic())), call_timeout=2.0)
+                except (RobotTimeout, RobotError):
+                    pass                        # not back yet (or a stale service): try again
+        for client in (self.start_client, self.goto_client):
+            self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
+
+    @property
+    def has_sim_reset(self) -> bool:
+        return self.reset_client.service_is_ready()
+
+    def reset(self, timeout: float = 30.0, call_timeout: float = 5.0) -> dict:
+        """Bring the robot to the start: /sim/reset where it exists, else goto_start and the
+        operator's confirmation. Returns the reset's facts (JSON of the sim's reply)."""
+        for buf in self._buf.values():
+            buf.clear()
+        for chunks in self._raw.values():
+            chunks.clear()
+        self._faults_at_reset = dict(self.faults)
+        if self.has_sim_reset or self._wait_service(self.reset_client, 30.0 if self._sim_robot else 0.2):
+            reply = self.call(self.reset_client, call_timeout)
+            if not reply.success:
+                raise RobotError(f"/sim/reset failed: {reply.message}")
+            info = json.loads(reply.message)
+            self._sim_robot = True
+            start = info["episode_start_ns"]
+            # any state at or after the reset's stamp (the reset state itself may be lost on
+            # a lossy link; the buffer was cleared above, and stamps never run backwards)
+            js = self._buf["js"]
+            self.spin_until(lambda: start in js or any(s >= start for s in js), timeout,
+                            "the state after /sim/reset")
+            return info
+        reply = self.call(self.goto_client)
+        if not reply.success:
+            raise RobotError(f"/dmp/goto_start failed: {reply.message}")
+        motion = json.loads(reply.message)["motion_id"]
+        self._wait_done(motion, timeout + json.loads(reply.message)["duration"])
+        if self.confirm_reset is not None:
+            self.confirm_reset()
+        return {"goto_start": json.loads(reply.message)}
+
+    def _wait_service(self, client, seconds: float) -> bool:
+        try:
+            self.spin_until(client.service_is_ready, seconds, client.srv_name)
+            return True
+        except RobotTimeout:
+            return False
+
+    def _wait_done(self, motion_id: int, timeout: float) -> dict:
+        def found():
+            return any(d["motion_id"] == motion_id for d in self._done)
+        from rclpy.task import Future
+        self._done_wake = Future()              # completed by _on_done
+        try:
+            self.spin_until(found, timeout, f"/dmp/done of motion {motion_id}", wake=self._done_wake)
+        finally:
+            self._done_wake = None
+        done = next(d for d in self._done if d["motion_id"] == motion_id)
+        self._done = [d for d in self._done if d["motion_id"] != motion_id]
+        return done
+
+    def send_weights(self, weights: np.ndarray) -> str:
+        """Publish the weights (n_joints, n_basis); returns their hash as the dmp node computes it."""
+        from ballcup_ros.ros.nodes.dmp_node import weights_hash
+        w = np.ascontiguousarray(weights, dtype=np.float64)
+        if w.shape != (len(self.joint_names), self.n_basis):
+            raise ValueError(f"weights must have shape ({len(self.joint_names)}, {self.n_basis}), got {w.shape}")
+        self._weights_msg.data = w.ravel().tolist()
+        self.weights_pub.publish(self._weights_msg)
+        return weights_hash(w)
+
+    def run(self, weights: np.ndarray, timeout: float = 60.0) -> EpisodeRecord:
+        """One episode with ``weights``: reset, send, start, collect until done.
+
+        Raises
+        ------
+        RobotLost
+            No /joint_states for ``data_timeout`` s during the movement (the motion is
+            stopped with /dmp/stop where the dmp node still answers).
+        RobotTimeout, RobotError
+            The robot did not answer, or not as expected.
+        TrajectoryRejected
+            The dmp node refused the movement (a limit); the robot did not move.
+        """
+        for attempt in range(3):
+            reset_info = self.reset()
+            digest = self.send_weights(weights)
+            start_info = self._start_with(digest, timeout=5.0)
+            expected = reset_info.get("episode_start_ns")
+            first = start_info.get("first_stamp_ns")
+            # DDS does not order the reset state and the /dmp/start request: the dmp node may
+            # start on an older state (e.g. a dead sim's last one). Its first state must be the
+            # reset's (lockstep) or a little later (realtime: the sim runs on): else stop, restart
+            if (expected is None or first is None or expected <= first <= expected + STALE_START_NS
+                    or attempt == 2):
+                break
+            self.faults["stale_starts"] += 1
+            if self.stop_motion():
+                try:
+                    self._wait_done(start_info["motion_id"], 2.0)
+                except RobotTimeout:
+                    pass
+        self.js_silence.arm()
+        self._watching = True
+        try:
+            done = self._wait_done(start_info["motion_id"], timeout)
+            if "aborted" in done:
+                raise RobotError(f"the dmp node aborted the movement: {done['aborted']}")
+            last = done["last_stamp_ns"] + self.dt_ns
+            self.spin_until(lambda: last in self._buf["js"] or (self.latest_js_ns or 0) >= last,
+                            5.0, "the final state of the episode")
+        except RobotError:
+            self._watching = False
+            self.stop_motion()
+            raise
+        finally:
+            self._watching = False
+        self._decode_raw()
+        return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+
+    def stop_motion(self, timeout: float = 1.0) -> bool:
+        """Abort the dmp node's active motion (/dmp/stop), best effort; True when one was stopped."""
+        try:
+            if not self.stop_client.service_is_ready():
+                return False
+            reply = self.call(self.stop_client, timeout)
+        except (RobotTimeout, RobotError):
+            return False
+        if reply.success:
+            self.faults["stopped_motions"] += 1
+        return bool(reply.success)
+
+    def _start_with(self, digest: str, timeout: float) -> dict:
+        """Call /dmp/start until the dmp node runs the weights with ``digest`` (not stale ones)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            # let the latched weights arrive before asking
+            self.executor.spin_once(timeout_sec=0.0)
+            reply = self.call(self.start_client)
+            if not reply.success:
+                refused = _refusal(reply.message)
+                if refused is None:
+                    raise RobotError(f"/dmp/start failed: {reply.message}")
+                if refused.get("weights_hash") == digest:
+                    raise TrajectoryRejected([Violation(**v) for v in refused.get("violations", [])])
+                if time.monotonic() > deadline:   # refused stale weights, ours never came
+                    raise RobotError(f"/dmp/start refused weights {refused.get('weights_hash')}, "
+                                     f"ours ({digest}) did not arrive")
+                self.executor.spin_once(timeout_sec=0.05)
+                continue
+            info = json.loads(reply.message)
+            if info["weights_hash"] == digest:
+                return info
+            # stale: the dmp node started the previous weights; wait for that motion to end
+            self._wait_done(info["motion_id"], 60.0)
+            if time.monotonic() > deadline:
+                raise RobotError(f"/dmp/start runs weights {info['weights_hash']}, not {digest}")
+
+    def _record(self, first_ns: int, last_ns: int, info: dict) -> EpisodeRecord:
+        stamps = list(range(first_ns, last_ns + 1, self.dt_ns))
+        js, ball, cup, ref = (self._buf[k] for k in ("js", "ball", "cup", "ref"))
+        gaps = {k: sum(1 for s in stamps if s not in b) for k, b in (("joint_states", js), ("ball", ball), ("cup", cup))}
+        keep = [s for s in stamps if s in js and s in ball and s in cup]
+        if not keep:
+            raise RobotError("no complete samples were received for the episode")
+        info.update(max_gap=gap_summary(keep, first_ns, last_ns, self.dt_ns).max_gap,
+                    rejected_samples={k: v - self._faults_at_reset.get(k, 0) for k, v in self.faults.items()
+                                      if k.startswith("rejected_")})
+        q, qd, eff = [], [], []
+        for s in keep:
+            m = js[s]
+            a, b = self._mapper(m.name, m.position, m.velocity)
+            q.append(a)
+            qd.append(b)
+            e = np.asarray(m.effort, dtype=float)
+            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(7, np.nan))
+        ball_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                             for p in (ball[s] for s in keep)])
+        cups = [cup[s] for s in keep]
+        cup_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in cups])
+        quats = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                           p.pose.orientation.w] for p in cups])
+        q_ref = []
+        last_ref = None
+        for s in keep:
+            if s in ref:
+                last_ref = np.asarray(ref[s].points[0].positions, dtype=float)
+            q_ref.append(last_ref if last_ref is not None else np.full(7, np.nan))
+        info.update(gaps=gaps, transport="ros", first_stamp_ns=first_ns)
+        return EpisodeRecord(t=(np.array(keep) - first_ns) * 1e-9, q=np.array(q), qd=np.array(qd),
+                             effort=np.array(eff), q_ref=np.array(q_ref), ball_pos=ball_pos,
+                             cup_pos=cup_pos, cup_axis=quaternion_z_axis(quats), info=info)
+
+
+def _refusal(message: str) -> Optional[dict]:
+    """The JSON of a /dmp/start refusal for a limit ({"rejected": true, ...}), else None."""
+    try:
+        data = json.loads(message)
+    except ValueError:
+        return None
+    return data if isinstance(data, dict) and data.get("rejected") is True else None
+
+
+def _finite_sample(key: str, msg, n_joints: int) -> bool:
+    """A decoded pose (key "ball"/"cup") or reference ("ref") with finite numbers of the right size."""
+    import math
+    if key == "ref":
+        if len(msg.points) != 1:
+            return False
+        p = msg.points[0]
+        return len(p.positions) == n_joints and math.isfinite(sum(p.positions))
+    pos, o = msg.pose.position, msg.pose.orientation
+    return math.isfinite(pos.x + pos.y + pos.z + o.x + o.y + o.z + o.w)

@@ -1,0 +1,160 @@
+"""SarsaRosRobot - the SARSA episode over ROS 2 topics: the transport twin of
+``ballcup_ros.learning.swingup.run_direct``.
+
+The swing-up policy is closed-loop: every control tick it reads the state. So here the
+episode client itself answers each ``/joint_states`` (together with the ``/ball/pose`` and
+``/cup/pose`` of the same stamp) with one ``/dmp/reference`` of that stamp - the lockstep
+protocol the ``dmp`` node follows for DMPs - and the same ``torque`` node turns it into
+torques. It is not a node: it adds its subscriptions and publisher to a node it is given and
+drives the executor with ``spin_once`` (like ``RosRobot``, whose reset, waiting and recording
+it reuses).
+
+Uses
+  /joint_states (sensor_msgs/JointState), /ball/pose, /cup/pose (geometry_msgs/PoseStamped)
+      subscribed, QoS state (control inputs), and recorded through RosRobot (QoS stream)
+  /dmp/reference (trajectory_msgs/JointTrajectory, one point: positions, velocities,
+      accelerations; stamp = the answered state's) published, QoS stream
+  /sim/reset (or /dmp/goto_start on a robot without it)
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from ballcup_ros.robot.joint_map import JointStateMapper
+from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.learning.swingup import Observation, SwingUpCatch
+from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
+
+__all__ = ["SarsaRosRobot"]
+
+
+class SarsaRosRobot:
+    """Run SARSA episodes over topics.
+
+    Parameters
+    ----------
+    node, executor :
+        The rclpy node to attach to and the executor that contains it.
+    joint_names : list of str
+    dt : float
+        Control period (s).
+    confirm_reset : callable, optional
+        Asked on a robot without /sim/reset after /dmp/goto_start (see RosRobot).
+    """
+
+    def __init__(self, node, executor, joint_names, dt: float = 0.002,
+                 confirm_reset: Optional[Callable[[], None]] = None):
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt, confirm_reset=confirm_reset)
+        self.node, self.executor = node, executor
+        self.joint_names = list(joint_names)
+        self._mapper = JointStateMapper(self.joint_names)
+        self._pending: dict[int, dict] = {}
+        self.episode: Optional[SwingUpCatch] = None
+        self.start_ns: Optional[int] = None
+        self.done_ns: Optional[int] = None
+        self.answered = 0
+        self.ref_pub = node.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
+        self._msg = JointTrajectory(joint_names=self.joint_names)
+        self._pt = JointTrajectoryPoint()
+        self._msg.points = [self._pt]
+        node.create_subscription(JointState, "/joint_states", self._keep("js"), qos("state"))
+        node.create_subscription(PoseStamped, "/ball/pose", self._keep("ball"), qos("state"))
+        node.create_subscription(PoseStamped, "/cup/pose", self._keep("cup"), qos("state"))
+
+    @property
+    def should_stop(self):
+        return self.robot.should_stop
+
+    @should_stop.setter
+    def should_stop(self, fn):
+        self.robot.should_stop = fn
+
+    @property
+    def latest_js_ns(self):
+        return self.robot.latest_js_ns
+
+    # -- the closed loop -------------------------------------------------------------------------
+    def _keep(self, key):
+        def keep(msg):
+            ns = stamp_to_ns(msg.header.stamp)
+            entry = self._pending.setdefault(ns, {})
+            entry[key] = msg
+            if len(self._pending) > 100:
+                for old in sorted(self._pending)[:-50]:
+                    del self._pending[old]
+            if len(entry) == 3:
+                self._answer(ns)
+        return keep
+
+    def _observation(self, entry) -> Observation:
+        js, ball, cup = entry["js"], entry["ball"].pose, entry["cup"].pose
+        q, qd = self._mapper(js.name, js.position, js.velocity)
+        o = cup.orientation
+        axis = quaternion_z_axis(np.array([[o.x, o.y, o.z, o.w]]))[0]
+        return Observation(q=q, qd=qd, ball_pos=np.array([ball.position.x, ball.position.y, ball.position.z]),
+                           cup_pos=np.array([cup.position.x, cup.position.y, cup.position.z]), cup_axis=axis)
+
+    def _answer(self, ns: int) -> None:
+        ep = self.episode
+        if ep is None or not ep.active or self.start_ns is None or ns < self.start_ns or self.done_ns is not None:
+            return
+        entry = self._pending.pop(ns)
+        ref = ep.tick(self._observation(entry))
+        if ref is None:
+            self.done_ns = ns
+            return
+        pt = self._pt
+        pt.positions, pt.velocities, pt.accelerations = ref[0].tolist(), ref[1].tolist(), ref[2].tolist()
+        elapsed = ns - self.start_ns
+        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(elapsed, 1_000_000_000)
+        self._msg.header.stamp = entry["js"].header.stamp
+        self.ref_pub.publish(self._msg)
+        self.answered += 1
+
+    # -- the robot -----------------------------------------------------------------------------------
+    def wait_for_robot(self, timeout: float = 10.0) -> None:
+        """Wait for the first /joint_states (a lockstep sim is reset to publish one)."""
+        robot = self.robot
+        try:
+            robot.spin_until(lambda: robot.latest_js_ns is not None, min(timeout, 0.5), "/joint_states")
+        except RobotTimeout:
+            if robot._wait_service(robot.reset_client, timeout):
+                robot.reset(timeout)
+        robot.spin_until(lambda: robot.latest_js_ns is not None, timeout, "/joint_states")
+
+    def run(self, episode: SwingUpCatch, learn: bool = True, explore: bool = True,
+            timeout: float = 120.0):
+        """One episode: reset, then answer every state until ``episode`` is over; returns the
+        EpisodeRecord (from the recorded topics, like RosRobot's)."""
+        robot = self.robot
+        self.episode, self.start_ns, self.done_ns = None, None, None
+        reset_info = robot.reset()
+        start = reset_info.get("episode_start_ns", robot.latest_js_ns)
+        robot.spin_until(lambda: len(self._pending.get(start, {})) == 3, 10.0, "the first state of the episode (joint states, ball and cup poses)")
+        for old in [s for s in self._pending if s < start]:
+            del self._pending[old]
+        js = self._pending[start]["js"]
+        q0, _ = self._mapper(js.name, js.position, js.velocity)
+        episode.begin(q0, learn=learn, explore=explore)
+        self.episode, self.start_ns = episode, start
+        self._answer(start)
+        robot.spin_until(lambda: self.done_ns is not None, timeout, "the end of the SARSA episode")
+        last = self.done_ns
+        robot.spin_until(lambda: last in robot._buf["js"], 5.0, "the final state of the episode")
+        for _ in range(5):                  # the recording subscriptions take the last poses
+            self.executor.spin_once(timeout_sec=0.002)
+        self.episode = None
+        robot._decode_raw()
+        record = robot._record(start, last, dict(reset=reset_info))
+        record.info["sarsa"] = episode.summary()
+        if record.t.size != (last - start) // robot.dt_ns + 1:
+            raise RobotError(f"episode record has {record.t.size} samples for "
+                             f"{(last - start) // robot.dt_ns + 1} stamps")
+        return record

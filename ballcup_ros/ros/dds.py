@@ -1,0 +1,121 @@
+"""DDS stays on this machine unless the user says otherwise.
+
+Every entry point of the project calls :func:`apply_dds_defaults` before rclpy starts.
+It sets, only where they are not already set:
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` - discovery only on this host;
+* ``FASTRTPS_DEFAULT_PROFILES_FILE`` (and ``FASTDDS_DEFAULT_PROFILES_FILE``) - the
+  shipped Fast DDS profile ``config/fastdds_loopback.xml``: UDP on 127.0.0.1 and shared
+  memory only, builtin transports off, unicast discovery to 127.0.0.1;
+* ``ROS_DOMAIN_ID`` - a domain unique to this run (1-100), announced on stderr, so that
+  a run never meets another one: it is claimed with a lock file per id in
+  ``$TMPDIR/ballcup_ros-domain-locks/`` (held until the process ends), which test sessions
+  and other entry points respect. Child processes inherit the variable, so one graph
+  agrees; to join processes started in other terminals, export the announced value there.
+
+Set ``BALLCUP_ROS_NETWORK=robot`` to leave all of these to you (a real robot on a
+network: then set ROS_DOMAIN_ID and friends as that robot's network needs).
+"""
+from __future__ import annotations
+
+import os
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterable, MutableMapping
+
+from ballcup_ros.common import resources
+
+__all__ = ["NETWORK_SWITCH", "apply_dds_defaults", "pick_domain_id", "claim_domain_id",
+           "release_domain_id"]
+
+NETWORK_SWITCH = "BALLCUP_ROS_NETWORK"
+_FREE_DOMAINS = range(1, 101)   # safe for Fast DDS's port mapping with many participants
+_LOCK_DIR = Path(tempfile.gettempdir()) / "ballcup_ros-domain-locks"
+_held: dict[int, int] = {}     # domain id -> fd holding its lock (released when we exit)
+
+
+def claim_domain_id(exclude: Iterable[int] = ()) -> int:
+    """A ROS domain id in 1..100 that no other process holding these locks uses.
+
+    The lock is an exclusive, non-blocking ``flock`` on a file per id; the kernel releases it
+    when this process ends (the fd is not inherited by children). Falls back to a random id
+    when the lock directory cannot be used. 0, the ROS default, is left to others.
+    """
+    skip = set(exclude) | set(_held)
+    candidates = [d for d in _FREE_DOMAINS if d not in skip]
+    random.Random(os.getpid() ^ time.time_ns()).shuffle(candidates)
+    try:
+        import fcntl
+        _LOCK_DIR.mkdir(exist_ok=True)
+        try:
+            os.chmod(_LOCK_DIR, 0o1777)   # shared between users, like /tmp
+        except OSError:
+            pass
+    except (ImportError, OSError):
+        return candidates[0]
+    for domain in candidates:
+        try:
+            fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        os.set_inheritable(fd, False)
+        _held[domain] = fd
+        return domain
+    raise RuntimeError("all ROS domain ids 1..100 are claimed by other runs on this machine")
+
+
+def release_domain_id(domain: int) -> None:
+    """Give back a domain id claimed by :func:`claim_domain_id`."""
+    fd = _held.pop(domain, None)
+    if fd is not None:
+        os.close(fd)
+
+
+def pick_domain_id() -> int:
+    """A ROS domain id for this run, claimed for the life of this process."""
+    return claim_domain_id()
+
+
+def apply_dds_defaults(environ: MutableMapping[str, str] | None = None, *,
+                       announce: bool = True) -> dict[str, str]:
+    """Set the loopback-only DDS defaults in ``environ`` where unset.
+
+    Parameters
+    ----------
+    environ : mutable mapping, optional
+        Default ``os.environ``.
+    announce : bool
+        Print the chosen domain id on stderr when one was picked.
+
+    Returns
+    -------
+    dict
+        The variables that were set by this call (empty when the switch is ``robot``).
+    """
+    env = os.environ if environ is None else environ
+    if env.get(NETWORK_SWITCH, "").strip().lower() == "robot":
+        return {}
+    profile = str(resources.config_path("fastdds_loopback.xml"))
+    wanted = {
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "FASTRTPS_DEFAULT_PROFILES_FILE": profile,
+        "FASTDDS_DEFAULT_PROFILES_FILE": profile,
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+    }
+    changed = {k: v for k, v in wanted.items() if not env.get(k)}
+    if not env.get("ROS_DOMAIN_ID"):
+        changed["ROS_DOMAIN_ID"] = str(pick_domain_id())
+        if announce:
+            print(f"[ballcup_ros] ROS_DOMAIN_ID was unset: this run uses ROS_DOMAIN_ID="
+                  f"{changed['ROS_DOMAIN_ID']} on loopback only (export it to join other "
+                  f"processes; {NETWORK_SWITCH}=robot disables these defaults)", file=sys.stderr)
+    env.update(changed)
+    return changed

@@ -1,0 +1,338 @@
+"""What every rclpy shell of the project shares: start-up, parameters, QoS, spinning, shutdown.
+
+* :func:`run` - the ``main`` of every node executable: DDS defaults (loopback), ``--help``,
+  rclpy start-up without rclpy's own signal handlers, parameter validation (a bad value
+  exits with status 2 before anything runs), an EventsExecutor (the fastest here, see
+  shared/facts/stack.md) driven in slices of 0.1 s (``spin_until_future_complete`` with a
+  timeout; not ``spin()``, which misbehaved here), SIGINT/SIGTERM handled explicitly so
+  every node exits within a few seconds, clean destruction.
+* :func:`declare_and_validate` - declares a node's parameters from its schema with the
+  shipped YAML values as defaults, rejects unknown overrides, validates.
+* QoS profiles of the graph's topics (documented in the README).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import socket
+import sys
+import threading
+import time
+from typing import Any, Callable, Sequence
+
+from ballcup_ros.common.params import Param, ParameterError, load_defaults, validate
+from ballcup_ros.ros.dds import apply_dds_defaults
+
+__all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
+           "SignalWatch", "message_is_finite"]
+
+
+def qos(kind: str):
+    """QoS profile by role.
+
+    'state'   reliable, keep last 10 - control inputs (a late sample is useless)
+    'stream'  reliable, keep last 1000 (2 s at 500 Hz) - publishers of the streamed topics and
+              recording subscribers, so a slower recorder in another process loses nothing
+    'latched' reliable, transient local, keep last 1 - /dmp/weights
+    'sensor'  best effort, keep last 10 - motion capture drivers on a real robot
+    """
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+    if kind == "state":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    if kind == "stream":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    if kind == "latched":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    if kind == "sensor":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.BEST_EFFORT)
+    raise ValueError(f"unknown QoS kind {kind!r}")
+
+
+def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
+                         extra_checks: Callable[[dict], None] | None = None,
+                         defaults: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Declare ``schema`` on ``node`` (defaults: ``config/<defaults_of>.yaml``, or the flat
+    ``defaults`` when given), validate.
+
+    Returns the flat validated mapping. Raises ParameterError on a bad or unknown value.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    defaults = load_defaults(defaults_of) if defaults is None else defaults
+    values = {}
+    for p in schema:
+        desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
+        values[p.name] = node.declare_parameter(p.name, defaults.get(p.name), desc).value
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    known = {p.name for p in schema} | {"use_sim_time"}
+    for name in overrides:
+        if name not in known:
+            raise ParameterError(name, overrides[name].value,
+                                 "a parameter of node '" + node.get_name() + "': " + ", ".join(sorted(known - {"use_sim_time"})))
+    out = validate(schema, values)
+    if extra_checks:
+        extra_checks(out)
+    return out
+
+
+class Throttle:
+    """Let a message through at most once per ``period`` seconds (wall clock), counting all.
+
+    With ``fault`` given, the period applies per kind of fault (its first two words, digits
+    and values aside), so each different fault is still named at once."""
+
+    def __init__(self, period: float = 1.0):
+        self.period, self.count = period, 0
+        self._last: dict = {}
+
+    def __call__(self, fault: str | None = None) -> bool:
+        self.count += 1
+        key = None if fault is None else tuple(re.findall(r"[A-Za-z_/-]{2,}", str(fault))[:2])
+        now = time.monotonic()
+        if now - self._last.get(key, -float("inf")) >= self.period:
+            self._last[key] = now
+            return True
+        return False
+
+
+def message_is_finite(msg) -> bool:
+    """True when no float field of the rclpy message ``msg`` (nested, sequences too) is nan/inf."""
+    for name in msg.get_fields_and_field_types():
+        if not _value_is_finite(getattr(msg, name)):
+            return False
+    return True
+
+
+def _value_is_finite(value) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, (int, str, bytes, bool)) or value is None:
+        return True
+    if hasattr(value, "get_fields_and_field_types"):
+        return message_is_finite(value)
+    try:
+        items = list(value)
+    except TypeError:
+        return True
+    if items and isinstance(items[0], float):
+        return math.isfinite(sum(items))
+    return all(_value_is_finite(v) for v in items)
+
+
+class SignalWatch:
+    """SIGINT/SIGTERM that always end the process within ``grace`` seconds.
+
+    A Python signal handler runs only when the main thread gets back to Python; an rclpy call
+    stuck in C (stack.md: 2 of 72 idle nodes ignored SIGTERM, a futex wait) would never get
+    there. Here the C-level handler writes the signal to a wakeup socket (``signal.set_wakeup_fd``)
+    that a daemon thread reads: it sets ``stop``, and if the process has not called
+    :meth:`finished` within ``grace`` s of the first signal, or on a second signal after
+    ``grace / 2`` s, it writes a note to stderr and ends the process with ``os._exit(status)``.
+
+    Use as a context manager around the node's life; :attr:`stop` is the flag to poll.
+    """
+
+    def __init__(self, prog: str, grace: float = 4.0, status: int = 0, on_stop=None):
+        self.prog, self.grace, self.status, self.on_stop = prog, grace, status, on_stop
+        self.stop = False
+        self.signum: int | None = None
+        self._done = threading.Event()
+        self._first: float | None = None
+        self._previous: dict = {}
+        self._old_fd = -1
+        self._r = self._w = None
+
+    def _handler(self, signum, _frame):
+        self._note(signum)
+
+    def _note(self, signum: int) -> None:
+        first = self._first is None
+        if first:
+            self._first = time.monotonic()
+            self.signum = signum
+        self.stop = True
+        if first and self.on_stop is not None:
+            try:
+                self.on_stop(signum)
+            except Exception:  # noqa: BLE001 - a message only
+                pass
+
+    def __enter__(self) -> "SignalWatch":
+        self._r, self._w = socket.socketpair()
+        self._w.setblocking(False)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+        self._old_fd = signal.set_wakeup_fd(self._w.fileno(), warn_on_full_buffer=False)
+        threading.Thread(target=self._watch, name=f"{self.prog}-signals", daemon=True).start()
+        return self
+
+    def _watch(self) -> None:
+        self._r.settimeout(0.1)
+        while not self._done.is_set():
+            try:
+                data = self._r.recv(16)
+            except socket.timeout:
+                data = b""
+            except OSError:
+                return
+            for b in data:
+                if b in (signal.SIGINT, signal.SIGTERM):
+                    again = self._first is not None
+                    self._note(b)
+                    if again and time.monotonic() - self._first > self.grace / 2:
+                        self._bail("second signal")
+            if self._first is not None and time.monotonic() - self._first > self.grace:
+                self._bail(f"still running {self.grace:.0f} s after the signal")
+
+    def _bail(self, why: str) -> None:
+        if self._done.is_set():
+            return
+        try:
+            os.write(2, f"[{self.prog}] {why}: exiting now\n".encode())
+        finally:
+            os._exit(self.status)
+
+    def finished(self) -> None:
+        """The process is done; the watch no longer ends it."""
+        self._done.set()
+
+    def __exit__(self, *exc) -> None:
+        self.finished()
+        try:
+            signal.set_wakeup_fd(self._old_fd)
+        except (ValueError, OSError):
+            pass
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        for sock in (self._r, self._w):
+            try:
+                sock.close()
+            except OSError:
+                pass
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns: int, out=None):
+    """Integer nanoseconds -> builtin_interfaces/Time (filled into ``out`` when given)."""
+    if out is None:
+        from builtin_interfaces.msg import Time
+        out = Time()
+    out.sec, out.nanosec = divmod(int(ns), 1_000_000_000)
+    return out
+
+
+def init_rclpy(prog: str, argv: Sequence[str]) -> None:
+    """``rclpy.init`` without rclpy's signal handlers; ParameterError for arguments rcl cannot
+    use (a missing or invalid ``--params-file``, a malformed ``-p``), naming them."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    try:
+        rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - RCLError and friends: bad command-line arguments
+        argv = list(argv)
+        detail = str(exc).split(", at ")[0]
+        if "--params-file" in argv and argv.index("--params-file") + 1 < len(argv):
+            path = argv[argv.index("--params-file") + 1]
+            raise ParameterError("params_file", path,
+                                 f"a readable ROS 2 parameter YAML file ({detail})") from None
+        raise ParameterError("--ros-args", " ".join(argv), f"valid ROS arguments ({detail})") from None
+
+
+def _wants_help(argv: Sequence[str]) -> bool:
+    head = list(argv)[: list(argv).index("--ros-args")] if "--ros-args" in argv else list(argv)
+    return "-h" in head or "--help" in head
+
+
+def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Sequence[str] | None,
+        *, poll: Callable[[], bool] | None = None) -> int:
+    """Run nodes made by ``factories`` in one process until SIGINT/SIGTERM.
+
+    Parameters
+    ----------
+    prog, doc : str
+        Executable name and its documentation (printed by ``--help``).
+    factories : callables
+        Each returns a started rclpy Node (they may raise ParameterError).
+    argv : list of str
+        Command-line arguments (``--ros-args ...`` included).
+    poll : callable, optional
+        Called after every executor turn; return False to stop (used by tools that end).
+
+    Returns
+    -------
+    int
+        0 on a clean stop, 2 for bad parameters, 1 for other start-up errors.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if _wants_help(argv):
+        print(doc)
+        return 0
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    try:
+        init_rclpy(prog, argv)
+    except ParameterError as exc:
+        print(f"[{prog}] error: {exc}", file=sys.stderr)
+        return 2
+    watch = SignalWatch(prog).__enter__()      # SIGINT/SIGTERM: stop; hung for 4 s: exit
+    previous: dict = {}
+    nodes, executor, status = [], None, 0
+    try:
+        try:
+            for make in factories:
+                nodes.append(make())
+        except ParameterError as exc:
+            print(f"[{prog}] error: {exc}", file=sys.stderr)
+            return 2
+        executor = EventsExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        never = Future()
+        while not watch.stop:
+            if poll is None:
+                # events for up to 0.1 s in C++, not one Python loop turn per event (the
+                # lockstep loop has several events per control step); then look at the flag
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            else:
+                executor.spin_once(timeout_sec=0.1)
+                if not poll():
+                    break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - report, then clean up
+        print(f"[{prog}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        teardown(nodes, executor, previous)
+        watch.__exit__(None, None, None)
+    return status
+
+
+def teardown(nodes, executor, previous_handlers) -> None:
+    """Destroy ``nodes``, shut the executor and rclpy down, restore the signal handlers."""
+    import rclpy
+    for node in nodes:
+        try:
+            node.destroy_node()
+        except Exception:  # noqa: BLE001 - keep tearing down
+            pass
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+    for sig, handler in previous_handlers.items():
+        signal.signal(sig, handler)

@@ -1,0 +1,321 @@
+"""``dmp`` - the trajectory node: streams a DMP's reference one control tick at a time.
+
+Subscribes
+  /joint_states   sensor_msgs/JointState        each tick of an active motion is answered (QoS state)
+  /dmp/weights    std_msgs/Float64MultiArray    layout dims ``joints`` x ``basis`` row-major, sizes
+                                                (7, n_basis of the loaded DMP); anything else is
+                                                rejected with a log (QoS latched: reliable,
+                                                transient local)
+Publishes
+  /dmp/reference  trajectory_msgs/JointTrajectory  one point (positions, velocities, accelerations,
+                                                time_from_start), stamp = the answered
+                                                /joint_states' stamp (QoS stream)
+  /dmp/done       std_msgs/String               JSON when a motion and its settle time are over:
+                                                {"kind": "movement"|"goto_start", "motion_id",
+                                                "weights_seq", "weights_hash", "ticks",
+                                                "first_stamp_ns", "last_stamp_ns"} (QoS state)
+Services
+  /dmp/start      std_srvs/Trigger              start the movement with the latest weights; message
+                                                = JSON {"motion_id", "weights_seq", "weights_hash",
+                                                "start", "goal", "duration", "n_basis", "dmp_file",
+                                                "first_stamp_ns" (the state it answered first)}.
+                                                A movement that would break a limit (position limits
+                                                less position_margin, velocity limits, feed-forward
+                                                torque limits; the whole rollout is checked first)
+                                                is not run: success false, message = JSON
+                                                {"rejected": true, "reason", "violations": [...],
+                                                "weights_seq", "weights_hash"}
+  /dmp/goto_start std_srvs/Trigger              minimum-jerk move from the current posture to the
+                                                movement's start, within goto_velocity_fraction of
+                                                the URDF velocity limits
+  /dmp/stop       std_srvs/Trigger              abort the active motion (its /dmp/done then has
+                                                "aborted": reason); success false when none is active
+Parameters (config/dmp.yaml)
+  dmp_file, joint_names, settle_time, goto_velocity_fraction, goto_min_duration,
+  position_margin (rad kept free of the URDF position limits), state_timeout (s without
+  /joint_states during a motion -> the motion is aborted, never resumed)
+
+Protocol: while a movement, a goto_start or the settle time after either is active, each
+/joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
+latest /joint_states is answered at once (the lockstep sim is waiting for it). Outside
+motions nothing is published, so a lockstep sim pauses. After the movement the reference
+holds the final posture for settle_time, then /dmp/done is published. The reference of a
+state is the trajectory's sample at that state's stamp (first stamp + k dt), so lost states
+in realtime skip samples instead of stretching the movement. A motion whose states stop for
+state_timeout (wall clock) or whose stamps run backwards (the robot restarted) is aborted:
+/dmp/done carries "aborted": reason.
+
+Faults: bad /joint_states and /dmp/weights are rejected with a throttled error naming the
+topic and the fault, and counted; nothing non-finite is published.
+
+usage: ros2 run ballcup_ros dmp [--ros-args -p dmp_file:=FILE]
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+
+import numpy as np
+
+from ballcup_ros.common import resources
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
+from ballcup_ros.robot.joint_map import JointStateMapper
+from ballcup_ros.io.monitor import SilenceDetector
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive, vector
+from ballcup_ros.robot.description import joint_limits
+from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
+from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
+
+SCHEMA = [
+    Param("dmp_file", str, "path of a DMP file, or '' for the shipped initial DMP"),
+    Param("joint_names", "str[]", "the 7 arm joint names", vector(7)),
+    Param("settle_time", float, "s", non_negative),
+    Param("goto_velocity_fraction", float, "fraction of the velocity limits", in_range(0.01, 1.0)),
+    Param("goto_min_duration", float, "s", in_range(0.1, 60.0)),
+    Param("position_margin", float, "rad kept free of the URDF position limits", in_range(0.0, 0.5)),
+    Param("state_timeout", float, "s without /joint_states before an active motion is aborted",
+          positive),
+]
+
+
+def load_dmp_file(path: str) -> tuple[DMP, str]:
+    """Load the DMP of the ``dmp_file`` parameter ('' = shipped); ParameterError if unusable."""
+    try:
+        resolved = str(resources.data_path("initial_dmp.yaml")) if path == "" else path
+        dmp = DMP.load(resolved)
+    except (OSError, ValueError) as exc:
+        raise ParameterError("dmp_file", path, f"a readable DMP file ({exc})") from None
+    if dmp.n_joints != 7:
+        raise ParameterError("dmp_file", path, f"a DMP of 7 joints (it has {dmp.n_joints})")
+    return dmp, resolved
+
+
+def weights_hash(weights: np.ndarray) -> str:
+    """Short content hash (12 hex digits) of a float64 weight array."""
+    return hashlib.sha256(np.ascontiguousarray(weights, dtype=np.float64).tobytes()).hexdigest()[:12]
+
+
+def parse_weights(msg, n_joints: int, n_basis: int) -> np.ndarray:
+    """Float64MultiArray -> (n_joints, n_basis) array; ValueError naming the fault."""
+    dims = msg.layout.dim
+    labels = [d.label for d in dims]
+    sizes = [d.size for d in dims]
+    if labels != ["joints", "basis"] or sizes != [n_joints, n_basis]:
+        raise ValueError(f"layout must be dims joints={n_joints} x basis={n_basis}, "
+                         f"got {list(zip(labels, sizes))}")
+    data = np.asarray(msg.data, dtype=float)
+    if data.size != n_joints * n_basis or msg.layout.data_offset != 0:
+        raise ValueError(f"expected {n_joints * n_basis} values at offset 0, "
+                         f"got {data.size} at offset {msg.layout.data_offset}")
+    if not math.isfinite(data.sum()):
+        raise ValueError("non-finite weights")
+    return data.reshape(n_joints, n_basis)
+
+
+def make_node(**node_kwargs):
+    """Create the dmp node (rclpy must be initialised)."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+
+    class DmpNode(Node):
+        def __init__(self):
+            super().__init__("dmp", **node_kwargs)
+            p = declare_and_validate(self, SCHEMA, "dmp")
+            self.joint_names = list(p["joint_names"])
+            limits = joint_limits()
+            if list(limits.names) != self.joint_names:
+                raise ParameterError("joint_names", self.joint_names, f"the URDF's joints {list(limits.names)}")
+            self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
+            self.settle_ticks = int(round(p["settle_time"] / self.dmp.dt))
+            self._dt_ns = int(round(self.dmp.dt * 1e9))
+            self.v_goto = limits.velocity * p["goto_velocity_fraction"]
+            self.goto_min = p["goto_min_duration"]
+            self.mapper = JointStateMapper(self.joint_names)
+            self.limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+            t, q, qd, _ = self.dmp.rollout()
+            unsafe = check_trajectory(t, q, qd, self.limits)
+            if unsafe:
+                raise ParameterError("dmp_file", p["dmp_file"], "a DMP within the joint limits ("
+                                     + "; ".join(str(v) for v in unsafe) + ")")
+            from ballcup_ros.robot.dynamics import InverseDynamics
+            self.dynamics = InverseDynamics()       # feed-forward torque check of a movement
+            self.silence = SilenceDetector(p["state_timeout"])
+            self.weights = self.dmp.weights.copy()
+            self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
+            self.motion = None          # dict of the active motion
+            self.motion_id = 0
+            self.latest = None          # (stamp_ns, header stamp msg, q)
+            self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
+                              rejected_movements=0, aborted_motions=0)
+            self._warn = Throttle(1.0)
+            self._warn_weights = Throttle(1.0)
+
+            self.ref_pub = self.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
+            self.done_pub = self.create_publisher(String, "/dmp/done", qos("state"))
+            self.create_subscription(Float64MultiArray, "/dmp/weights", self._on_weights, qos("latched"))
+            self.create_subscription(JointState, "/joint_states", self._on_state, qos("state"))
+            self.create_service(Trigger, "/dmp/start", self._on_start)
+            self.create_service(Trigger, "/dmp/goto_start", self._on_goto)
+            self.create_service(Trigger, "/dmp/stop", self._on_stop)
+            self.create_timer(0.05, self._check_silence)
+            self._msg = JointTrajectory(joint_names=self.joint_names)
+            self._pt = JointTrajectoryPoint()
+            self._msg.points = [self._pt]
+            self.get_logger().info(
+                f"DMP ready: {self.dmp.n_joints} joints x {self.dmp.n_basis} basis, "
+                f"{self.dmp.duration:.2f} s, from {self.dmp_file}")
+
+        # -- inputs ---------------------------------------------------------------------
+        def _on_weights(self, msg):
+            try:
+                w = parse_weights(msg, self.dmp.n_joints, self.dmp.n_basis)
+            except ValueError as exc:
+                self.stats["rejected_weights"] += 1
+                if self._warn_weights(str(exc)):
+                    self.get_logger().error(f"/dmp/weights rejected: {exc} "
+                                            f"({self.stats['rejected_weights']} rejected so far)")
+                return
+            self.weights = w
+            self.weights_seq += 1
+            self.weights_digest = weights_hash(w)
+
+        def _on_state(self, msg):
+            try:
+                q, _ = self.mapper(msg.name, msg.position, msg.velocity)
+            except ValueError as exc:
+                self.stats["rejected_states"] += 1
+                if self._warn(str(exc)):
+                    self.get_logger().error(f"/joint_states rejected: {exc} "
+                                            f"({self.stats['rejected_states']} rejected so far)")
+                return
+            stamp_ns = stamp_to_ns(msg.header.stamp)
+            self.silence.note()
+            m = self.motion
+            if m is not None and m["first"] is not None and stamp_ns < self.latest[0]:
+                self._abort(f"/joint_states stamps ran backwards ({self.latest[0]} -> {stamp_ns} ns): "
+                            "the robot restarted")
+            self.latest = (stamp_ns, msg.header.stamp, q.copy())
+            if self.motion is not None:
+                self._answer()
+
+        def _check_silence(self):
+            if self.motion is not None and self.silence.silent():
+                self._abort(f"no /joint_states for {self.silence.silence():.2f} s "
+                            f"(state_timeout {self.silence.timeout} s)")
+
+        def _abort(self, reason: str):
+            m, self.motion = self.motion, None
+            self.stats["aborted_motions"] += 1
+            self.get_logger().error(f"{m['kind']} {self.motion_id} aborted: {reason}")
+            self.done_pub.publish(String(data=json.dumps({
+                "kind": m["kind"], "motion_id": self.motion_id, "weights_seq": m["weights_seq"],
+                "weights_hash": m["weights_hash"], "ticks": m["k"], "first_stamp_ns": m["first"],
+                "last_stamp_ns": m.get("last"), "aborted": reason})))
+
+        # -- motions --------------------------------------------------------------------
+        def _begin(self, kind, traj):
+            self.motion_id += 1
+            self.stats["motions"] += 1
+            t, q, qd, qdd = traj
+            hold = q[-1].copy()
+            self.motion = dict(kind=kind, t=t, q=q, qd=qd, qdd=qdd, k=0, hold=hold,
+                               n=len(t) + self.settle_ticks, first=None,
+                               weights_seq=self.weights_seq, weights_hash=self.weights_digest)
+            self.silence.arm()
+            if self.latest is not None:
+                self._answer()
+
+        def _answer(self):
+            m = self.motion
+            stamp_ns, stamp, _ = self.latest
+            if m["first"] is None:
+                m["first"] = stamp_ns
+            # the sample at this stamp: lost states (realtime) skip samples, not stretch time
+            k = int(round((stamp_ns - m["first"]) / self._dt_ns))
+            if k < m["k"]:
+                return                          # a repeated or reordered state: answered already
+            pt = self._pt
+            if k < len(m["t"]):
+                pt.positions, pt.velocities, pt.accelerations = (
+                    m["q"][k].tolist(), m["qd"][k].tolist(), m["qdd"][k].tolist())
+            else:
+                pt.positions, pt.velocities, pt.accelerations = m["hold"].tolist(), [0.0] * 7, [0.0] * 7
+            elapsed = k * self.dmp.dt
+            pt.time_from_start.sec = int(elapsed)
+            pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))
+            self._msg.header.stamp = stamp
+            self.ref_pub.publish(self._msg)
+            self.stats["references"] += 1
+            m["k"], m["last"] = k + 1, stamp_ns
+            if m["k"] >= m["n"]:
+                self.motion = None
+                self.done_pub.publish(String(data=json.dumps({
+                    "kind": m["kind"], "motion_id": self.motion_id, "weights_seq": m["weights_seq"],
+                    "weights_hash": m["weights_hash"], "ticks": m["n"],
+                    "first_stamp_ns": m["first"], "last_stamp_ns": stamp_ns})))
+
+        def _on_start(self, _request, response):
+            if self.motion is not None:
+                response.success, response.message = False, f"busy: a {self.motion['kind']} is active"
+                return response
+            self.dmp.weights = self.weights
+            traj = self.dmp.rollout()
+            violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
+                                          dynamics=self.dynamics)
+            if violations:
+                self.stats["rejected_movements"] += 1
+                reply = TrajectoryRejected(violations).as_dict()
+                reply.update(weights_seq=self.weights_seq, weights_hash=self.weights_digest)
+                self.get_logger().error(f"/dmp/start refused: {reply['reason']}")
+                response.success, response.message = False, json.dumps(reply)
+                return response
+            info = {"motion_id": self.motion_id + 1, "weights_seq": self.weights_seq,
+                    "weights_hash": self.weights_digest, "start": self.dmp.start.tolist(),
+                    "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
+                    "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
+                    "settle_time": self.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
+                    "first_stamp_ns": None if self.latest is None else self.latest[0]}
+            self._begin("movement", traj)
+            response.success, response.message = True, json.dumps(info)
+            return response
+
+        def _on_goto(self, _request, response):
+            if self.motion is not None:
+                response.success, response.message = False, f"busy: a {self.motion['kind']} is active"
+                return response
+            if self.latest is None:
+                response.success, response.message = False, "no /joint_states received yet"
+                return response
+            q_now, target = self.latest[2], self.dmp.start
+            outside = [f"{n} {x:.3f} rad not in [{a:.3f}, {b:.3f}]" for n, x, a, b in
+                       zip(self.joint_names, target, self.limits.lower, self.limits.upper) if not a <= x <= b]
+            if outside:
+                response.success = False
+                response.message = "start posture beyond the position limits: " + "; ".join(outside)
+                return response
+            duration = min_jerk_duration(q_now, target, self.v_goto, self.goto_min)
+            self._begin("goto_start", min_jerk(q_now, target, duration, self.dmp.dt))
+            response.success = True
+            response.message = json.dumps({"motion_id": self.motion_id, "duration": duration,
+                                           "target": target.tolist()})
+            return response
+
+        def _on_stop(self, _request, response):
+            if self.motion is None:
+                response.success, response.message = False, "no active motion"
+                return response
+            self._abort("stopped by /dmp/stop")
+            response.success, response.message = True, json.dumps({"motion_id": self.motion_id})
+            return response
+
+    return DmpNode()
+
+
+def main(argv=None) -> int:
+    return run("dmp", __doc__, [make_node], argv)

@@ -1,0 +1,566 @@
+"""``learner`` - learns ball-in-a-cup: PoWER episodes over topics, recorded to MCAP.
+
+With ``use_sim:=true`` (default) it brings up the simulated robot - the ``sim``, ``torque``
+and ``dmp`` nodes - in its own process (one EventsExecutor), so one command does
+everything; with ``use_sim:=false`` it works with whatever robot graph is running (a real
+arm's driver + motion capture + ``torque`` + ``dmp``).
+
+Per episode: reset the robot (``/sim/reset``; on a real arm ``/dmp/goto_start`` and the
+operator's confirmation on the console), ask the optimizer for explored DMP weights, publish
+them on ``/dmp/weights``, call ``/dmp/start`` and check that its reply names those weights,
+collect ``/joint_states``, ``/ball/pose``, ``/cup/pose`` until ``/dmp/done`` (movement + settle
+time), score the rim reward and success, tell the optimizer. At the end the mean policy runs
+once without exploration.
+
+Faults: a robot that stops publishing /joint_states during an episode (data_timeout), a
+movement the dmp node aborts, a service that does not answer, or data whose longest gap
+exceeds gap_limit make the episode *aborted*: recorded as such (bag metadata ``aborted``,
+/learner/episode with kind "aborted"), never fed to the optimizer; the learner waits up to
+robot_timeout for the robot to come back and retries the same weights. Shorter gaps are
+flagged in the episode record (``gaps``, ``max_gap``). A movement the dmp node refuses for a
+limit is *rejected*: recorded with ``rejected`` (the reason), return 0, and fed to the
+optimizer - it is the deterministic outcome of the explored weights, not a fault. Samples
+with non-finite numbers are kept out of the episode and the bag (counted in
+``rejected_samples``).
+
+Publishes
+  /dmp/weights        std_msgs/Float64MultiArray   explored weights, joints x basis (QoS latched)
+  /learner/episode    std_msgs/String              JSON record of each finished episode (QoS state)
+Subscribes
+  /joint_states, /ball/pose, /cup/pose, /dmp/reference, /dmp/done (see ros_robot.py) and, for
+  the bag, /effort_controller/commands
+Calls
+  /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start, /dmp/stop (when an
+  episode is aborted)
+Parameters (config/learner.yaml)
+  episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
+  cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
+  options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
+  /joint_states during an episode -> aborted), gap_limit (s: longest data gap an episode may
+  have and still count), record, resume_from (a bag of an earlier run: continue it; see below)
+Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
+  episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
+                       record ``episode`` per episode and one ``run`` record
+  learning_curve.png   return and catches against episode
+  best_episode.png     ball and rim paths of the best episode
+  summary.txt, history.json
+  After each learning episode a metadata record ``state`` holds the optimizer's state
+  (ballcup_ros.learning.resume).
+
+Resume: ``resume_from:=runs/.../episodes.mcap`` rebuilds the optimizer (mean, memory of best
+rollouts, the Generator's state, the episode count k) from the bag's last ``state`` record and
+runs episodes k+1..``episodes`` (the total) into a new run folder whose bag names its parent;
+seed, algorithm and options are taken from the parent (the command line's are ignored), the
+DMP file too when ``dmp_file`` is ''. The history covers all episodes.
+
+Exit status: 0 when the run ends or is stopped by SIGINT/SIGTERM (the bag and plots are
+written), 1 when the robot is absent at start-up or lost for longer than robot_timeout, or
+one episode was aborted 5 times (the bag and plots are still written), 2 for a bad parameter.
+
+usage: ros2 run ballcup_ros learner [--ros-args -p episodes:=100 -p seed:=0 ...]
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
+from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+
+def _json_object(text: str):
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return "a JSON object, e.g. '{\"alpha\": 0.3}'"
+    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"alpha\": 0.3}'"
+
+
+SCHEMA = [
+    Param("episodes", int, "learning episodes", in_range(1, 100000)),
+    Param("seed", int, "seed of the run's Generator", non_negative),
+    Param("output_dir", str, "folder for the run's folders"),
+    Param("use_sim", bool, "bring up the simulated robot in this process"),
+    Param("dmp_file", str, "initial DMP file, '' = shipped"),
+    Param("algorithm", str, "the learning algorithm",
+          one_of("power", "reinforce", "enac", "erwr", "fd", "cmaes")),
+    Param("sigma", float, "exploration std per DMP weight (before sigma_scaling)", positive),
+    Param("sigma_scaling", str, "phase or uniform", one_of("phase", "uniform")),
+    Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
+    Param("power.exploration", str, "fixed, adaptive or decay", one_of("fixed", "adaptive", "decay")),
+    Param("power.credit", str, "episode or time (return-to-go per basis)", one_of("episode", "time")),
+    Param("power.decay", float, "per-episode factor of sigma with exploration decay",
+          in_range(0.0, 1.0, lo_open=True)),
+    Param("options", str, "JSON object of further options of the algorithm", _json_object),
+    Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
+    Param("evaluate_final", bool, "run the mean policy at the end"),
+    Param("robot_timeout", float, "s", positive),
+    Param("data_timeout", float, "s without /joint_states during an episode -> aborted", positive),
+    Param("gap_limit", float, "s: an episode whose longest data gap is longer is aborted",
+          positive),
+    Param("record", bool, "write the MCAP bag"),
+    Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
+]
+
+#: topics recorded from the graph: (topic, type name, python type path); /learner/episode is
+#: written into the bag directly by the learner
+RECORDED = [
+    ("/joint_states", "sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    ("/ball/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
+    ("/cup/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
+    ("/dmp/reference", "trajectory_msgs/msg/JointTrajectory", "trajectory_msgs.msg:JointTrajectory"),
+    ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
+    ("/dmp/weights", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
+    ("/dmp/done", "std_msgs/msg/String", "std_msgs.msg:String"),
+]
+
+
+def _import(path: str):
+    import importlib
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def optimizer_options(params: dict) -> dict:
+    """The optimizer's options from the flat validated parameters: ``sigma``,
+    ``sigma_scaling``, the ``<algorithm>.*`` parameters (prefix stripped) and the JSON
+    ``options`` (``ballcup_ros.learning.loop.optimizer_options`` resolves them for a DMP)."""
+    prefix = params["algorithm"] + "."
+    opts = {"sigma": params["sigma"], "sigma_scaling": params["sigma_scaling"]}
+    opts.update({k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)})
+    opts.update(json.loads(params["options"]))
+    return opts
+
+
+def episode_record(log, record, seed: int, algorithm: str) -> dict:
+    """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode."""
+    info = {} if record is None else record.info
+    return {
+        "index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
+        "rejected": log.rejected,
+        "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
+        "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
+        "weights_hash": info.get("start", {}).get("weights_hash"),
+        "first_stamp_ns": info.get("first_stamp_ns"),
+        "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
+        "dmp": {k: info.get("start", {}).get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
+        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"),
+        "rejected_samples": info.get("rejected_samples"),
+        "episode_params": info.get("reset", {}).get("episode_params"),
+        "weights": [float(v) for v in log.params],
+    }
+
+
+class _Recorder:
+    """Raw subscriptions on the recorded topics, written as CDR bytes into the bag. Log time is
+    the sim clock as the recorder saw it: the stamp of the latest /joint_states received."""
+
+    def __init__(self, node, writer, clock):
+        from ballcup_ros.ros.nodes._ros import qos
+        self.writer, self.clock = writer, clock
+        self.dropped: dict[str, int] = {}           # non-finite messages kept out of the bag
+        self.subscriptions = []
+        for topic, type_name, type_path in RECORDED:
+            profile = qos("latched") if topic == "/dmp/weights" else qos("stream")
+            self.subscriptions.append(node.create_subscription(
+                _import(type_path), topic, self._writer_for(topic, type_name), profile, raw=True))
+
+    def matched(self) -> bool:
+        """True when every streamed topic's publisher is matched (nothing of episode 1 is lost)."""
+        streamed = {"/joint_states", "/ball/pose", "/cup/pose", "/dmp/reference",
+                    "/effort_controller/commands"}
+        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
+                   if sub.topic_name in streamed)
+
+    def _writer_for(self, topic, type_name):
+        from ballcup_ros.io.monitor import may_hold_nonfinite
+        from ballcup_ros.ros.nodes._ros import message_is_finite
+        typ = _import(next(path for t, _, path in RECORDED if t == topic))
+
+        def write(data: bytes):
+            if may_hold_nonfinite(data):            # rare: confirm by decoding
+                from rclpy.serialization import deserialize_message
+                try:
+                    ok = message_is_finite(deserialize_message(data, typ))
+                except Exception:  # noqa: BLE001 - undecodable: keep it out
+                    ok = False
+                if not ok:
+                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
+                    return
+            now = self.clock() or 0
+            self.writer.write(topic, type_name, data, now)
+        return write
+
+
+class _StopFlag:
+    """``stop["flag"]``: whether SIGINT/SIGTERM arrived (read from the SignalWatch)."""
+
+    def __init__(self, watch):
+        self.watch = watch
+
+    def __getitem__(self, _key) -> bool:
+        return self.watch.stop
+
+
+class _Robot:
+    """RosRobot as the learning loop needs it: gaps and lost robots become EpisodeAborted after
+    waiting for the robot to come back (RobotTimeout, fatal, when it does not)."""
+
+    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf")):
+        self.robot, self.timeout, self.log, self.gap_limit = robot, timeout, log, gap_limit
+
+    def run(self, weights):
+        from ballcup_ros.learning.loop import EpisodeAborted
+        from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout
+        try:
+            record = self.robot.run(weights)
+        except (RobotTimeout, RobotError) as exc:
+            self.log(f"episode aborted: {exc}; waiting up to {self.timeout:.0f} s for the robot")
+            self.robot.wait_for_robot(self.timeout)
+            raise EpisodeAborted(str(exc)) from None
+        max_gap = record.info.get("max_gap") or 0.0
+        if max_gap > self.gap_limit:
+            raise EpisodeAborted(f"data gap of {max_gap:.3f} s > gap_limit {self.gap_limit} s "
+                                 f"(missing ticks {record.info.get('gaps')})")
+        return record
+
+
+def _resume_point(params: dict):
+    """The run to continue (``resume_from``), its seed, algorithm, options and DMP file
+    written into ``params``; None for a new run. ParameterError when it cannot be resumed."""
+    path = params["resume_from"]
+    if not path:
+        return None
+    from ballcup_ros.io.bag import BagError
+    from ballcup_ros.learning.resume import load_resume_point
+    try:
+        point = load_resume_point(path)
+    except FileNotFoundError:
+        raise ParameterError("resume_from", path, "an existing bag of a learner run") from None
+    except BagError as exc:
+        raise ParameterError("resume_from", path, f"a bag with the optimizer's state ({exc})") from None
+    meta = point.bag_metadata
+    params["algorithm"] = point.algorithm
+    if point.seed is not None:
+        params["seed"] = point.seed
+    if meta.get("options"):
+        options = json.loads(meta["options"])
+        params["sigma"] = float(options.pop("sigma", params["sigma"]))
+        params["sigma_scaling"] = options.pop("sigma_scaling", params["sigma_scaling"])
+        params["options"] = json.dumps(options)
+        for k in [k for k in params if k.startswith(params["algorithm"] + ".")]:
+            del params[k]
+    if not params["dmp_file"] and meta.get("dmp_file") and Path(meta["dmp_file"]).is_file():
+        params["dmp_file"] = meta["dmp_file"]
+    if point.n_episodes > params["episodes"]:
+        raise ParameterError("resume_from", path, f"a run of at most episodes = {params['episodes']} "
+                             f"episodes (it holds {point.n_episodes}; episodes is the total count)")
+    return point
+
+
+def validate_parameters(node):
+    """The learner's parameters declared on ``node`` and validated, with the run to continue
+    and the initial DMP: ``(params, point, dmp, dmp_path)`` (``point`` None for a new run, see
+    :func:`_resume_point`); ParameterError for a bad value, an unusable ``dmp_file`` (missing,
+    unreadable, not a 7-joint DMP, beyond the joint limits), an unusable ``resume_from`` or an
+    ``output_dir`` that cannot be written."""
+    from ballcup_ros.ros.nodes import dmp_node
+    params = declare_and_validate(node, SCHEMA, "learner")
+    point = _resume_point(params)
+    dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
+    _check_dmp_limits(dmp, dmp_path)
+    _check_output_dir(params["output_dir"])
+    return params, point, dmp, dmp_path
+
+
+def _check_output_dir(path: str) -> None:
+    """ParameterError unless ``path`` is (or can be made) a writable directory."""
+    import os
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError("output_dir", path, f"a writable directory ({exc.strerror})") from None
+    if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
+        raise ParameterError("output_dir", path, "a writable directory")
+
+
+def _check_dmp_limits(dmp, path: str) -> None:
+    """ParameterError when the initial DMP itself would break the safety limits."""
+    from ballcup_ros.common.params import load_defaults
+    from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
+    try:
+        check_dmp(dmp, SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"])))
+    except TrajectoryRejected as exc:
+        raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
+
+
+def _confirm_on_console():
+    if sys.stdin is None or not sys.stdin.isatty():
+        print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
+        return
+    input("[learner] untangle the string, let the ball hang still, then press Enter ")
+
+
+def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> "_Recorder":
+    """Subscribe a :class:`_Recorder` writing into ``writer`` to the recorded topics and wait
+    (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
+    warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
+    recorder = _Recorder(node, writer, latest_ns)
+    try:
+        spin_until(recorder.matched, timeout, "the recorded topics")
+    except RobotTimeout as exc:
+        log.warn(f"recording may miss the start: {exc}")
+    return recorder
+
+
+def take_episode_tail(executor) -> None:
+    """Let the recorder take the messages of the episode's last ticks still in the queues."""
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.002)
+
+
+def drain(executor, seconds: float = 0.3) -> None:
+    """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:
+    """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
+    and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
+    next episode)."""
+    from std_msgs.msg import String
+    msg = String(data=json.dumps(data, allow_nan=False))
+    publisher.publish(msg)
+    if writer is not None:
+        writer.write("/learner/episode", "std_msgs/msg/String", msg, stamp_ns)
+        writer.write_metadata(name, {k: json.dumps(v) for k, v in data.items()})
+        writer.flush()
+
+
+def _run_dir(base: str, seed: int) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = Path(base) / f"{stamp}-seed{seed}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(base) / f"{stamp}-seed{seed}-{n}"
+    path.mkdir(parents=True)
+    return path
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if _wants_help(argv):
+        print(__doc__)
+        return 0
+    from ballcup_ros.ros.dds import apply_dds_defaults
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import String
+
+    from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
+    from ballcup_ros.learning.policy_search import make_optimizer
+    from ballcup_ros.learning.resume import state_record
+    from ballcup_ros.sim.config import load_sim_config
+    from ballcup_ros.robot.cup import CupGeometry
+    from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
+    from ballcup_ros.ros.nodes._ros import qos
+    from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout, RosRobot
+
+    from ballcup_ros.ros.nodes._ros import SignalWatch
+
+    def on_signal(signum):
+        print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
+    # the bag is flushed after every episode, so a hung shutdown loses nothing: after 20 s
+    # (plots included) the watch ends the process; a second signal after 10 s ends it at once
+    watch = SignalWatch("learner", grace=20.0, status=0, on_stop=on_signal).__enter__()
+    stop = _StopFlag(watch)
+    previous: dict = {}
+
+    from ballcup_ros.ros.nodes._ros import init_rclpy
+    try:
+        init_rclpy("learner", argv)
+    except ParameterError as exc:
+        watch.__exit__(None, None, None)
+        print(f"[learner] error: {exc}", file=sys.stderr)
+        return 2
+    nodes, executor, writer = [], None, None
+    status = 0
+    try:
+        node = rclpy.create_node("learner")
+        nodes.append(node)
+        try:
+            params, point, dmp, dmp_path = validate_parameters(node)
+            if params["use_sim"]:
+                # the embedded robot runs on the shipped parameters (the command line's -p are
+                # the learner's); for other robot parameters run control_graph and use_sim:=false
+                own = {"use_global_arguments": False}
+                nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
+                          dmp_node.make_node(**own, parameter_overrides=[Parameter("dmp_file", value=dmp_path)])]
+        except ParameterError as exc:
+            print(f"[learner] error: {exc}", file=sys.stderr)
+            return 2
+        log = node.get_logger()
+        executor = EventsExecutor()
+        for n in nodes:
+            executor.add_node(n)
+        cfg = load_sim_config()
+        ros_robot = RosRobot(node, executor, cfg["joint_names"], dmp.n_basis, dmp.dt,
+                             confirm_reset=_confirm_on_console, data_timeout=params["data_timeout"])
+        ros_robot.should_stop = lambda: stop["flag"]
+        try:
+            ros_robot.wait_for_robot(params["robot_timeout"])
+        except RobotTimeout as exc:
+            print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
+                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 1
+
+        seed, algorithm = params["seed"], params["algorithm"]
+        options = optimizer_options(params)
+        from ballcup_ros.learning.loop import optimizer_options as resolve
+        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
+                                   **resolve(algorithm, dmp, options))
+        if point is not None:
+            from ballcup_ros.learning.resume import ResumeError, resume_optimizer
+            try:
+                resume_optimizer(optimizer, point)
+            except ResumeError as exc:
+                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
+                return 2
+        run_dir = _run_dir(params["output_dir"], params["seed"])
+        done = 0 if point is None else point.n_episodes
+        if params["record"]:
+            from ballcup_ros.io.bag import BagWriter
+            from ballcup_ros.learning.resume import RESUMED_RECORD, resumed_record
+            bag_meta = {
+                "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
+                "episodes": str(params["episodes"]), "dmp_file": dmp_path,
+                "crossing_offset": str(params["crossing_offset"]), "use_sim": str(params["use_sim"]),
+                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")}
+            if point is not None:
+                bag_meta.update(parent=str(point.bag), resumed_at=str(done))
+            writer = BagWriter(run_dir / "episodes.mcap", metadata=bag_meta)
+            if point is not None:
+                writer.write_metadata(RESUMED_RECORD, resumed_record(point))
+            recorder = start_recording(node, writer, lambda: ros_robot.latest_js_ns, ros_robot.spin_until,
+                                       params["robot_timeout"], log)
+        episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
+
+        from ballcup_ros.io.reporting import Progress
+        progress = Progress(params["episodes"])
+        records = {}
+
+        def on_episode(ep, record):
+            take_episode_tail(executor)
+            publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed, algorithm),
+                           ros_robot.latest_js_ns or 0)
+            if ep.kind == "explore":
+                line = progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
+                if ep.rejected:
+                    line += "  REJECTED (limits: not run)"
+                elif record.info.get("max_gap", 0) > 2 * ros_robot.dt_ns * 1e-9:
+                    line += f"  (data gaps: longest {record.info['max_gap'] * 1e3:.0f} ms)"
+                print(line, flush=True)
+                best = records.get("best")
+                if record is not None and (best is None or ep.reward > best[0].reward):
+                    records["best"] = (ep, record)
+            elif ep.rejected:
+                log.error(f"the final mean policy was rejected: {ep.rejected}")
+
+        def on_abort(params_, exc, attempt):
+            log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
+            from ballcup_ros.ros.nodes.dmp_node import weights_hash
+            w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
+            data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
+                    "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}
+            publish_record(episode_pub, writer, "aborted", data, ros_robot.latest_js_ns or 0)
+
+        robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
+        loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
+                            on_episode=on_episode, on_abort=on_abort, weights_only=True,
+                            crossing_offset=params["crossing_offset"], first_index=done)
+        t0 = time.monotonic()
+        print(f"[learner] {params['episodes']} episodes of {algorithm} {options}, seed {seed}; "
+              f"output {run_dir}" + (f"; resumed from {point.bag} after episode {done}"
+                                     if point is not None else ""), flush=True)
+        evaluation = None
+        try:
+            for _ in range(params["episodes"] - done):
+                if stop["flag"]:
+                    break
+                ep = loop.step()
+                if writer is not None:                  # the optimizer's state after tell
+                    writer.write_metadata("state", state_record(ep, optimizer))
+            if params["evaluate_final"] and not stop["flag"]:
+                evaluation = loop.evaluate_mean()
+        except Interrupted:
+            pass
+        except RobotTimeout as exc:
+            print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            status = 1
+        except EpisodeAborted as exc:
+            print(f"[learner] error: giving up after {loop.max_attempts} aborted tries of one "
+                  f"episode: {exc}", file=sys.stderr)
+            status = 1
+        except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
+            import traceback
+            traceback.print_exc()
+            print(f"[learner] error: {type(exc).__name__}: {exc}; writing what was learned", file=sys.stderr)
+            status = 1
+        history = loop.history(evaluation, seed, algorithm, options)
+        if point is not None:
+            history = point.merged(history)
+        drain(executor)
+        _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
+        writer = None
+    finally:
+        try:
+            if writer is not None:
+                writer.close()
+            teardown(nodes, executor, previous)
+        finally:
+            watch.__exit__(None, None, None)
+    return status
+
+
+def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
+    """Close the bag, write the plots, the summary and history.json."""
+    from ballcup_ros.io.reporting import plot_episode_paths, plot_learning_curve, summary_text
+    if writer is not None:
+        writer.write_metadata("run", {"episodes": str(len(history.returns)),
+                                      "first_catch": json.dumps(history.first_catch),
+                                      "regular_success": json.dumps(history.regular_success),
+                                      "final_weights": json.dumps(history.weights.ravel().tolist())})
+        writer.close()
+    plot_learning_curve(history.returns, history.successes, run_dir / "learning_curve.png",
+                        first_catch=history.first_catch, regular=history.regular_success)
+    if best is not None:
+        ep, record = best
+        plot_episode_paths(record, run_dir / "best_episode.png",
+                           title=f"best episode ({ep.index + 1}): return {ep.reward:.3f}",
+                           crossing=ep.result.score.crossing)
+    text = summary_text(history.returns, history.successes, history.first_catch,
+                        history.regular_success, history.evaluation, history.seed, wall_time, run_dir)
+    (run_dir / "summary.txt").write_text(text + "\n")
+    (run_dir / "history.json").write_text(json.dumps({
+        "seed": history.seed, "algorithm": history.algorithm, "options": history.options,
+        "crossing_offset": history.crossing_offset,
+        "returns": history.returns.tolist(), "successes": history.successes.tolist(),
+        "first_catch": history.first_catch, "regular_success": history.regular_success,
+        "final_weights": history.weights.tolist(),
+        "evaluation": None if history.evaluation is None else {
+            "return": history.evaluation.reward, "success": history.evaluation.success,
+            "miss_distance": history.evaluation.miss_distance}}, indent=1))
+    print("\n" + text, flush=True)

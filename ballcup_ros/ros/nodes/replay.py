@@ -1,0 +1,308 @@
+"""``replay`` - plays recorded episodes of a learner bag back, like ``ros2 bag play`` but by
+episode; lists them, re-simulates them, renders them to video.
+
+Modes (one per start; the core is ballcup_ros.io.replay / ballcup_ros.io.render, no rclpy):
+  play (default)   republishes the recorded topics of the selected episodes with their recorded
+                   timing (log times) scaled by ``rate``, publishing /clock with the recorded
+                   time, so that nodes with use_sim_time follow it; episodes back to back
+  list:=true       prints the bag's episodes: number, kind, return, success, t_c, miss
+  resimulate:=true runs the recorded weights again on the simulated arm (direct path) and
+                   prints how far the ball path departs from the recording (max, RMS)
+  video:=DIR       renders the selected episodes from the recorded joint states and ball
+                   positions with MuJoCo's offscreen renderer (MUJOCO_GL=egl by default) to
+                   DIR/episode_<n>.gif (or .mp4) and DIR/episode_<n>_keyframes.png
+
+Publishes (play)
+  every recorded topic of the selection (or ``topics``), with its recorded type: QoS reliable,
+  keep all (a slow reliable subscriber delays playback rather than losing messages);
+  /dmp/weights latched (transient local)
+  /clock   rosgraph_msgs/Clock   the recorded time of the message being played (reliable, keep
+                                 all; use_sim_time's best-effort subscriptions match it)
+Parameters (config/replay.yaml)
+  bag          the .mcap file (required); a damaged bag (writer killed, file cut, a corrupt
+               chunk: every chunk is checked at open, except in list mode) is read up to the
+               damage, which is reported, and its complete episodes are used
+  episode      "all" | "4" | "3-7" | "1,3-5,final" (numbers as the learner prints them)
+  rate         playback speed, 1.0 = as recorded
+  loop         play the selection again and again (the clock jumps back at each start)
+  list, resimulate, video   the modes above
+  topics       comma-separated topics to play, "" = all recorded
+  clock        publish /clock
+  wait_for     comma-separated topics: start playing once each has a subscriber (<= 30 s)
+  start_delay  s to wait before playing (discovery)
+  sim_overrides  JSON of config/sim.yaml overrides for resimulate, e.g. '{"string.length": 0.35}'
+  dmp_file     DMP file for resimulate, "" = the recorded one
+  video_format gif | mp4 (mp4 needs imageio-ffmpeg);  video_speed (0.5 = slow motion), video_fps,
+  video_width, video_height
+
+Exit status: 0 done (or stopped by SIGINT/SIGTERM), 2 bad parameter or a bag that cannot be
+used as asked (not a bag, no such episode, another robot's joints, a missing topic: named),
+1 no offscreen OpenGL for video.
+
+usage: ros2 run ballcup_ros replay --ros-args -p bag:=runs/.../episodes.mcap [-p episode:=3-7]
+       [-p rate:=2.0] [-p loop:=true] [-p list:=true] [-p resimulate:=true] [-p video:=out/]
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import signal
+import sys
+import time
+
+from ballcup_ros.common.params import Param, ParameterError, in_range, one_of
+from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+
+
+def _selection(text: str):
+    from ballcup_ros.io.replay import parse_selection
+    try:
+        parse_selection(text)
+    except ValueError as exc:
+        return str(exc).split("; expected ", 1)[-1]
+    return None
+
+
+def _json_object(text: str):
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return "a JSON object, e.g. '{\"string.length\": 0.35}'"
+    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"string.length\": 0.35}'"
+
+
+def _nonempty(text: str):
+    return None if text.strip() else "the path of a bag (.mcap), e.g. runs/<run>/episodes.mcap"
+
+
+class _Text(Param):
+    """A str parameter that also takes a number (``-p episode:=4`` arrives as an int)."""
+
+    def coerce(self, value):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = str(value)
+        return super().coerce(value)
+
+
+SCHEMA = [
+    Param("bag", str, "the .mcap file", _nonempty),
+    _Text("episode", str, "all | 4 | 3-7 | 1,3-5,final", _selection),
+    Param("rate", float, "playback speed, 1.0 = recorded", in_range(1e-3, 1000.0)),
+    Param("loop", bool, "play again and again"),
+    Param("list", bool, "print the episodes and exit"),
+    Param("resimulate", bool, "re-run the recorded weights on the simulated arm"),
+    Param("video", str, "folder for videos of the episodes, '' = no video"),
+    Param("topics", str, "comma-separated topics to play, '' = all"),
+    Param("clock", bool, "publish /clock"),
+    Param("wait_for", str, "comma-separated topics to wait for a subscriber of"),
+    Param("start_delay", float, "s before playing", in_range(0.0, 60.0)),
+    Param("sim_overrides", str, "JSON overrides of config/sim.yaml for resimulate", _json_object),
+    Param("dmp_file", str, "DMP file for resimulate, '' = recorded"),
+    Param("video_format", str, "gif or mp4", one_of("gif", "mp4")),
+    Param("video_speed", float, "video speed relative to real time", in_range(0.01, 10.0)),
+    Param("video_fps", float, "frames per second", in_range(1.0, 120.0)),
+    Param("video_width", int, "pixels", in_range(16, 640)),
+    Param("video_height", int, "pixels", in_range(16, 480)),
+]
+
+
+def _split(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _msg_class(type_name: str):
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if _wants_help(argv):
+        print(__doc__)
+        return 0
+    os.environ.setdefault("MUJOCO_GL", "egl")      # before anything imports mujoco (video)
+    from ballcup_ros.ros.dds import apply_dds_defaults
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        stop["flag"] = True
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=["replay", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    nodes = []
+    try:
+        node = rclpy.create_node("replay")
+        nodes.append(node)
+        try:
+            params = declare_and_validate(node, SCHEMA, "replay")
+        except ParameterError as exc:
+            print(f"[replay] error: {exc}", file=sys.stderr)
+            return 2
+        return _main(node, params, stop)
+    finally:
+        teardown(nodes, None, previous)
+
+
+def _main(node, params: dict, stop: dict) -> int:
+    from ballcup_ros.io.bag import BagError, BagReader
+    from ballcup_ros.io import replay
+    path = params["bag"]
+    try:
+        # every chunk checked at open (a corrupt one ends the readable part there) - except
+        # for the listing, which needs only the metadata records
+        reader = BagReader(path, verify=not params["list"])
+    except FileNotFoundError:
+        print(f"[replay] error: parameter 'bag' = {path!r}: no such file", file=sys.stderr)
+        return 2
+    except BagError as exc:
+        print(f"[replay] error: parameter 'bag' = {path!r}: {exc}", file=sys.stderr)
+        return 2
+    episodes = replay.list_episodes(reader)
+    if reader.damage:
+        print(f"[replay] warning: the bag is damaged: {reader.damage}; using its "
+              f"{len(episodes)} complete episode(s)", file=sys.stderr)
+    if params["list"]:
+        print(replay.listing(episodes, reader), flush=True)
+        return 0
+    try:
+        chosen = replay.select(episodes, params["episode"])
+        if not chosen:
+            raise replay.ReplayError(f"{path}: no complete episode to replay")
+        if params["resimulate"]:
+            return _resimulate(reader, chosen, params, stop)
+        if params["video"]:
+            return _video(reader, chosen, params, stop)
+        return _play(node, reader, chosen, params, stop)
+    except BagError as exc:          # ReplayError included: no such episode, other robot, ...
+        print(f"[replay] error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _resimulate(reader, chosen, params, stop) -> int:
+    from ballcup_ros.io import replay
+    from ballcup_ros.common.params import ParameterError as PE
+    overrides = json.loads(params["sim_overrides"])
+    print(f"[replay] re-simulating {len(chosen)} episode(s) of {reader.path} on the simulated "
+          f"arm{' with ' + json.dumps(overrides) if overrides else ''}", flush=True)
+    worst = 0.0
+    try:
+        for info in chosen:
+            if stop["flag"]:
+                break
+            (d,) = replay.resimulate(reader, [info], sim_config=overrides or None,
+                                     dmp_file=params["dmp_file"] or None)
+            worst = max(worst, d.max_m)
+            print(d, flush=True)
+    except PE as exc:
+        print(f"[replay] error: parameter 'sim_overrides': {exc}", file=sys.stderr)
+        return 2
+    print(f"[replay] largest departure {100 * worst:.6f} cm", flush=True)
+    return 0
+
+
+def _video(reader, chosen, params, stop) -> int:
+    from ballcup_ros.io import render, replay
+    try:
+        backend = render.check_offscreen()
+    except render.RenderError as exc:
+        print(f"[replay] error: {exc}", file=sys.stderr)
+        return 1
+    renderer = render.EpisodeRenderer(params["video_width"], params["video_height"])
+    try:
+        for info in chosen:
+            if stop["flag"]:
+                break
+            record = replay.episode_record(reader, info)
+            out = render.render_episode(record, params["video"], f"episode_{info.label}",
+                                        fps=params["video_fps"], speed=params["video_speed"],
+                                        fmt=params["video_format"], renderer=renderer)
+            keys = ", ".join(f"{k} {record.t[i]:.3f} s" for k, i in out["key_ticks"].items())
+            print(f"[replay] episode {info.label}: {out['video']} and {out['keyframes']} "
+                  f"({keys}; MUJOCO_GL={backend})", flush=True)
+    except render.RenderError as exc:
+        print(f"[replay] error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        renderer.close()
+    return 0
+
+
+def _play(node, reader, chosen, params, stop) -> int:
+    from rosgraph_msgs.msg import Clock
+
+    from ballcup_ros.io import replay
+    from ballcup_ros.ros.nodes._ros import ns_to_stamp, qos
+    have = reader.topics()
+    topics = _split(params["topics"]) or sorted(have)
+    missing = [t for t in topics if t not in have]
+    if missing:
+        raise replay.ReplayError(f"{reader.path}: parameter 'topics': topic(s) "
+                                 f"{', '.join(missing)} not in the bag; it has "
+                                 f"{', '.join(sorted(have))}")
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    # keep all (reliable): a slow subscriber makes publish() wait instead of losing messages
+    lossless = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {}
+    for t in topics:
+        profile = qos("latched") if t == "/dmp/weights" else lossless
+        pubs[t] = node.create_publisher(_msg_class(have[t]), t, profile)
+    clock_pub = node.create_publisher(Clock, "/clock", lossless) if params["clock"] else None
+    clock = Clock()
+    wanted = _split(params["wait_for"])
+    deadline = time.monotonic() + 30.0
+    for t in wanted:
+        pub = pubs.get(t) or (clock_pub if t == "/clock" else None)
+        if pub is None:
+            raise replay.ReplayError(f"parameter 'wait_for': {t!r} is not a played topic")
+        while pub.get_subscription_count() == 0 and not stop["flag"]:
+            if time.monotonic() > deadline:
+                print(f"[replay] warning: no subscriber of {t} after 30 s; playing anyway",
+                      file=sys.stderr)
+                break
+            time.sleep(0.02)
+    _sleep_until(time.monotonic() + params["start_delay"], stop)
+    labels = ", ".join(e.label for e in chosen)
+    rate = params["rate"]
+    rounds = 0
+    while not stop["flag"]:
+        print(f"[replay] playing episode(s) {labels} of {reader.path} at rate {rate:g}",
+              flush=True)
+        count, current, last_clock = 0, None, None
+        t0 = time.monotonic()
+        messages = replay.episode_messages(reader, chosen, topics=topics)
+        for offset, (info, topic, _type, log, data) in replay.playback(messages, rate):
+            if stop["flag"]:
+                break
+            if info is not current:
+                current = info
+                print(f"[replay] episode {info.label}", flush=True)
+            _sleep_until(t0 + offset, stop)
+            if clock_pub is not None and log != last_clock:
+                ns_to_stamp(log, clock.clock)
+                clock_pub.publish(clock)
+                last_clock = log
+            pubs[topic].publish(data)
+            count += 1
+        rounds += 1
+        print(f"[replay] played {count} messages", flush=True)
+        if not params["loop"]:
+            break
+    from rclpy.duration import Duration
+    deadline = time.monotonic() + 20.0          # delivered before exit (a slow subscriber)
+    for pub in [*pubs.values(), *([clock_pub] if clock_pub else [])]:
+        while not stop["flag"] and time.monotonic() < deadline:
+            if pub.wait_for_all_acked(Duration(seconds=0.1)):
+                break
+    return 0
+
+
+def _sleep_until(target: float, stop: dict) -> None:
+    while not stop["flag"]:
+        left = target - time.monotonic()
+        if left <= 0:
+            return
+        time.sleep(min(left, 0.05))

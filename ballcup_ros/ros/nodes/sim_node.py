@@ -1,0 +1,221 @@
+"""``sim`` - the MuJoCo hardware stand-in: what a real arm driver plus motion capture offer.
+
+Publishes
+  /joint_states               sensor_msgs/JointState      name, position, velocity, effort (QoS stream)
+  /ball/pose                  geometry_msgs/PoseStamped   ball centre, frame ``world`` (QoS stream)
+  /cup/pose                   geometry_msgs/PoseStamped   rim centre, z out of the opening (QoS stream)
+  /clock                      rosgraph_msgs/Clock         simulated time (QoS state)
+Subscribes
+  /effort_controller/commands std_msgs/Float64MultiArray  7 joint torques, N m (QoS state)
+Services
+  /sim/reset                  std_srvs/Trigger            arm to the start posture at rest, ball hanging
+                                                          at rest; message = JSON {"episode_start_ns"}
+  /sim/status                 std_srvs/Trigger            message = JSON counters (steps, commands,
+                                                          rejected, resets, late_ticks, ticks); in
+                                                          realtime also "period_us": median, p99 and
+                                                          max wall-clock tick period over the last
+                                                          5000 ticks (10 s)
+Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
+  mode                        lockstep: one control period per command received (deterministic);
+                              realtime: a 500 Hz wall-clock timer, zero-order hold of the last command
+  seed, control_period, physics_timestep, joint_names, start_posture, armature,
+  cup.*, ball.*, string.*, contact.*, perturbation.*   - see config/sim.yaml
+
+Time: every message of one step carries the same stamp. Stamps and /clock never run
+backwards: the clock goes on across resets (the episode's start time is in the reset reply).
+Protocol (lockstep): a /joint_states after each reset and after each step; the sim steps
+exactly once per command received and otherwise waits. A command that is not 7 finite
+numbers is rejected (throttled error, counted) and the last valid one is used instead; until
+the first valid command after a reset the arm stays braked (no step).
+
+usage: ros2 run ballcup_ros sim [--ros-args ...]   |   python -m ballcup_ros sim [--ros-args ...]
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+
+import numpy as np
+
+from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
+from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
+from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
+
+
+def _quat_xyzw(rot: np.ndarray) -> tuple[float, float, float, float]:
+    import mujoco
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).ravel())
+    return float(q[1]), float(q[2]), float(q[3]), float(q[0])
+
+
+def make_node(**node_kwargs):
+    """Create the sim node (rclpy must be initialised)."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+
+    class SimNode(Node):
+        def __init__(self):
+            super().__init__("sim", **node_kwargs)
+            params = declare_and_validate(self, SIM_SCHEMA, "sim",
+                                          extra_checks=lambda flat: load_sim_config(flat))
+            self.sim = BallCupSim(params, rng=np.random.default_rng(params["seed"]))
+            self.mode = params["mode"]
+            self.dt_ns = int(round(self.sim.dt * 1e9))
+            self.offset_ns = 0
+            self.stats = dict(steps=0, commands=0, rejected=0, resets=0, late_ticks=0,
+                              diverged=0, ticks=0)
+            self._periods: deque[int] = deque(maxlen=5000)  # realtime tick periods, ns
+            self._last_tick_ns = None
+            self._command = None            # last valid command since the last reset
+            self._fresh = False             # a command arrived since the last realtime tick
+            self._warn = Throttle(1.0)
+
+            self.js_pub = self.create_publisher(JointState, "/joint_states", qos("stream"))
+            self.ball_pub = self.create_publisher(PoseStamped, "/ball/pose", qos("stream"))
+            self.cup_pub = self.create_publisher(PoseStamped, "/cup/pose", qos("stream"))
+            self.clock_pub = self.create_publisher(Clock, "/clock", qos("state"))
+            self.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                                     self._on_command, qos("state"))
+            self.create_service(Trigger, "/sim/reset", self._on_reset)
+            self.create_service(Trigger, "/sim/status", self._on_status)
+
+            self._js = JointState(name=list(self.sim.joint_names))
+            self._ball = PoseStamped()
+            self._ball.header.frame_id = "world"
+            self._ball.pose.orientation.w = 1.0
+            self._cup = PoseStamped()
+            self._cup.header.frame_id = "world"
+            self._clock_msg = Clock()
+            self._clock_wanted = True
+            if self.mode == "realtime":
+                self.create_timer(self.sim.dt, self._on_tick)
+            self.get_logger().info(
+                f"MuJoCo stand-in ready: mode={self.mode}, {1 / self.sim.dt:.0f} Hz, "
+                f"string {self.sim.string_length:.3f} m")
+            self._publish_state()
+
+        # -- time ----------------------------------------------------------------------
+        @property
+        def now_ns(self) -> int:
+            return self.offset_ns + self.sim.steps * self.dt_ns
+
+        # -- commands ------------------------------------------------------------------
+        def _on_command(self, msg):
+            self.stats["commands"] += 1
+            tau = self._validate(msg.data)
+            if tau is None:
+                if self._command is None:
+                    return                              # braked until a valid command
+                tau = self._command
+            self._command, self._fresh = tau, True
+            if self.mode == "lockstep":
+                self._step(tau)
+
+        def _validate(self, data):
+            arr = np.asarray(data, dtype=float)
+            fault = None
+            if arr.shape != (7,):
+                fault = f"expected 7 torques, got {arr.size}"
+            elif not math.isfinite(arr.sum()):
+                fault = f"non-finite torque {arr.tolist()}"
+            if fault is None:
+                return arr
+            self.stats["rejected"] += 1
+            if self._warn(fault):
+                self.get_logger().error(
+                    f"/effort_controller/commands rejected: {fault} "
+                    f"({self.stats['rejected']} rejected so far); keeping the last valid command")
+            return None
+
+        def _on_tick(self):
+            now = time.monotonic_ns()
+            if self._last_tick_ns is not None:
+                self._periods.append(now - self._last_tick_ns)
+            self._last_tick_ns = now
+            self.stats["ticks"] += 1
+            if self._command is None:
+                self.offset_ns += self.dt_ns               # braked: time goes on
+                self._publish_state()
+                return
+            if not self._fresh:
+                self.stats["late_ticks"] += 1
+            self._fresh = False
+            self._step(self._command)
+
+        def _step(self, tau):
+            try:
+                self.sim.step(tau)
+            except SimulationDiverged as exc:
+                self.stats["diverged"] += 1
+                self.get_logger().error(f"{exc}; resetting the simulated robot")
+                self._reset()
+                return
+            self.stats["steps"] += 1
+            self._publish_state()
+
+        # -- services ------------------------------------------------------------------
+        def _reset(self) -> int:
+            self.offset_ns = self.now_ns + self.dt_ns       # the clock never runs backwards
+            self.sim.reset()
+            self._command, self._fresh = None, False
+            self.stats["resets"] += 1
+            self._publish_state()
+            return self.offset_ns
+
+        def _on_reset(self, _request, response):
+            start = self._reset()
+            response.success = True
+            response.message = json.dumps({"episode_start_ns": start,
+                                           "episode_params": self.sim.episode_params})
+            return response
+
+        def _on_status(self, _request, response):
+            status = dict(self.stats)
+            if self._periods:
+                periods = np.array(self._periods) * 1e-3
+                status["period_us"] = {"median": float(np.median(periods)),
+                                       "p99": float(np.percentile(periods, 99)),
+                                       "max": float(periods.max()), "n": len(periods)}
+            response.success = True
+            response.message = json.dumps(status)
+            return response
+
+        # -- publishing ----------------------------------------------------------------
+        def _clock_listeners(self, steps: int) -> bool:
+            # /clock only costs when nobody listens; look again every 250 steps and at resets
+            if steps % 250 == 0:
+                self._clock_wanted = self.clock_pub.get_subscription_count() > 0
+            return self._clock_wanted
+
+        def _publish_state(self):
+            sim, stamp = self.sim, ns_to_stamp(self.now_ns)
+            js = self._js
+            js.header.stamp = stamp
+            js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
+            ball, cup = self._ball, self._cup
+            ball.header.stamp = cup.header.stamp = stamp
+            b = sim.ball_pos
+            ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = b[0], b[1], b[2]
+            c = sim.cup_pos
+            cup.pose.position.x, cup.pose.position.y, cup.pose.position.z = c[0], c[1], c[2]
+            o = cup.pose.orientation
+            o.x, o.y, o.z, o.w = _quat_xyzw(sim.cup_orientation)
+            if self._clock_listeners(sim.steps):
+                self._clock_msg.clock = stamp
+                self.clock_pub.publish(self._clock_msg)
+            self.ball_pub.publish(ball)
+            self.cup_pub.publish(cup)
+            self.js_pub.publish(js)                         # last: it triggers the next tick
+
+    return SimNode()
+
+
+def main(argv=None) -> int:
+    return run("sim", __doc__, [make_node], argv)

@@ -1,0 +1,407 @@
+"""``teach_in`` - kinesthetic teach-in: the arm in gravity compensation, the operator moves it,
+the motion is recorded to an MCAP demonstration bag.
+
+Subscribes (recorded as they arrive, CDR bytes as received; QoS stream)
+  /joint_states               sensor_msgs/JointState        required: without it nothing is written
+  /ball/pose                  geometry_msgs/PoseStamped     recorded when present (motion capture)
+  /cup/pose                   geometry_msgs/PoseStamped     recorded when present
+Services used
+  /<torque_node>/set_parameters  rcl_interfaces/srv/SetParameters  ``mode`` := gravity_comp at the
+                              start, := restore_mode at the end (also after Ctrl-C or an error)
+  /sim/reset                  std_srvs/Trigger              optional: called when no /joint_states arrive
+                              for 0.5 s (then every 2 s until they do): a lockstep sim waits for a
+                              command before it publishes
+Parameters (``--ros-args -p name:=value``)
+  output        str    the bag to write (default ``demonstration.mcap``); written as
+                       ``<output>.partial`` and renamed when complete
+  duration      float  s of recording (node clock); 0 (default) = on the console: Enter to
+                       start, Enter to stop
+  topics        str[]  default [/joint_states, /ball/pose, /cup/pose]
+  torque_node   str    node whose ``mode`` is switched (default ``torque``); "" = do not switch
+                       (the arm is back-drivable by other means)
+  restore_mode  str    mode set again at the end (default ``computed``)
+  timeout       float  s to wait for /joint_states and for the parameter service (default 10)
+
+The bag: profile ros2, zstd chunks, a ``"bag"`` metadata record (tool, parameters, joint
+names) and a ``"teach_in"`` record at the end (message counts, start and stop stamps).
+Read it with ``ros2 run ballcup_ros fit --ros-args -p bag:=<output>``.
+
+Exit status: 0 recorded; 1 no /joint_states, no parameter service, mode refused; 2 bad
+parameters. On failure no bag is left behind.
+
+usage: ros2 run ballcup_ros teach_in [--ros-args -p output:=demo.mcap -p duration:=5.0]
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Iterable, Mapping
+
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative
+from ballcup_ros.ros.nodes._ros import qos
+
+DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
+#: message types of the topics recorded by default
+KNOWN_TYPES = {"/joint_states": "sensor_msgs/msg/JointState",
+               "/ball/pose": "geometry_msgs/msg/PoseStamped",
+               "/cup/pose": "geometry_msgs/msg/PoseStamped"}
+
+SCHEMA = [
+    Param("output", str, "path of the MCAP bag to write"),
+    Param("duration", float, "s of recording; 0 = start and stop on the console", non_negative),
+    Param("topics", "str[]", "topics to record"),
+    Param("torque_node", str, "node whose mode is switched to gravity_comp, '' = none"),
+    Param("restore_mode", str, "mode set at the end", lambda v: None if v in ("computed", "gravity_comp")
+          else "computed or gravity_comp"),
+    Param("timeout", float, "s", in_range(0.1, 600.0)),
+]
+DEFAULTS = {"output": "demonstration.mcap", "duration": 0.0, "topics": DEFAULT_TOPICS,
+            "torque_node": "torque", "restore_mode": "computed", "timeout": 10.0}
+
+
+class TeachInError(RuntimeError):
+    """The teach-in cannot go on (no joint states, no parameter service, mode refused)."""
+
+
+def _message_class(msg_type: str):
+    pkg, kind, name = msg_type.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class BagRecorder:
+    """Records topics of a node's graph into an MCAP bag, as CDR bytes (raw subscriptions).
+
+    Used by ``teach_in`` and by ``make_demo`` (which streams a synthetic demonstration
+    through the same recorder), so both write the same bag.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node that owns the subscriptions.
+    topics : iterable of str
+        Topics to record; types from :data:`KNOWN_TYPES` or ``types``.
+    types : mapping, optional
+        ``{topic: "pkg/msg/Type"}`` for topics not in :data:`KNOWN_TYPES`.
+    stamp_log_time : callable, optional
+        ``() -> int`` ns used as each message's log time (default: the node's clock).
+    """
+
+    def __init__(self, node, topics: Iterable[str] = DEFAULT_TOPICS,
+                 types: Mapping[str, str] | None = None,
+                 stamp_log_time: Callable[[], int] | None = None):
+        self.node = node
+        self.types = {}
+        self.counts: dict[str, int] = {}
+        self.writer = None
+        self.recording = False
+        self._path: Path | None = None
+        self._final: Path | None = None
+        self._now = stamp_log_time or (lambda: node.get_clock().now().nanoseconds)
+        self._lock = threading.Lock()
+        known = dict(KNOWN_TYPES, **dict(types or {}))
+        for topic in topics:
+            if topic not in known:
+                raise ParameterError("topics", list(topics),
+                                     f"topics of known types ({', '.join(sorted(known))}), "
+                                     f"{topic!r} is not one")
+            msg_type = known[topic]
+            self.types[topic] = msg_type
+            self.counts[topic] = 0
+            node.create_subscription(_message_class(msg_type), topic, self._keeper(topic),
+                                     qos("stream"), raw=True)
+
+    def _keeper(self, topic: str):
+        msg_type = self.types[topic]
+
+        def keep(data: bytes):
+            if not self.recording:
+                return
+            with self._lock:
+                if self.writer is None:
+                    return
+                self.writer.write(topic, msg_type, data, self._now())
+                self.counts[topic] += 1
+        return keep
+
+    def start(self, path, metadata: Mapping[str, str]) -> None:
+        """Open ``<path>.partial`` and record from now on."""
+        from ballcup_ros.io.bag import BagWriter
+        self._final = Path(path)
+        self._path = self._final.with_name(self._final.name + ".partial")
+        if self._final.parent and not self._final.parent.exists():
+            raise TeachInError(f"output directory {self._final.parent} does not exist")
+        for topic in self.counts:
+            self.counts[topic] = 0
+        self.writer = BagWriter(self._path, compression="zstd", metadata=dict(metadata))
+        self.recording = True
+
+    def stop(self, metadata: Mapping[str, str] | None = None, *, keep: bool = True,
+             records: Mapping[str, Mapping[str, str]] | None = None) -> Path | None:
+        """Stop recording; with ``keep`` close the bag and rename it to its final name
+        (after writing ``records`` ``{name: {key: value}}`` and ``metadata`` as a
+        ``"teach_in"`` record), else delete it."""
+        self.recording = False
+        with self._lock:
+            writer, self.writer = self.writer, None
+        if writer is None:
+            return None
+        try:
+            if keep:
+                for name, values in (records or {}).items():
+                    writer.write_metadata(name, dict(values))
+                if metadata:
+                    writer.write_metadata("teach_in", dict(metadata))
+                writer.close()
+                os.replace(self._path, self._final)
+                return self._final
+            writer.close()
+        except BaseException:
+            keep = False
+            raise
+        finally:
+            if not keep:
+                try:
+                    self._path.unlink()
+                except OSError:
+                    pass
+        return None
+
+
+def set_mode(node, executor, torque_node: str, mode: str, timeout: float) -> None:
+    """Set ``mode`` of ``torque_node`` through its ``set_parameters`` service; TeachInError
+    if the service is absent or the node refuses."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    name = f"/{torque_node.strip('/')}/set_parameters"
+    client = node.create_client(SetParameters, name)
+    try:
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise TeachInError(f"no service {name} after {timeout:.1f} s: is the "
+                                   f"'{torque_node}' node running? (torque_node:='' skips the switch)")
+            executor.spin_once(timeout_sec=0.05)
+        req = SetParameters.Request()
+        req.parameters = [Parameter(name="mode", value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=mode))]
+        future = client.call_async(req)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise TeachInError(f"{name} did not answer within {timeout:.1f} s")
+            executor.spin_once(timeout_sec=0.05)
+        result = future.result().results[0]
+        if not result.successful:
+            raise TeachInError(f"{torque_node} refused mode={mode}: {result.reason}")
+    finally:
+        node.destroy_client(client)
+
+
+class LockstepKick:
+    """A lockstep sim publishes only after a reset or a step. While no /joint_states come,
+    call /sim/reset (where it exists) once the state has been missing for 0.5 s, and again
+    every 2 s: it publishes the state, and in gravity_comp the torque node then answers
+    every state, so the sim runs."""
+
+    def __init__(self, node):
+        from std_srvs.srv import Trigger
+        self._trigger = Trigger
+        self.client = node.create_client(Trigger, "/sim/reset")
+        self.node = node
+        self._start = time.monotonic()
+        self._last = None
+        self.calls = 0
+
+    def __call__(self) -> None:
+        now = time.monotonic()
+        if now - self._start < 0.5 or (self._last is not None and now - self._last < 2.0):
+            return
+        if self.client.service_is_ready():
+            self.client.call_async(self._trigger.Request())
+            self._last = now
+            self.calls += 1
+
+    def close(self) -> None:
+        self.node.destroy_client(self.client)
+
+
+def _read_parameters(node) -> dict:
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    from ballcup_ros.common.params import validate
+    values = {}
+    for p in SCHEMA:
+        desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
+        values[p.name] = node.declare_parameter(p.name, DEFAULTS[p.name], desc).value
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    known = {p.name for p in SCHEMA} | {"use_sim_time"}
+    for name in overrides:
+        if name not in known:
+            raise ParameterError(name, overrides[name].value,
+                                 "a parameter of teach_in: " + ", ".join(sorted(known - {"use_sim_time"})))
+    out = validate(SCHEMA, values)
+    if not out["output"]:
+        raise ParameterError("output", out["output"], "a file path")
+    return out
+
+
+class _Console:
+    """Enter presses read by a background thread, so the executor keeps spinning."""
+
+    def __init__(self):
+        self.presses = 0
+        self.closed = False
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for _line in sys.stdin:
+            self.presses += 1
+        self.closed = True
+
+
+def record(node, executor, params: dict, stop: Callable[[], bool],
+           out=sys.stdout) -> Path:
+    """The teach-in proper on an existing node and executor; returns the bag's path.
+
+    Raises TeachInError (nothing written) when it cannot record.
+    """
+    from ballcup_ros.sim.config import load_sim_config
+    recorder = BagRecorder(node, params["topics"])
+    got = {"js": 0}
+    js_topic = "/joint_states"
+    if js_topic not in recorder.types:
+        raise ParameterError("topics", params["topics"], "a list that includes /joint_states")
+
+    def count_js(_data):
+        got["js"] += 1
+    node.create_subscription(_message_class(KNOWN_TYPES[js_topic]), js_topic, count_js,
+                             qos("stream"), raw=True)
+    torque, timeout = params["torque_node"], params["timeout"]
+    switched = False
+    path = None
+    try:
+        if torque:
+            set_mode(node, executor, torque, "gravity_comp", timeout)
+            switched = True
+            print(f"[teach_in] {torque}: mode = gravity_comp - the arm can be moved by hand", file=out)
+        kick = LockstepKick(node)
+        deadline = time.monotonic() + timeout
+        try:
+            while got["js"] == 0:
+                if time.monotonic() > deadline:
+                    raise TeachInError(f"no /joint_states within {timeout:.1f} s: is the robot (or the "
+                                       "sim node) running on this ROS domain?")
+                if stop():
+                    raise KeyboardInterrupt
+                kick()
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            kick.close()
+        console = None
+        if params["duration"] <= 0:
+            console = _Console()
+            print("[teach_in] press Enter to START recording (Ctrl-C to abort)", file=out, flush=True)
+            while console.presses < 1:
+                if console.closed:
+                    raise TeachInError("the console closed before the start (use -p duration:=S "
+                                       "for unattended recording)")
+                if stop():
+                    raise KeyboardInterrupt
+                executor.spin_once(timeout_sec=0.05)
+        cfg = load_sim_config()
+        meta = {"tool": "teach_in", "output": str(params["output"]),
+                "topics": ",".join(params["topics"]), "duration": repr(params["duration"]),
+                "torque_node": torque, "joint_names": ",".join(cfg["joint_names"]),
+                "command": " ".join(sys.argv)}
+        recorder.start(params["output"], meta)
+        t0 = node.get_clock().now().nanoseconds
+        if console is not None:
+            print("[teach_in] RECORDING - move the arm; press Enter to STOP", file=out, flush=True)
+        else:
+            print(f"[teach_in] RECORDING for {params['duration']:.2f} s", file=out, flush=True)
+        while True:
+            if stop():
+                raise KeyboardInterrupt
+            executor.spin_once(timeout_sec=0.02)
+            if console is not None:
+                if console.presses >= 2 or console.closed:
+                    break
+            elif node.get_clock().now().nanoseconds - t0 >= params["duration"] * 1e9:
+                break
+        t1 = node.get_clock().now().nanoseconds
+        counts = dict(recorder.counts)
+        if counts.get(js_topic, 0) == 0:
+            raise TeachInError("no /joint_states were received while recording: nothing written")
+        path = recorder.stop({"start_ns": str(t0), "stop_ns": str(t1),
+                              **{f"messages{t}": str(n) for t, n in counts.items()}})
+        missing = [t for t, n in counts.items() if n == 0]
+        print(f"[teach_in] wrote {path}: " + ", ".join(f"{t} {n}" for t, n in counts.items())
+              + (f" (not present: {', '.join(missing)})" if missing else ""), file=out, flush=True)
+        return path
+    finally:
+        if path is None:
+            recorder.stop(keep=False)
+        if switched:
+            try:
+                set_mode(node, executor, torque, params["restore_mode"], timeout)
+                print(f"[teach_in] {torque}: mode = {params['restore_mode']}", file=out, flush=True)
+            except TeachInError as exc:
+                print(f"[teach_in] warning: could not restore the mode: {exc}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    from ballcup_ros.ros.nodes._ros import _wants_help
+    if _wants_help(argv):
+        print(__doc__)
+        return 0
+    from ballcup_ros.ros.dds import apply_dds_defaults
+    apply_dds_defaults()
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=["teach_in", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"flag": False}
+
+    def on_signal(_signum, _frame):
+        stop["flag"] = True
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = executor = None
+    try:
+        node = rclpy.create_node("teach_in")
+        try:
+            params = _read_parameters(node)
+        except ParameterError as exc:
+            print(f"[teach_in] error: {exc}", file=sys.stderr)
+            return 2
+        executor = EventsExecutor()
+        executor.add_node(node)
+        try:
+            record(node, executor, params, lambda: stop["flag"])
+        except ParameterError as exc:
+            print(f"[teach_in] error: {exc}", file=sys.stderr)
+            return 2
+        except TeachInError as exc:
+            print(f"[teach_in] error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("[teach_in] interrupted: nothing written", file=sys.stderr)
+            return 130
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""Schema and loader of the simulation configuration (``config/sim.yaml``).
+
+Used by :class:`ballcup_ros.sim.simulator.BallCupSim`, :class:`ballcup_ros.robot.dynamics.InverseDynamics`
+(cup payload, ball weight, armature) and the ``sim`` node, so that all of them agree.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults, non_negative,
+                     one_of, positive, unflatten, validate, vector)
+
+__all__ = ["SIM_SCHEMA", "load_sim_config", "N_JOINTS"]
+
+N_JOINTS = 7
+
+SIM_SCHEMA = [
+    Param("mode", str, "lockstep or realtime (sim node)", one_of("lockstep", "realtime")),
+    Param("seed", int, "seed of the perturbation generator", non_negative),
+    Param("control_period", float, "s per command", in_range(1e-4, 0.1)),
+    Param("physics_timestep", float, "s per physics step", in_range(1e-5, 0.1)),
+    Param("joint_names", "str[]", "the 7 arm joint names", vector(N_JOINTS)),
+    Param("start_posture", "float[]", "rad, 7 joint angles", vector(N_JOINTS)),
+    Param("armature", "float[]", "kg m^2, 7 reflected motor inertias", vector(N_JOINTS, non_negative)),
+    Param("cup.mass", float, "kg", positive),
+    Param("cup.inner_radius", float, "m", in_range(0.025, 0.2)),
+    Param("cup.depth", float, "m", in_range(0.03, 0.3)),
+    Param("cup.wall_thickness", float, "m", in_range(0.001, 0.05)),
+    Param("cup.bottom_thickness", float, "m", in_range(0.002, 0.05)),
+    Param("cup.mount_xyz", "float[]", "m, cup bottom in the flange frame", vector(3)),
+    Param("cup.mount_rpy", "float[]", "rad, cup orientation in the flange frame", vector(3)),
+    Param("ball.radius", float, "m", in_range(0.005, 0.1)),
+    Param("ball.mass", float, "kg", in_range(0.001, 1.0)),
+    Param("string.length", float, "m", in_range(0.1, 1.0)),
+    Param("string.stiffness", float, "N/m", in_range(10.0, 1e6)),
+    Param("string.damping", float, "N s/m", non_negative),
+    Param("contact.restitution", float, "coefficient of restitution", in_range(0.0, 1.0, hi_open=True)),
+    Param("contact.friction", float, "sliding friction coefficient", non_negative),
+    Param("contact.timeconst", float, "s", in_range(1e-4, 0.1)),
+    Param("perturbation.enabled", bool, "true to vary episodes"),
+    Param("perturbation.ball_start_std", float, "m", non_negative),
+    Param("perturbation.string_length_std", float, "m", in_range(0.0, 0.05)),
+    Param("perturbation.ball_mass_std", float, "relative", in_range(0.0, 0.5)),
+    Param("perturbation.joint_position_noise_std", float, "rad", non_negative),
+    Param("perturbation.joint_velocity_noise_std", float, "rad/s", non_negative),
+    Param("perturbation.command_delay_max", int, "control periods", in_range(0, 50)),
+]
+
+
+def load_sim_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The shipped ``config/sim.yaml`` with ``overrides`` applied, validated.
+
+    Parameters
+    ----------
+    overrides : mapping, optional
+        Nested (``{"string": {"length": 0.35}}``) or dotted (``{"string.length": 0.35}``)
+        values replacing the defaults.
+
+    Returns
+    -------
+    dict
+        Nested configuration, e.g. ``cfg["string"]["length"]``.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first invalid parameter, its value and what is allowed.
+    """
+    flat = load_defaults("sim")
+    if overrides:
+        flat.update(flatten(dict(overrides)))
+    flat = validate(SIM_SCHEMA, flat)
+    ratio = flat["control_period"] / flat["physics_timestep"]
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ParameterError("physics_timestep", flat["physics_timestep"],
+                             f"a whole fraction of control_period = {flat['control_period']}")
+    from ballcup_ros.robot.description import joint_limits
+    lim = joint_limits()
+    if list(flat["joint_names"]) != list(lim.names):
+        raise ParameterError("joint_names", flat["joint_names"], f"the URDF's joints {list(lim.names)}")
+    outside = [i for i, x in enumerate(flat["start_posture"]) if not lim.lower[i] <= x <= lim.upper[i]]
+    if outside:
+        raise ParameterError("start_posture", flat["start_posture"],
+                             "7 angles within the URDF position limits ("
+                             + ", ".join(f"{lim.names[i]} in [{lim.lower[i]}, {lim.upper[i]}]" for i in outside) + ")")
+    return unflatten(flat)

@@ -1,0 +1,251 @@
+"""One episode of a DMP on the robot, and its score - the one episode implementation.
+
+An episode is: reset the robot, stream the DMP's reference tick by tick through the
+inverse-dynamics controller (the movement, then ``settle_time`` of holding the final
+posture), record joint states and the ball and cup poses at every tick, score the
+recording with the rim reward. Two transports run it:
+
+* :class:`DirectRobot` (here, no ROS): BallCupSim + InverseDynamics in one loop - for
+  tests, benchmarks and ``learn()``;
+* ``ballcup_ros.ros.clients.dmp_episode_client.RosRobot``: the same steps over ROS 2 topics, through the
+  ``sim``/``dmp``/``torque`` nodes or a real arm.
+
+Both return an :class:`EpisodeRecord`; :func:`evaluate` turns any record - also one read
+back from an MCAP bag - into an :class:`EpisodeResult`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Optional
+
+import numpy as np
+
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.task.reward import EpisodeScore, score_episode
+from ballcup_ros.robot.cup import CupGeometry
+
+__all__ = ["EpisodeRecord", "EpisodeResult", "DirectRobot", "evaluate", "rollout",
+           "default_dmp", "default_settle_time", "default_crossing_offset"]
+
+
+@dataclass
+class EpisodeRecord:
+    """Time series of one episode, one row per control tick (the reset state first).
+
+    Attributes
+    ----------
+    t : ndarray, (n,)
+        s since the episode's start.
+    q, qd, effort : ndarray, (n, 7)
+        Measured joint positions (rad), velocities (rad/s), applied torques (N m).
+    q_ref : ndarray, (n, 7)
+        Reference positions (rad) answered at each tick (the last row repeats the hold).
+    ball_pos, cup_pos : ndarray, (n, 3)
+        Ball centre and rim centre (m, world).
+    cup_axis : ndarray, (n, 3)
+        Unit vector out of the cup's opening (world).
+    info : dict
+        Transport-specific facts (weights hash, stamps, episode parameters, ...).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    effort: np.ndarray
+    q_ref: np.ndarray
+    ball_pos: np.ndarray
+    cup_pos: np.ndarray
+    cup_axis: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass
+class EpisodeResult:
+    """Score of one episode.
+
+    Attributes
+    ----------
+    reward : float
+        The rim reward exp(-alpha d^2) at the first downward rim crossing, else 0.
+    success : bool
+        The ball is in the cup throughout the last 0.5 s.
+    t_c : float or None
+        Time (s) of the first downward rim crossing.
+    miss_distance : float or None
+        In-plane distance (m) between ball and rim centre at t_c.
+    record : EpisodeRecord
+    score : EpisodeScore
+    """
+
+    reward: float
+    success: bool
+    t_c: Optional[float]
+    miss_distance: Optional[float]
+    record: EpisodeRecord
+    score: EpisodeScore
+
+    @property
+    def ball_path(self) -> np.ndarray:
+        return self.record.ball_pos
+
+    @property
+    def cup_path(self) -> np.ndarray:
+        return self.record.cup_pos
+
+
+def evaluate(record: EpisodeRecord, cup: CupGeometry,
+             crossing_offset: float | None = None) -> EpisodeResult:
+    """Score a recorded episode from its poses alone (rim reward, success).
+
+    ``crossing_offset`` (m): height of the crossing plane above the rim plane (see
+    :func:`ballcup_ros.task.reward.rim_reward`); None = :func:`default_crossing_offset`.
+    """
+    if crossing_offset is None:
+        crossing_offset = default_crossing_offset()
+    score = score_episode(record.t, record.ball_pos, record.cup_pos, record.cup_axis, cup,
+                          crossing_offset=crossing_offset)
+    c = score.crossing
+    return EpisodeResult(reward=float(score.reward), success=bool(score.success), t_c=c.t_c,
+                         miss_distance=c.miss_distance, record=record, score=score)
+
+
+def default_settle_time() -> float:
+    """The shipped settle time (s) after a movement (``config/dmp.yaml``)."""
+    from ballcup_ros.common.params import load_defaults
+    return float(load_defaults("dmp")["settle_time"])
+
+
+@lru_cache(maxsize=1)
+def default_crossing_offset() -> float:
+    """The shipped height (m) of the reward's crossing plane above the rim plane
+    (``config/learner.yaml``: ``crossing_offset``, the ball radius: the ball passes the rim
+    when its lowest point does)."""
+    from ballcup_ros.common.params import load_defaults
+    return float(load_defaults("learner")["crossing_offset"])
+
+
+def default_dmp() -> DMP:
+    """The shipped initial DMP (imitated from the shipped demonstration)."""
+    from ballcup_ros.common import resources
+    return DMP.load(resources.data_path("initial_dmp.yaml"))
+
+
+class DirectRobot:
+    """The episode on BallCupSim through InverseDynamics, in one Python loop (no ROS).
+
+    Parameters
+    ----------
+    sim : BallCupSim, optional
+        Default: a new one with the shipped configuration.
+    controller : InverseDynamics, optional
+        Default: built for the same sim configuration.
+    settle_time : float, optional
+        s of holding the final posture after the movement (default ``config/dmp.yaml``).
+    limits : SafetyLimits, optional
+        A movement breaking them is not run (:class:`ballcup_ros.robot.safety.TrajectoryRejected`),
+        as the ``dmp`` node refuses it; default the URDF's with the ``position_margin`` of
+        ``config/dmp.yaml``. The feed-forward torques are checked with ``controller``.
+    """
+
+    def __init__(self, sim=None, controller=None, settle_time: float | None = None,
+                 limits=None):
+        from ballcup_ros.robot.dynamics import InverseDynamics
+        from ballcup_ros.sim.simulator import BallCupSim
+        self.sim = sim if sim is not None else BallCupSim()
+        self.controller = controller if controller is not None else InverseDynamics(sim_config=self.sim.config)
+        self.settle_time = default_settle_time() if settle_time is None else float(settle_time)
+        if limits is None:
+            from ballcup_ros.common.params import load_defaults
+            from ballcup_ros.robot.safety import SafetyLimits
+            limits = SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"]))
+        self.limits = limits
+        if self.settle_time < 0:
+            raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
+
+    @property
+    def cup_geometry(self) -> CupGeometry:
+        return self.sim.cup_geometry
+
+    def run(self, dmp: DMP) -> EpisodeRecord:
+        """Reset, run ``dmp`` then the settle time, and return the recording.
+
+        Raises
+        ------
+        ballcup_ros.robot.safety.TrajectoryRejected
+            The movement would break a limit (checked on the whole rollout first; the robot
+            does not move).
+        """
+        from ballcup_ros.robot.safety import TrajectoryRejected, check_trajectory
+        sim, ctrl = self.sim, self.controller
+        if abs(dmp.dt - sim.dt) > 1e-12:
+            raise ValueError(f"dmp.dt = {dmp.dt} s differs from the control period {sim.dt} s")
+        t_ref, q_ref, qd_ref, qdd_ref = dmp.rollout()
+        violations = check_trajectory(t_ref, q_ref, qd_ref, self.limits, qdd=qdd_ref, dynamics=ctrl)
+        if violations:
+            raise TrajectoryRejected(violations)
+        hold = q_ref[-1]
+        zero = np.zeros(7)
+        n_move = len(t_ref)
+        n = n_move + int(round(self.settle_time / sim.dt))
+        sim.reset()
+        rec = _alloc(n + 1)
+        _store(rec, 0, sim)
+        for k in range(n):
+            if k < n_move:
+                ref = (q_ref[k], qd_ref[k], qdd_ref[k])
+            else:
+                ref = (hold, zero, zero)
+            rec["q_ref"][k] = ref[0]
+            # the state just stored is sim.q, sim.qd: reuse it rather than read it again
+            sim.step(ctrl.computed_torque(rec["q"][k], rec["qd"][k], *ref, check=False))
+            _store(rec, k + 1, sim)
+        rec["q_ref"][n] = hold
+        rec["t"] = np.arange(n + 1) * sim.dt
+        return EpisodeRecord(**rec, info={"transport": "direct",
+                                          "episode_params": dict(sim.episode_params)})
+
+
+def _alloc(n: int) -> dict[str, Any]:
+    return {"t": None, "q": np.empty((n, 7)), "qd": np.empty((n, 7)), "effort": np.empty((n, 7)),
+            "q_ref": np.empty((n, 7)), "ball_pos": np.empty((n, 3)), "cup_pos": np.empty((n, 3)),
+            "cup_axis": np.empty((n, 3))}
+
+
+def _store(rec: dict, i: int, sim) -> None:
+    sim.write_observation(rec, i)
+
+
+def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
+            crossing_offset: float | None = None) -> EpisodeResult:
+    """Run one episode of ``dmp`` on the simulated arm, directly (no ROS), and score it.
+
+    Parameters
+    ----------
+    dmp : DMP, optional
+        Default: the shipped initial DMP imitated from the shipped demonstration.
+    sim : BallCupSim, optional
+        Default: a new simulator with the shipped configuration; with ``seed`` given,
+        perturbations enabled and seeded by it.
+    seed : int, optional
+        Seed of the simulator's perturbations (ignored when ``sim`` is given).
+    crossing_offset : float, optional
+        Height (m) of the reward's crossing plane above the rim plane: None = the learner's
+        default (the ball radius, :func:`default_crossing_offset`); 0.0 = the rim plane itself
+        (the seed's r(t_c) with the ball centre, as the demonstration's miss is quoted).
+
+    Returns
+    -------
+    EpisodeResult
+        ``.reward``, ``.success``, ``.t_c``, ``.miss_distance``, ``.ball_path``, ``.cup_path``.
+    """
+    from ballcup_ros.sim.simulator import BallCupSim
+    if sim is None:
+        sim = (BallCupSim() if seed is None else
+               BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(seed)))
+    robot = DirectRobot(sim)
+    return evaluate(robot.run(dmp if dmp is not None else default_dmp()), robot.cup_geometry,
+                    crossing_offset)
