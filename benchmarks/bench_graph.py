@@ -44,6 +44,7 @@ from _timing import machine, median, percentile, table  # noqa: E402
 from ballcup_ros.motion.dmp import DMP  # noqa: E402
 from ballcup_ros.task.episode import DirectRobot  # noqa: E402
 from ballcup_ros.sim.config import load_sim_config  # noqa: E402
+from ballcup_ros.robot.description import robot_description
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "speed_graph.md"
@@ -129,7 +130,7 @@ class Graph:
         self.executor = EventsExecutor(context=self.ctx)
         for node in [*self.nodes, self.client]:
             self.executor.add_node(node)
-        self.robot = RosRobot(self.client, self.executor, load_sim_config()["joint_names"], n_basis)
+        self.robot = RosRobot(self.client, self.executor, robot_description().joint_names, n_basis)
         self._clients: dict = {}
 
     def status(self, service: str) -> dict:

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ballcup_ros.robot.description import robot_description
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,12 +111,11 @@ def soak_topics(n: int, seed: int = 0, domain_id: int | None = None) -> dict:
         executor = EventsExecutor(context=ctx)
         for node in nodes:
             executor.add_node(node)
-        cfg = load_sim_config()
         dmp = default_dmp()
-        ros = RosRobot(client, executor, cfg["joint_names"], dmp.n_basis, dmp.dt)
+        ros = RosRobot(client, executor, robot_description().joint_names, dmp.n_basis, dmp.dt)
         ros.wait_for_robot(20)
         robot = _Robot(ros, 20.0, lambda *_: None, gap_limit=0.1)
-        loop = LearningLoop(robot, dmp, _optimizer(dmp, seed), CupGeometry.from_config(cfg["cup"]),
+        loop = LearningLoop(robot, dmp, _optimizer(dmp, seed), robot_description().cup,
                             weights_only=True)
         result = _soak(loop, n, every=5)
         result["robot_faults"] = dict(ros.faults)

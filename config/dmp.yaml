@@ -2,7 +2,6 @@
 dmp:
   ros__parameters:
     dmp_file: ""                 # DMP file (YAML/JSON from `fit`); "" = the shipped initial DMP
-    joint_names: [wam_j1, wam_j2, wam_j3, wam_j4, wam_j5, wam_j6, wam_j7]
     settle_time: 1.0             # s of holding the final posture after a movement, before "done"
     goto_velocity_fraction: 0.3  # goto_start peak joint speed as a fraction of the URDF velocity limit
     goto_min_duration: 1.0       # s, shortest goto_start motion

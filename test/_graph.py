@@ -6,6 +6,7 @@ import pytest
 
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.robot.description import robot_description
 
 
 def swing_dmp(amplitude=None, duration=3.0, n_basis=31) -> DMP:
@@ -48,7 +49,7 @@ class ComposedGraph:
         self.executor = EventsExecutor(context=self.ctx)
         for node in [*self.nodes, self.client]:
             self.executor.add_node(node)
-        names = load_sim_config()["joint_names"]
+        names = robot_description().joint_names
         self.robot = RosRobot(self.client, self.executor, names, n_basis)
         self._clients = {}
 

@@ -25,9 +25,9 @@ def make_standin(**node_kwargs):
         def __init__(self):
             super().__init__("sim", **node_kwargs)
             cfg = load_sim_config()
-            self.names = list(cfg["joint_names"])
-            self.q0 = np.array(cfg["start_posture"])
             idyn = InverseDynamics()
+            self.names = list(idyn.joint_names)
+            self.q0 = np.array(cfg["start_posture"])
             self.model, self.data = idyn.model, idyn.model.createData()
             self.damping = idyn.damping
             self.anchor = idyn._anchor_frame

@@ -26,6 +26,7 @@ from _graph import dmp_file  # noqa: F401 (fixture)
 from ballcup_ros.io import replay
 from ballcup_ros.io.bag import BagReader, BagWriter
 from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.robot.description import robot_description
 
 PY = sys.executable
 SEED = 4
@@ -207,7 +208,7 @@ def _write_bag(path: Path, record, weights, dmp, *, joint_names=None, topics=Non
     """A learner-format bag of one episode from an EpisodeRecord (as another robot or model
     would record it): /joint_states, /ball/pose, /cup/pose by tick, then an episode record."""
     import mujoco
-    names = joint_names or load_sim_config()["joint_names"]
+    names = joint_names or robot_description().joint_names
     topics = topics or ["/joint_states", "/ball/pose", "/cup/pose"]
     dt = 2_000_000
     t0 = 10**9

@@ -12,6 +12,7 @@ from ballcup_ros.learning.swingup import build_episode, load_sarsa_config, run_d
 
 from _graph import ComposedGraph
 from _swingup import PUMPING_OPTIONS, pumping
+from ballcup_ros.robot.description import robot_description
 
 pytestmark = pytest.mark.ros
 
@@ -22,7 +23,7 @@ def test_direct_and_ros_give_the_same_sarsa_episodes(free_domain_id):
     cfg = load_sarsa_config({"epsilon": 1.0, **PUMPING_OPTIONS})
     g = ComposedGraph(factories=[sim_node.make_node, torque_node.make_node], domain_id=free_domain_id)
     try:
-        robot = SarsaRosRobot(g.client, g.executor, load_sim_config()["joint_names"])
+        robot = SarsaRosRobot(g.client, g.executor, robot_description().joint_names)
         robot.wait_for_robot(15)
         for seed, pump in ((3, True), (4, False)):
             ros_ep, _ = build_episode(cfg, np.random.default_rng(seed))

@@ -203,8 +203,11 @@ def load_defaults(node: str) -> dict[str, Any]:
 
 
 def validate(schema: Sequence[Param], values: Mapping[str, Any], *,
-             allow_unknown: bool = False) -> dict[str, Any]:
+             allow_unknown: bool = False, moved: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Check ``values`` (flat, dotted names) against ``schema``.
+
+    ``moved`` maps names that used to be parameters here to where they live now: such a name
+    is refused with a message naming its new place.
 
     Returns
     -------
@@ -217,6 +220,9 @@ def validate(schema: Sequence[Param], values: Mapping[str, Any], *,
         For the first missing, unknown or invalid parameter.
     """
     known = {p.name: p for p in schema}
+    for name in values:
+        if moved and name in moved and name not in known:
+            raise ParameterError(name, values[name], f"no value here: it moved to {moved[name]}")
     if not allow_unknown:
         for name in values:
             if name not in known:

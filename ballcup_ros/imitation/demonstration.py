@@ -245,7 +245,7 @@ class PlannerToy:
         from ballcup_ros.sim import model as scene
         from ballcup_ros.sim.simulator import BallCupSim
         from ballcup_ros.sim.config import load_sim_config
-        from ballcup_ros.robot.cup import CupGeometry, restitution_to_dampratio
+        from ballcup_ros.robot.cup import restitution_to_dampratio
 
         self.beliefs = dict(beliefs or {})
         cfg = load_sim_config(self.beliefs)
@@ -282,7 +282,7 @@ class PlannerToy:
         hand.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=mass_hand,
                       contype=0, conaffinity=0)
         hand.add_body(name="flange", quat=flange_quat)
-        scene._add_cup(spec, cfg, solref, friction)
+        scene._add_cup(spec, arm.robot, solref, friction)
         scene._add_ball_and_string(spec, cfg, solref, friction)
         ball = spec.body("ball")
         ball.add_site(name="ball_touch", size=[cfg["ball"]["radius"] + 0.002, 0, 0])
@@ -291,7 +291,7 @@ class PlannerToy:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.n_substeps = int(round(DT / cfg["physics_timestep"]))
-        self.cup = CupGeometry.from_config(cfg["cup"])
+        self.cup = arm.robot.cup
         self.string_length = float(cfg["string"]["length"])
         self._kp, self._kd = kp, kd
         self._mj = mujoco
@@ -818,34 +818,32 @@ class CupIK:
 
     Parameters
     ----------
-    sim_config : mapping, optional
-        Overrides of ``config/sim.yaml`` (cup geometry and mount).
-    posture : array_like, (7,), optional
-        Rest posture of the null-space task (default: the start posture).
+    robot : RobotDescription or mapping, optional
+        The arm and its cup (default the shipped one).
+    posture : array_like, (n_joints,), optional
+        Rest posture of the null-space task (default: the sim's start posture).
     """
 
-    def __init__(self, sim_config: Mapping[str, Any] | None = None, posture=None):
+    def __init__(self, robot=None, posture=None):
         import pinocchio as pin
 
         from ballcup_ros.robot.dynamics import InverseDynamics
-        from ballcup_ros.robot.description import joint_limits
         from ballcup_ros.sim.config import load_sim_config
-        from ballcup_ros.robot.cup import CupGeometry
 
-        cfg = load_sim_config(sim_config)
         self._pin = pin
-        idyn = InverseDynamics(sim_config=sim_config)
+        idyn = InverseDynamics(robot)
         model = idyn.model
         anchor = model.frames[model.getFrameId("cup_anchor")]
-        rim_z = CupGeometry.from_config(cfg["cup"]).rim_z
+        rim_z = idyn.robot.cup.rim_z
         self.frame = model.addFrame(pin.Frame(
             "cup_rim", anchor.parentJoint, anchor.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, rim_z])),
             pin.FrameType.OP_FRAME))
         self.model = model
         self.data = model.createData()
-        limits = joint_limits()
+        limits = idyn.robot.limits
         self.lower, self.upper = limits.lower, limits.upper
-        self.posture = np.asarray(cfg["start_posture"] if posture is None else posture, dtype=float)
+        posture = load_sim_config(robot=idyn.robot)["start_posture"] if posture is None else posture
+        self.posture = np.asarray(posture, dtype=float)
 
     def rim_pose(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Rim centre (3,) m and cup orientation (3, 3) at joint positions ``q``."""
@@ -1011,7 +1009,7 @@ def track_direct(ref: JointReference, sim=None, controller=None) -> TrackResult:
     from ballcup_ros.task.episode import EpisodeRecord
     from ballcup_ros.sim.simulator import BallCupSim
     sim = sim if sim is not None else BallCupSim()
-    ctrl = controller if controller is not None else InverseDynamics(sim_config=sim.config)
+    ctrl = controller if controller is not None else InverseDynamics(sim.robot)
     n = len(ref)
     sim.reset(ref.q[0])
     rec = {k: np.empty((n, 7)) for k in ("q", "qd", "effort", "q_ref")}
@@ -1157,7 +1155,7 @@ def make_figures(out_dir, bag=None, dmp_file=None) -> dict:
     from ballcup_ros.common import resources
     from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
     from ballcup_ros.task.episode import rollout
-    from ballcup_ros.ros.nodes.fit import fit_bag, read_demonstration, trim
+    from ballcup_ros.imitation.fitting import fit_bag, read_demonstration, trim
     from ballcup_ros.task.reward import rim_heights
 
     out_dir = Path(out_dir)

@@ -98,20 +98,24 @@ class EpisodeRenderer:
     width, height : int
         Pixels (<= 640 x 480, MuJoCo's default offscreen buffer).
     sim_config : mapping, optional
-        Overrides of ``config/sim.yaml`` (the model drawn: cup, ball, string).
+        Overrides of ``config/sim.yaml`` (the model drawn: ball, string).
+    robot : RobotDescription or mapping, optional
+        The arm and its cup (default the shipped one).
     """
 
-    def __init__(self, width: int = 320, height: int = 240, sim_config=None):
+    def __init__(self, width: int = 320, height: int = 240, sim_config=None, robot=None):
         import mujoco
+        from ballcup_ros.robot.description import robot_description
         from ballcup_ros.sim.model import build_model
         from ballcup_ros.sim.config import load_sim_config
         if not (16 <= width <= 640 and 16 <= height <= 480):
             raise ValueError(f"width x height: got {width} x {height}; expected 16..640 x 16..480")
-        cfg = load_sim_config(sim_config)
-        self.model = build_model(cfg)
+        robot = robot_description(robot)
+        cfg = load_sim_config(sim_config, robot)
+        self.model = build_model(cfg, robot)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._arm = [m.jnt_qposadr[m.joint(n).id] for n in cfg["joint_names"]]
+        self._arm = [m.jnt_qposadr[m.joint(n).id] for n in robot.joint_names]
         self._ball = m.jnt_qposadr[m.joint("ball_free").id]
         check_offscreen()
         self.renderer = mujoco.Renderer(m, height, width)

@@ -380,8 +380,8 @@ def episode_record(reader: BagReader, info: EpisodeInfo,
     """
     from ballcup_ros.task.reward import quaternion_z_axis
     if joint_names is None:
-        from ballcup_ros.sim.config import load_sim_config
-        joint_names = load_sim_config()["joint_names"]
+        from ballcup_ros.robot.description import robot_description
+        joint_names = robot_description().joint_names
     joint_names = list(joint_names)
     _require(reader, POSE_TOPICS, f"episode {info.label}")
     js: dict[int, Any] = {}
@@ -463,9 +463,8 @@ def recompute_result(record: EpisodeRecord, cup=None) -> EpisodeResult:
         Default: the shipped cup (``config/sim.yaml``).
     """
     if cup is None:
-        from ballcup_ros.sim.config import load_sim_config
-        from ballcup_ros.robot.cup import CupGeometry
-        cup = CupGeometry.from_config(load_sim_config()["cup"])
+        from ballcup_ros.robot.description import robot_description
+        cup = robot_description().cup
     return evaluate(record, cup)
 
 

@@ -659,15 +659,14 @@ class SarsaRun:
                             options={k: self.cfg[k] for k in TASK_KEYS})
 
 
-def build_episode(cfg, rng: np.random.Generator, sim_config=None, dt: float = 0.002):
-    """The agent, the controller's kinematics and the episode for a (nominal) robot model."""
+def build_episode(cfg, rng: np.random.Generator, robot=None, dt: float = 0.002):
+    """The agent, the controller's kinematics and the episode for a robot model (default the
+    shipped description: the controller's model, as the torque node has, whatever the sim)."""
     from ballcup_ros.robot.kinematics import CupKinematics
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.robot.cup import CupGeometry
     disc = make_discretiser(cfg)
     agent = make_agent(cfg, rng, disc)
-    kin = CupKinematics(sim_config=sim_config)
-    cup = CupGeometry.from_config(load_sim_config(sim_config)["cup"])
+    kin = CupKinematics(robot=robot)
+    cup = kin.robot.cup
     return SwingUpCatch(cfg, agent, kin, dt, cup, disc), cup
 
 

@@ -61,7 +61,7 @@ class CupGeometry:
 
     @classmethod
     def from_config(cls, cup_cfg: dict) -> "CupGeometry":
-        """Build from the ``cup`` section of the sim configuration."""
+        """Build from the ``cup`` section of the robot configuration (config/robot.yaml)."""
         return cls(cup_cfg["mass"], cup_cfg["inner_radius"], cup_cfg["depth"],
                    cup_cfg["wall_thickness"], cup_cfg["bottom_thickness"])
 

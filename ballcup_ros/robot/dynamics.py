@@ -6,7 +6,7 @@ The model is the URDF's arm plus
 
 * the cup as a payload rigidly attached at ``flange`` (the same mass, centre of mass and
   inertia as the MuJoCo model's cup body, from :class:`ballcup_ros.robot.cup.CupGeometry`);
-* the same armature (reflected motor inertia) as the MuJoCo model, from the sim config;
+* the same armature (reflected motor inertia) as the MuJoCo model, from the robot description;
 * the joint damping of the URDF (MuJoCo applies it as a passive force, so the
   computed torque adds ``damping * qd`` to cancel it).
 
@@ -23,18 +23,22 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ballcup_ros.common import resources
-from ballcup_ros.common.params import Param, in_range, load_defaults, one_of, positive, validate, vector
-from ballcup_ros.sim.config import N_JOINTS, load_sim_config
-from ballcup_ros.robot.cup import CupGeometry, rpy_to_matrix
+from ballcup_ros.common.params import Param, in_range, load_defaults, one_of, positive, validate
+from ballcup_ros.robot.cup import rpy_to_matrix
+from ballcup_ros.robot.description import robot_description
 
 __all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config", "all_finite"]
+
+def _positive_elements(values) -> str | None:
+    bad = [v for v in values if not v > 0]
+    return f"values > 0 (got {bad})" if bad else None
+
 
 TORQUE_SCHEMA = [
     Param("mode", str, "computed or gravity_comp", one_of("computed", "gravity_comp")),
     Param("timing", str, "lockstep or realtime (torque node)", one_of("lockstep", "realtime")),
-    Param("kp", "float[]", "N m/rad, 7 position gains", vector(N_JOINTS, positive)),
-    Param("kd", "float[]", "N m s/rad, 7 velocity gains", vector(N_JOINTS, positive)),
+    Param("kp", "float[]", "N m/rad, position gain per joint", _positive_elements),
+    Param("kd", "float[]", "N m s/rad, velocity gain per joint", _positive_elements),
     Param("watchdog_timeout", float, "s without a reference before holding", positive),
     Param("position_margin", float, "rad: references are stopped this short of the position limits",
           in_range(0.0, 0.5)),
@@ -53,12 +57,11 @@ class InverseDynamics:
 
     Parameters
     ----------
-    urdf_path : path-like, optional
-        Robot description; default the package's ``urdf/wam7.urdf``.
-    sim_config : mapping, optional
-        Overrides of ``config/sim.yaml``: cup, ball, armature and joint names must be the
-        ones the simulated (or real) robot has.
-    kp, kd : array_like, shape (7,), optional
+    robot : RobotDescription or mapping, optional
+        The arm, its armature and its cup with the hanging ball
+        (:func:`ballcup_ros.robot.description.robot_description`); default the shipped one,
+        a mapping overrides ``config/robot.yaml``.
+    kp, kd : array_like, shape (n_joints,), optional
         PD gains (N m/rad, N m s/rad); default ``config/torque.yaml``.
 
     Attributes
@@ -71,22 +74,22 @@ class InverseDynamics:
         Joint viscous damping of the URDF (N m s/rad).
     """
 
-    def __init__(self, urdf_path=None, sim_config: Mapping[str, Any] | None = None,
-                 kp=None, kd=None):
-        cfg = load_sim_config(sim_config)
+    def __init__(self, robot=None, kp=None, kd=None):
+        self.robot = robot = robot_description(robot)
+        self.n_joints = robot.n_joints
         gains = load_torque_config()
-        self.kp = _vec(gains["kp"] if kp is None else kp, "kp")
-        self.kd = _vec(gains["kd"] if kd is None else kd, "kd")
-        model = pin.buildModelFromUrdf(str(urdf_path or resources.urdf_path()))
+        self.kp = _vec(gains["kp"] if kp is None else kp, "kp", self.n_joints)
+        self.kd = _vec(gains["kd"] if kd is None else kd, "kd", self.n_joints)
+        model = pin.buildModelFromUrdf(robot.urdf_path)
         names = [model.names[i] for i in range(1, model.njoints)]
-        if names != list(cfg["joint_names"]):
-            raise ValueError(f"URDF joints {names} differ from joint_names {cfg['joint_names']}")
-        model.armature = np.asarray(cfg["armature"], dtype=float)
+        if names != robot.joint_names:
+            raise ValueError(f"Pinocchio's joints {names} differ from the URDF's {robot.joint_names}")
+        model.armature = np.asarray(robot.armature, dtype=float)
 
         flange = model.frames[model.getFrameId("flange")]
-        mount = pin.SE3(rpy_to_matrix(cfg["cup"]["mount_rpy"]), np.asarray(cfg["cup"]["mount_xyz"]))
+        mount = pin.SE3(rpy_to_matrix(robot.cup_mount_rpy), np.asarray(robot.cup_mount_xyz))
         cup_in_joint = flange.placement * mount
-        mass, com, inertia = CupGeometry.from_config(cfg["cup"]).inertia()
+        mass, com, inertia = robot.cup.inertia()
         model.appendBodyToJoint(flange.parentJoint, pin.Inertia(mass, com, inertia), cup_in_joint)
         self._anchor_frame = model.addFrame(
             pin.Frame("cup_anchor", flange.parentJoint, cup_in_joint, pin.FrameType.OP_FRAME))
@@ -95,7 +98,7 @@ class InverseDynamics:
         self.joint_names = names
         self.torque_limits = model.effortLimit.copy()
         self.damping = model.damping.copy()
-        self.ball_weight = cfg["ball"]["mass"] * float(np.linalg.norm(model.gravity.linear))
+        self.ball_weight = robot.ball_mass * float(np.linalg.norm(model.gravity.linear))
         self._load = np.array([0.0, 0.0, self.ball_weight, 0.0, 0.0, 0.0])
 
     # -- dynamics --------------------------------------------------------------------------
@@ -103,7 +106,8 @@ class InverseDynamics:
     def rnea(self, q, qd, qdd) -> np.ndarray:
         """Joint torques (7,) N m for accelerations ``qdd`` at state ``(q, qd)`` of the arm
         with its cup: M(q) qdd + C(q, qd) qd + g(q), armature included (no damping, no ball)."""
-        return pin.rnea(self.model, self.data, _vec(q, "q"), _vec(qd, "qd"), _vec(qdd, "qdd")).copy()
+        n = self.n_joints
+        return pin.rnea(self.model, self.data, _vec(q, "q", n), _vec(qd, "qd", n), _vec(qdd, "qdd", n)).copy()
 
     def feedforward(self, q, qd, qdd) -> np.ndarray:
         """Feed-forward torques (m, 7) N m of a sampled reference (m, 7) each:
@@ -111,8 +115,8 @@ class InverseDynamics:
         without the hanging ball's static load (``string_load``, below 0.25 N m here; it
         costs more than the RNEA). Inputs must be finite (m, 7) arrays."""
         q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
-        if q.ndim != 2 or q.shape[1] != N_JOINTS or qd.shape != q.shape or qdd.shape != q.shape:
-            raise ValueError(f"q, qd, qdd must have one shape (m, {N_JOINTS}), got "
+        if q.ndim != 2 or q.shape[1] != self.n_joints or qd.shape != q.shape or qdd.shape != q.shape:
+            raise ValueError(f"q, qd, qdd must have one shape (m, {self.n_joints}), got "
                              f"{q.shape}, {qd.shape}, {qdd.shape}")
         model, data = self.model, self.data
         out = np.empty_like(q)
@@ -123,17 +127,18 @@ class InverseDynamics:
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia matrix (7, 7) kg m^2, armature included (symmetric)."""
-        pin.crba(self.model, self.data, _vec(q, "q"))
+        pin.crba(self.model, self.data, _vec(q, "q", self.n_joints))
         upper = np.triu(self.data.M)
         return upper + np.triu(upper, 1).T
 
     def bias(self, q, qd) -> np.ndarray:
         """Coriolis, centrifugal and gravity torques (7,) N m (MuJoCo's ``qfrc_bias``)."""
-        return pin.nonLinearEffects(self.model, self.data, _vec(q, "q"), _vec(qd, "qd")).copy()
+        n = self.n_joints
+        return pin.nonLinearEffects(self.model, self.data, _vec(q, "q", n), _vec(qd, "qd", n)).copy()
 
     def string_load(self, q) -> np.ndarray:
         """Torques (7,) N m that hold the hanging ball's weight at the string anchor."""
-        return self._string_load(_vec(q, "q"))
+        return self._string_load(_vec(q, "q", self.n_joints))
 
     def _string_load(self, q: np.ndarray) -> np.ndarray:
         # J^T [0, 0, m g, 0, 0, 0]: the vertical row of the anchor's Jacobian, scaled
@@ -143,7 +148,7 @@ class InverseDynamics:
 
     def gravity(self, q) -> np.ndarray:
         """Torques (7,) N m that hold the arm, the cup and the hanging ball at rest at ``q``."""
-        q = _vec(q, "q")
+        q = _vec(q, "q", self.n_joints)
         return pin.computeGeneralizedGravity(self.model, self.data, q) + self._string_load(q)
 
     # -- control ---------------------------------------------------------------------------
@@ -167,12 +172,12 @@ class InverseDynamics:
         """
         args = (q, qd, q_ref, qd_ref, qdd_ref)
         if check:
-            q, qd, q_ref, qd_ref, qdd_ref = map(_shaped, args, _CT_ARGS)
+            q, qd, q_ref, qd_ref, qdd_ref = (_shaped(a, name, self.n_joints) for a, name in zip(args, _CT_ARGS))
         tau = pin.rnea(self.model, self.data, q, qd, qdd_ref) + self._string_load(q)
         tau += self.damping * qd + self.kp * (q_ref - q) + self.kd * (qd_ref - qd)
         if not all_finite(tau):             # find the culprit only on the slow path
             for name, value in zip(_CT_ARGS, args):
-                _vec(value, name)
+                _vec(value, name, self.n_joints)
             raise ValueError(f"computed torque is not finite: {tau.tolist()}")
         return self.saturate(tau)[0] if saturate else tau
 
@@ -197,17 +202,17 @@ def all_finite(arr: np.ndarray) -> bool:
     return math.isfinite(sum(arr.tolist()))
 
 
-def _shaped(x, name: str) -> np.ndarray:
+def _shaped(x, name: str, n: int) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
     return arr
 
 
-def _vec(x, name: str) -> np.ndarray:
+def _vec(x, name: str, n: int) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
     if not all_finite(arr):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr

@@ -21,12 +21,11 @@ with the cup payload), with one extra frame at the rim centre.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from ballcup_ros.sim.config import N_JOINTS
+from ballcup_ros.robot.dynamics import InverseDynamics
 
 __all__ = ["CupKinematics", "CupReference"]
 
@@ -39,57 +38,54 @@ class CupKinematics:
     Parameters
     ----------
     dynamics : InverseDynamics, optional
-        Whose Pinocchio model to use (a copy gets the rim frame). Default: built for
-        ``sim_config``.
-    sim_config : mapping, optional
-        Overrides of ``config/sim.yaml`` (cup geometry and mount).
+        Whose Pinocchio model (and robot description) to use; a copy of the model gets the
+        rim frame. Default: built for ``robot``.
+    robot : RobotDescription or mapping, optional
+        The arm and its cup (default the shipped one).
     damping : float
         Damped-least-squares lambda (dimensionless on the task's SI units), >= 0.
     """
 
-    def __init__(self, dynamics=None, sim_config: Mapping[str, Any] | None = None,
-                 damping: float = 1e-3):
-        from ballcup_ros.robot.dynamics import InverseDynamics
-        from ballcup_ros.sim.config import load_sim_config
-        from ballcup_ros.robot.cup import CupGeometry
+    def __init__(self, dynamics=None, robot=None, damping: float = 1e-3):
         if not damping >= 0:
             raise ValueError(f"damping must be >= 0, got {damping!r}")
-        dyn = dynamics if dynamics is not None else InverseDynamics(sim_config=sim_config)
-        cfg = load_sim_config(sim_config)
+        dyn = dynamics if dynamics is not None else InverseDynamics(robot)
+        self.n_joints = dyn.n_joints
         model = pin.Model(dyn.model)                 # a copy: leave the controller's model alone
         anchor = model.frames[model.getFrameId("cup_anchor")]
-        rim_z = CupGeometry.from_config(cfg["cup"]).rim_z
+        rim_z = dyn.robot.cup.rim_z
         rim = anchor.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, rim_z]))
         self.frame = model.addFrame(pin.Frame("cup_rim", anchor.parentJoint, rim, pin.FrameType.OP_FRAME))
         self.anchor_frame = model.getFrameId("cup_anchor")
         self.model, self.data = model, model.createData()
         self.damping = float(damping)
-        self._zero = np.zeros(N_JOINTS)
+        self._zero = np.zeros(self.n_joints)
+        self.robot = dyn.robot
         self.rim_height = rim_z             # m from the string anchor to the rim centre
 
     # -- kinematics ------------------------------------------------------------------------
     def pose(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Rim centre (3,) m and orientation (3, 3) of the cup frame (z out of the opening)."""
-        pin.framesForwardKinematics(self.model, self.data, _vec(q, "q"))
+        pin.framesForwardKinematics(self.model, self.data, _vec(q, "q", self.n_joints))
         oMf = self.data.oMf[self.frame]
         return oMf.translation.copy(), oMf.rotation.copy()
 
     def anchor(self, q) -> np.ndarray:
         """String anchor (cup's outer bottom centre) (3,) m, world."""
-        pin.framesForwardKinematics(self.model, self.data, _vec(q, "q"))
+        pin.framesForwardKinematics(self.model, self.data, _vec(q, "q", self.n_joints))
         return self.data.oMf[self.anchor_frame].translation.copy()
 
     def velocity(self, q, qd) -> np.ndarray:
         """Rim-frame spatial velocity (6,): linear m/s then angular rad/s, world-aligned."""
-        q, qd = _vec(q, "q"), _vec(qd, "qd")
+        q, qd = _vec(q, "q", self.n_joints), _vec(qd, "qd", self.n_joints)
         pin.forwardKinematics(self.model, self.data, q, qd)
         return pin.getFrameVelocity(self.model, self.data, self.frame, _LWA).vector.copy()
 
     def jacobian_and_drift(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
         """Frame Jacobian J (6, 7) and drift dJ qd (6,) (m/s^2, rad/s^2), world-aligned."""
-        q, qd = _vec(q, "q"), _vec(qd, "qd")
+        q, qd = _vec(q, "q", self.n_joints), _vec(qd, "qd", self.n_joints)
         m, d = self.model, self.data
-        pin.forwardKinematics(m, d, q, qd, np.zeros(N_JOINTS))
+        pin.forwardKinematics(m, d, q, qd, np.zeros(self.n_joints))
         pin.updateFramePlacements(m, d)
         drift = pin.getFrameClassicalAcceleration(m, d, self.frame, _LWA).vector.copy()
         jac = pin.computeFrameJacobian(m, d, q, self.frame, _LWA)
@@ -104,7 +100,7 @@ class CupKinematics:
         if task_acc.shape != (6,) or not np.all(np.isfinite(task_acc)):
             raise ValueError(f"task_acc must be 6 finite numbers, got {task_acc.tolist()}")
         jac, drift = self.jacobian_and_drift(q, qd)
-        post = None if qdd_posture is None else _vec(qdd_posture, "qdd_posture")
+        post = None if qdd_posture is None else _vec(qdd_posture, "qdd_posture", self.n_joints)
         return self._solve(jac, drift, task_acc, post)
 
     def _solve(self, jac, drift, task_acc, post) -> np.ndarray:
@@ -158,16 +154,15 @@ class CupReference:
         self.dt = float(dt)
         self.kp_task, self.kd_task = float(kp_task), float(kd_task)
         self.kp_posture, self.kd_posture = float(kp_posture), float(kd_posture)
-        self.q_posture = _vec(q0, "q0").copy()
-        from ballcup_ros.robot.description import joint_limits
-        self.qd_max = joint_limits().velocity.copy()      # rad/s, the URDF's velocity limits
+        self.q_posture = _vec(q0, "q0", kinematics.n_joints).copy()
+        self.qd_max = kinematics.robot.limits.velocity.copy()   # rad/s, the URDF's velocity limits
         self.reset(q0)
 
     def reset(self, q0=None) -> None:
         """Reference at ``q0`` (default the start posture) at rest; target pose = its pose."""
-        self.q = (self.q_posture if q0 is None else _vec(q0, "q0")).copy()
-        self.qd = np.zeros(N_JOINTS)
-        self.qdd = np.zeros(N_JOINTS)
+        self.q = (self.q_posture if q0 is None else _vec(q0, "q0", self.kin.n_joints)).copy()
+        self.qd = np.zeros(self.kin.n_joints)
+        self.qdd = np.zeros(self.kin.n_joints)
         self.target_pos, self.target_rot = self.kin.pose(self.q)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -218,10 +213,10 @@ class CupReference:
         return out
 
 
-def _vec(x, name: str) -> np.ndarray:
+def _vec(x, name: str, n: int) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr

@@ -1,34 +1,25 @@
-"""Schema and loader of the simulation configuration (``config/sim.yaml``).
+"""Schema and loader of the simulated toy and physics (``config/sim.yaml``).
 
-Used by :class:`ballcup_ros.sim.simulator.BallCupSim`, :class:`ballcup_ros.robot.dynamics.InverseDynamics`
-(cup payload, ball weight, armature) and the ``sim`` node, so that all of them agree.
+Read by :class:`ballcup_ros.sim.simulator.BallCupSim` and the ``sim`` node only: the ball, the
+string, contacts, time steps and perturbations of the simulated world. The arm and its cup are
+the robot description's (``config/robot.yaml``, :mod:`ballcup_ros.robot.description`).
 """
 from __future__ import annotations
 
 from typing import Any, Mapping
 
-from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults, non_negative,
-                     one_of, positive, unflatten, validate, vector)
+from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults,
+                                       non_negative, one_of, unflatten, validate)
+from ballcup_ros.robot.description import MOVED_TO_ROBOT, robot_description
 
-__all__ = ["SIM_SCHEMA", "load_sim_config", "N_JOINTS"]
-
-N_JOINTS = 7
+__all__ = ["SIM_SCHEMA", "load_sim_config"]
 
 SIM_SCHEMA = [
     Param("mode", str, "lockstep or realtime (sim node)", one_of("lockstep", "realtime")),
     Param("seed", int, "seed of the perturbation generator", non_negative),
     Param("control_period", float, "s per command", in_range(1e-4, 0.1)),
     Param("physics_timestep", float, "s per physics step", in_range(1e-5, 0.1)),
-    Param("joint_names", "str[]", "the 7 arm joint names", vector(N_JOINTS)),
-    Param("start_posture", "float[]", "rad, 7 joint angles", vector(N_JOINTS)),
-    Param("armature", "float[]", "kg m^2, 7 reflected motor inertias", vector(N_JOINTS, non_negative)),
-    Param("cup.mass", float, "kg", positive),
-    Param("cup.inner_radius", float, "m", in_range(0.025, 0.2)),
-    Param("cup.depth", float, "m", in_range(0.03, 0.3)),
-    Param("cup.wall_thickness", float, "m", in_range(0.001, 0.05)),
-    Param("cup.bottom_thickness", float, "m", in_range(0.002, 0.05)),
-    Param("cup.mount_xyz", "float[]", "m, cup bottom in the flange frame", vector(3)),
-    Param("cup.mount_rpy", "float[]", "rad, cup orientation in the flange frame", vector(3)),
+    Param("start_posture", "float[]", "rad, one angle per joint of the robot description"),
     Param("ball.radius", float, "m", in_range(0.005, 0.1)),
     Param("ball.mass", float, "kg", in_range(0.001, 1.0)),
     Param("string.length", float, "m", in_range(0.1, 1.0)),
@@ -47,7 +38,7 @@ SIM_SCHEMA = [
 ]
 
 
-def load_sim_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def load_sim_config(overrides: Mapping[str, Any] | None = None, robot=None) -> dict[str, Any]:
     """The shipped ``config/sim.yaml`` with ``overrides`` applied, validated.
 
     Parameters
@@ -55,6 +46,8 @@ def load_sim_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any
     overrides : mapping, optional
         Nested (``{"string": {"length": 0.35}}``) or dotted (``{"string.length": 0.35}``)
         values replacing the defaults.
+    robot : RobotDescription or mapping, optional
+        The arm the start posture must fit (default the shipped one).
 
     Returns
     -------
@@ -64,23 +57,24 @@ def load_sim_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any
     Raises
     ------
     ParameterError
-        Naming the first invalid parameter, its value and what is allowed.
+        Naming the first invalid parameter, its value and what is allowed; a name that moved
+        to the robot description (``armature``, ``cup.*``, ``joint_names``) names its new place.
     """
     flat = load_defaults("sim")
     if overrides:
         flat.update(flatten(dict(overrides)))
-    flat = validate(SIM_SCHEMA, flat)
+    flat = validate(SIM_SCHEMA, flat, moved=MOVED_TO_ROBOT)
     ratio = flat["control_period"] / flat["physics_timestep"]
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError("physics_timestep", flat["physics_timestep"],
                              f"a whole fraction of control_period = {flat['control_period']}")
-    from ballcup_ros.robot.description import joint_limits
-    lim = joint_limits()
-    if list(flat["joint_names"]) != list(lim.names):
-        raise ParameterError("joint_names", flat["joint_names"], f"the URDF's joints {list(lim.names)}")
+    lim = robot_description(robot).limits
+    if len(flat["start_posture"]) != len(lim.names):
+        raise ParameterError("start_posture", flat["start_posture"],
+                             f"{len(lim.names)} angles, one per URDF joint {list(lim.names)}")
     outside = [i for i, x in enumerate(flat["start_posture"]) if not lim.lower[i] <= x <= lim.upper[i]]
     if outside:
         raise ParameterError("start_posture", flat["start_posture"],
-                             "7 angles within the URDF position limits ("
+                             f"{len(lim.names)} angles within the URDF position limits ("
                              + ", ".join(f"{lim.names[i]} in [{lim.lower[i]}, {lim.upper[i]}]" for i in outside) + ")")
     return unflatten(flat)

@@ -1,7 +1,8 @@
 """The MuJoCo model of the arm, the cup and the ball on its string, built with MjSpec.
 
-The arm comes from the package's URDF (the same file Pinocchio loads); everything
-else is added in code from the sim configuration:
+The arm and its cup come from the robot description (:mod:`ballcup_ros.robot.description`:
+the URDF Pinocchio loads too, the armature and the cup of ``config/robot.yaml``); the ball,
+the string and the contacts from the sim configuration:
 
 * armature (reflected motor inertia) on every arm joint, as in the Pinocchio model;
 * one torque motor per joint, limited to the URDF's effort limits;
@@ -26,8 +27,8 @@ import re
 import mujoco
 import numpy as np
 
-from ballcup_ros.common import resources
-from ballcup_ros.robot.cup import CupGeometry, restitution_to_dampratio, rpy_to_matrix
+from ballcup_ros.robot.cup import restitution_to_dampratio, rpy_to_matrix
+from ballcup_ros.robot.description import robot_description
 
 __all__ = ["build_model", "build_spec", "string_solref", "N_WALL_SEGMENTS"]
 
@@ -55,27 +56,26 @@ def _urdf_text(urdf_path) -> str:
     return text
 
 
-def build_spec(cfg: dict, urdf_path=None) -> mujoco.MjSpec:
+def build_spec(cfg: dict, robot=None) -> mujoco.MjSpec:
     """Build the MjSpec of the whole scene.
 
     Parameters
     ----------
     cfg : dict
         Validated nested sim configuration (:func:`ballcup_ros.sim.config.load_sim_config`).
-    urdf_path : path-like, optional
-        Robot description; default the package's ``urdf/wam7.urdf``.
+    robot : RobotDescription or mapping, optional
+        The arm and its cup (:func:`ballcup_ros.robot.description.robot_description`);
+        default the shipped one.
     """
-    urdf_path = urdf_path or resources.urdf_path()
+    robot = robot_description(robot)
+    urdf_path = robot.urdf_path
     spec = mujoco.MjSpec.from_string(_urdf_text(urdf_path))
     spec.option.timestep = cfg["physics_timestep"]
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
-    names = cfg["joint_names"]
-    for name, armature in zip(names, cfg["armature"]):
-        joint = spec.joint(name)
-        if joint is None:
-            raise ValueError(f"joint {name!r} of joint_names is not in {urdf_path}")
-        joint.armature = armature
+    names = robot.joint_names
+    for name, armature in zip(names, robot.armature):
+        spec.joint(name).armature = armature
 
     contact_solref = [cfg["contact"]["timeconst"],
                       restitution_to_dampratio(cfg["contact"]["restitution"])]
@@ -87,7 +87,7 @@ def build_spec(cfg: dict, urdf_path=None) -> mujoco.MjSpec:
                                     size=[3, 3, 0.1], rgba=[0.8, 0.8, 0.8, 1])
     _as_obstacle(floor, contact_solref, friction)
 
-    _add_cup(spec, cfg, contact_solref, friction)
+    _add_cup(spec, robot, contact_solref, friction)
     _add_ball_and_string(spec, cfg, contact_solref, friction)
 
     for name in names:
@@ -104,14 +104,14 @@ def _as_obstacle(geom, solref, friction) -> None:
     geom.solref, geom.solimp, geom.friction = solref, _CONTACT_SOLIMP, friction
 
 
-def _add_cup(spec, cfg, solref, friction) -> None:
-    cup = CupGeometry.from_config(cfg["cup"])
+def _add_cup(spec, robot, solref, friction) -> None:
+    cup = robot.cup
     flange = spec.body("flange")
     if flange is None:
         raise ValueError("the robot description has no 'flange' link")
     quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, rpy_to_matrix(cfg["cup"]["mount_rpy"]).ravel())
-    body = flange.add_body(name="cup", pos=cfg["cup"]["mount_xyz"], quat=quat)
+    mujoco.mju_mat2Quat(quat, rpy_to_matrix(robot.cup_mount_rpy).ravel())
+    body = flange.add_body(name="cup", pos=robot.cup_mount_xyz, quat=quat)
     mass, com, inertia = cup.inertia()
     body.explicitinertial = True
     body.mass, body.ipos, body.inertia = mass, com, np.diag(inertia)
@@ -155,6 +155,6 @@ def _add_ball_and_string(spec, cfg, solref, friction) -> None:
     tendon.wrap_site("ball_centre")
 
 
-def build_model(cfg: dict, urdf_path=None) -> mujoco.MjModel:
+def build_model(cfg: dict, robot=None) -> mujoco.MjModel:
     """Compile the scene of :func:`build_spec`."""
-    return build_spec(cfg, urdf_path).compile()
+    return build_spec(cfg, robot).compile()

@@ -21,9 +21,9 @@ from typing import Any, Mapping
 import mujoco
 import numpy as np
 
+from ballcup_ros.robot.description import robot_description
+from ballcup_ros.sim.config import load_sim_config
 from ballcup_ros.sim.model import build_model, string_solref
-from ballcup_ros.sim.config import N_JOINTS, load_sim_config
-from ballcup_ros.robot.cup import CupGeometry
 
 __all__ = ["BallCupSim", "SimulationDiverged"]
 
@@ -33,7 +33,7 @@ class SimulationDiverged(RuntimeError):
 
 
 class BallCupSim:
-    """The 7-joint arm with the cup at its flange and the ball on a 0.40 m string.
+    """The arm of the robot description with the cup at its flange and the ball on a 0.40 m string.
 
     Parameters
     ----------
@@ -43,6 +43,8 @@ class BallCupSim:
     rng : numpy.random.Generator, optional
         Source of the perturbations (used only when ``perturbation.enabled``).
         Default: ``numpy.random.default_rng(config seed)``.
+    robot : RobotDescription or mapping, optional
+        The arm and its cup (default the shipped ``config/robot.yaml``); a mapping overrides it.
 
     Attributes
     ----------
@@ -59,22 +61,24 @@ class BallCupSim:
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None,
-                 rng: np.random.Generator | None = None):
-        self.config = load_sim_config(config)
+                 rng: np.random.Generator | None = None, robot=None):
+        self.robot = robot_description(robot)
+        self.config = load_sim_config(config, self.robot)
         cfg = self.config
-        self.model = build_model(cfg)
+        self.n_joints = n = self.robot.n_joints
+        self.model = build_model(cfg, self.robot)
         self.data = mujoco.MjData(self.model)
         self.dt = cfg["control_period"]
         self.n_substeps = int(round(self.dt / cfg["physics_timestep"]))
-        self.joint_names = list(cfg["joint_names"])
-        self.cup_geometry = CupGeometry.from_config(cfg["cup"])
+        self.joint_names = self.robot.joint_names
+        self.cup_geometry = self.robot.cup
         self._pert = cfg["perturbation"]
         self.rng = rng if rng is not None else np.random.default_rng(cfg["seed"])
 
         m = self.model
         qadr = [m.jnt_qposadr[m.joint(n).id] for n in self.joint_names]
-        if qadr != list(range(N_JOINTS)):
-            raise ValueError(f"arm joints must be the model's first {N_JOINTS} coordinates")
+        if qadr != list(range(n)):
+            raise ValueError(f"arm joints must be the model's first {n} coordinates")
         self._torque_limit = m.actuator_ctrlrange[:, 1].copy()
         self._ball_body = m.body("ball").id
         ball_jnt = m.joint("ball_free")
@@ -85,8 +89,8 @@ class BallCupSim:
         self._string = m.tendon("string").id
         self._noisy = self._pert["enabled"] and (self._pert["joint_position_noise_std"] > 0
                                                  or self._pert["joint_velocity_noise_std"] > 0)
-        self._q_noise = np.zeros(N_JOINTS)
-        self._qd_noise = np.zeros(N_JOINTS)
+        self._q_noise = np.zeros(n)
+        self._qd_noise = np.zeros(n)
         self._nominal = dict(length=cfg["string"]["length"], mass=cfg["ball"]["mass"],
                              inertia=m.body_inertia[self._ball_body].copy())
         self._delay: deque = deque()
@@ -107,7 +111,7 @@ class BallCupSim:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self._apply_episode_perturbations()
-        d.qpos[:N_JOINTS] = q0
+        d.qpos[:self.n_joints] = q0
         mujoco.mj_kinematics(m, d)
         anchor = d.site_xpos[self._anchor_site].copy()
         offset = np.zeros(2)
@@ -195,8 +199,8 @@ class BallCupSim:
             out["q"][i] = self.q
             out["qd"][i] = self.qd
         else:
-            out["q"][i] = d.qpos[:N_JOINTS]
-            out["qd"][i] = d.qvel[:N_JOINTS]
+            out["q"][i] = d.qpos[:self.n_joints]
+            out["qd"][i] = d.qvel[:self.n_joints]
         out["effort"][i] = d.actuator_force
         qa = self._ball_qadr
         out["ball_pos"][i] = d.qpos[qa:qa + 3]
@@ -224,13 +228,13 @@ class BallCupSim:
     @property
     def q(self) -> np.ndarray:
         """Measured joint positions (7,) rad (with sensing noise when perturbations are on)."""
-        q = self.data.qpos[:N_JOINTS]
+        q = self.data.qpos[:self.n_joints]
         return q + self._q_noise if self._noisy else q.copy()
 
     @property
     def qd(self) -> np.ndarray:
         """Measured joint velocities (7,) rad/s."""
-        qd = self.data.qvel[:N_JOINTS]
+        qd = self.data.qvel[:self.n_joints]
         return qd + self._qd_noise if self._noisy else qd.copy()
 
     @property
@@ -314,11 +318,11 @@ class BallCupSim:
 
     def _draw_sensor_noise(self) -> None:
         p = self._pert
-        self._q_noise = self.rng.normal(0.0, p["joint_position_noise_std"], N_JOINTS)
-        self._qd_noise = self.rng.normal(0.0, p["joint_velocity_noise_std"], N_JOINTS)
+        self._q_noise = self.rng.normal(0.0, p["joint_position_noise_std"], self.n_joints)
+        self._qd_noise = self.rng.normal(0.0, p["joint_velocity_noise_std"], self.n_joints)
 
-    @staticmethod
-    def _check_vector(x, name: str, n: int = N_JOINTS) -> np.ndarray:
+    def _check_vector(self, x, name: str, n: int | None = None) -> np.ndarray:
+        n = self.n_joints if n is None else n
         arr = np.array(x, dtype=float)          # a copy: the caller may reuse its buffer
         if arr.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")

@@ -156,7 +156,7 @@ class DirectRobot:
         from ballcup_ros.robot.dynamics import InverseDynamics
         from ballcup_ros.sim.simulator import BallCupSim
         self.sim = sim if sim is not None else BallCupSim()
-        self.controller = controller if controller is not None else InverseDynamics(sim_config=self.sim.config)
+        self.controller = controller if controller is not None else InverseDynamics(self.sim.robot)
         self.settle_time = default_settle_time() if settle_time is None else float(settle_time)
         if limits is None:
             from ballcup_ros.common.params import load_defaults

@@ -24,6 +24,7 @@ from typing import Any, Callable, Sequence
 
 from ballcup_ros.common.params import Param, ParameterError, load_defaults, validate
 from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.robot.description import MOVED_TO_ROBOT
 
 __all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
            "SignalWatch", "message_is_finite"]
@@ -72,6 +73,8 @@ def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     known = {p.name for p in schema} | {"use_sim_time"}
     for name in overrides:
+        if name in MOVED_TO_ROBOT and name not in known:
+            raise ParameterError(name, overrides[name].value, f"no value here: it moved to {MOVED_TO_ROBOT[name]}")
         if name not in known:
             raise ParameterError(name, overrides[name].value,
                                  "a parameter of node '" + node.get_name() + "': " + ", ".join(sorted(known - {"use_sim_time"})))

@@ -31,7 +31,7 @@ Services
   /dmp/stop       std_srvs/Trigger              abort the active motion (its /dmp/done then has
                                                 "aborted": reason); success false when none is active
 Parameters (config/dmp.yaml)
-  dmp_file, joint_names, settle_time, goto_velocity_fraction, goto_min_duration,
+  dmp_file, settle_time, goto_velocity_fraction, goto_min_duration,
   position_margin (rad kept free of the URDF position limits), state_timeout (s without
   /joint_states during a motion -> the motion is aborted, never resumed)
 
@@ -63,14 +63,13 @@ from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.io.monitor import SilenceDetector
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive, vector
-from ballcup_ros.robot.description import joint_limits
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
+from ballcup_ros.robot.description import robot_description
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = [
     Param("dmp_file", str, "path of a DMP file, or '' for the shipped initial DMP"),
-    Param("joint_names", "str[]", "the 7 arm joint names", vector(7)),
     Param("settle_time", float, "s", non_negative),
     Param("goto_velocity_fraction", float, "fraction of the velocity limits", in_range(0.01, 1.0)),
     Param("goto_min_duration", float, "s", in_range(0.1, 60.0)),
@@ -127,10 +126,9 @@ def make_node(**node_kwargs):
         def __init__(self):
             super().__init__("dmp", **node_kwargs)
             p = declare_and_validate(self, SCHEMA, "dmp")
-            self.joint_names = list(p["joint_names"])
-            limits = joint_limits()
-            if list(limits.names) != self.joint_names:
-                raise ParameterError("joint_names", self.joint_names, f"the URDF's joints {list(limits.names)}")
+            robot = robot_description()
+            self.joint_names = robot.joint_names
+            limits = robot.limits
             self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
             self.settle_ticks = int(round(p["settle_time"] / self.dmp.dt))
             self._dt_ns = int(round(self.dmp.dt * 1e9))

@@ -72,6 +72,7 @@ import numpy as np
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+from ballcup_ros.robot.description import robot_description
 
 def _json_object(text: str):
     try:
@@ -416,8 +417,7 @@ def main(argv=None) -> int:
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        cfg = load_sim_config()
-        ros_robot = RosRobot(node, executor, cfg["joint_names"], dmp.n_basis, dmp.dt,
+        ros_robot = RosRobot(node, executor, robot_description().joint_names, dmp.n_basis, dmp.dt,
                              confirm_reset=_confirm_on_console, data_timeout=params["data_timeout"])
         ros_robot.should_stop = lambda: stop["flag"]
         try:
@@ -488,7 +488,7 @@ def main(argv=None) -> int:
             publish_record(episode_pub, writer, "aborted", data, ros_robot.latest_js_ns or 0)
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
-        loop = LearningLoop(robot, dmp, optimizer, CupGeometry.from_config(cfg["cup"]),
+        loop = LearningLoop(robot, dmp, optimizer, robot_description().cup,
                             on_episode=on_episode, on_abort=on_abort, weights_only=True,
                             crossing_offset=params["crossing_offset"], first_index=done)
         t0 = time.monotonic()

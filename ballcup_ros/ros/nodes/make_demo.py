@@ -48,6 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ballcup_ros.robot.description import robot_description
 
 
 def make_teacher_node(reference, **node_kwargs):
@@ -69,7 +70,7 @@ def make_teacher_node(reference, **node_kwargs):
             self.active = False
             self.pub = self.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
             self.create_subscription(JointState, "/joint_states", self._on_state, qos("state"))
-            self._msg = JointTrajectory(joint_names=list(load_sim_config()["joint_names"]))
+            self._msg = JointTrajectory(joint_names=robot_description().joint_names)
             self._pt = JointTrajectoryPoint()
             self._msg.points = [self._pt]
 
@@ -187,7 +188,7 @@ def score_bag(path) -> dict:
     cup = np.array([poses["/cup/pose"][s] for s in stamps])
     t = (np.array(stamps) - stamps[0]) * 1e-9
     sc = score_episode(t, ball, cup[:, :3], quaternion_z_axis(cup[:, 3:]),
-                       CupGeometry.from_config(load_sim_config()["cup"]))
+                       robot_description().cup)
     return {"miss_distance": sc.crossing.miss_distance, "t_c": sc.crossing.t_c,
             "reward": sc.reward, "success": sc.success}
 
@@ -277,7 +278,7 @@ def main(argv=None) -> int:
         "mismatch": f"the plan was made for a {believed} m string; the toy's string is {nominal} m",
         "noise_amplitude": repr(noise), "noise_correlation_time": repr(dm.NOISE_CORRELATION_TIME),
         "sensor_noise": "config/sim.yaml perturbation.joint_position_noise_std / joint_velocity_noise_std",
-        "generator": "ballcup_ros.imitation.demonstration", "joint_names": ",".join(load_sim_config()["joint_names"]),
+        "generator": "ballcup_ros.imitation.demonstration", "joint_names": ",".join(robot_description().joint_names),
     }
     demo_meta = {"plan": json.dumps(plan.to_dict()), "checks": json.dumps(checks),
                  "optimiser": json.dumps({k: v for k, v in opt_info.items() if k != "x"}, default=str),

@@ -56,6 +56,7 @@ import numpy as np
 from ballcup_ros.common.params import ParameterError
 from ballcup_ros.learning.swingup import SARSA_SCHEMA, TASK_KEYS, load_sarsa_config, sarsa_defaults
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+from ballcup_ros.robot.description import robot_description
 
 SCHEMA = SARSA_SCHEMA
 
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
         for n in nodes:
             executor.add_node(n)
         cfg = load_sim_config()
-        robot = SarsaRosRobot(node, executor, cfg["joint_names"], cfg["control_period"],
+        robot = SarsaRosRobot(node, executor, robot_description().joint_names, cfg["control_period"],
                               confirm_reset=_confirm_on_console)
         robot.should_stop = lambda: stop["flag"]
         try:

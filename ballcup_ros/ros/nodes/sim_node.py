@@ -18,8 +18,8 @@ Services
 Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
   mode                        lockstep: one control period per command received (deterministic);
                               realtime: a 500 Hz wall-clock timer, zero-order hold of the last command
-  seed, control_period, physics_timestep, joint_names, start_posture, armature,
-  cup.*, ball.*, string.*, contact.*, perturbation.*   - see config/sim.yaml
+  seed, control_period, physics_timestep, start_posture, ball.*, string.*, contact.*,
+  perturbation.*   - see config/sim.yaml; the arm and its cup are config/robot.yaml's
 
 Time: every message of one step carries the same stamp. Stamps and /clock never run
 backwards: the clock goes on across resets (the episode's start time is in the reset reply).

@@ -44,6 +44,7 @@ from typing import Callable, Iterable, Mapping
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative
 from ballcup_ros.ros.nodes._ros import qos
+from ballcup_ros.robot.description import robot_description
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
 #: message types of the topics recorded by default
@@ -312,10 +313,9 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
                 if stop():
                     raise KeyboardInterrupt
                 executor.spin_once(timeout_sec=0.05)
-        cfg = load_sim_config()
         meta = {"tool": "teach_in", "output": str(params["output"]),
                 "topics": ",".join(params["topics"]), "duration": repr(params["duration"]),
-                "torque_node": torque, "joint_names": ",".join(cfg["joint_names"]),
+                "torque_node": torque, "joint_names": ",".join(robot_description().joint_names),
                 "command": " ".join(sys.argv)}
         recorder.start(params["output"], meta)
         t0 = node.get_clock().now().nanoseconds

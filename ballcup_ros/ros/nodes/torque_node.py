@@ -19,7 +19,7 @@ Parameters (config/torque.yaml)
   kp, kd            7 gains each (N m/rad, N m s/rad)
   watchdog_timeout  s (stamp time) without a fresh reference in realtime -> hold the current posture
   position_margin   rad: references are stopped this short of the URDF position limits
-  joint_names, armature, cup.*, ball.* come from config/sim.yaml (the robot's payload)
+  joints, armature, cup and hanging ball come from the robot description (config/robot.yaml)
 
 Faults: references or joint states with non-finite values, wrong lengths or unknown joints are
 rejected (throttled error naming the topic and the fault, counted); joint names in another
