@@ -16,6 +16,9 @@ _LAZY = {
     "InverseDynamics": "ballcup_ros.robot.dynamics",
     "rollout": "ballcup_ros.task.episode",
     "learn": "ballcup_ros.learning.loop",
+    "DMP": "ballcup_ros.motion.dmp",
+    "PoWER": "ballcup_ros.learning.power",
+    "RobotDescription": "ballcup_ros.robot.description",
 }
 
 

@@ -82,7 +82,7 @@ def test_weights_of_another_shape_are_rejected(graph):
 
 def test_start_reply_names_the_weights(graph, dmp_file):
     from ballcup_ros.motion.dmp import DMP
-    from ballcup_ros.ros.nodes.dmp_node import weights_hash
+    from ballcup_ros.ros.interfaces import weights_hash
     w = DMP.load(dmp_file).weights * 0.5
     rec = graph.robot.run(w)
     assert rec.info["start"]["weights_hash"] == weights_hash(w)

@@ -24,6 +24,8 @@ pytestmark = pytest.mark.ros
     ("dmp", ["-p", "dmp_file:=/nonexistent/dmp.yaml"], "dmp_file"),
     ("dmp", ["-p", "settle_time:=-1.0"], "settle_time"),
     ("dmp", ["-p", "joint_names:=[a, b, c, d, e, f, g]"], "joint_names"),
+    ("sim", ["-p", "armature:=[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"], "armature"),
+    ("torque", ["-p", "cup.mass:=0.2"], "cup.mass"),
 ])
 def test_bad_parameter_exits_non_zero_naming_it(spawn, exe, args, name):
     child = spawn.run([*spawn_argv(exe), "--ros-args", *args], timeout=60)
@@ -31,6 +33,8 @@ def test_bad_parameter_exits_non_zero_naming_it(spawn, exe, args, name):
     err = child.stderr()
     assert f"parameter '{name}'" in err and "expected" in err, err
     assert "ready" not in err                       # it stopped before doing anything
+    if name in ("joint_names", "armature", "cup.mass"):  # moved to the robot description
+        assert "moved to" in err and ("config/robot.yaml" in err or "URDF" in err), err
 
 
 def spawn_argv(exe):

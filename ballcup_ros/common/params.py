@@ -10,6 +10,7 @@ before they do anything.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -21,7 +22,7 @@ from ballcup_ros.common import resources
 __all__ = [
     "ParameterError", "Param", "validate", "flatten", "unflatten",
     "load_parameter_file", "load_defaults", "positive", "non_negative",
-    "in_range", "one_of", "vector",
+    "in_range", "one_of", "vector", "json_object",
 ]
 
 
@@ -129,6 +130,17 @@ def one_of(*choices: Any) -> Check:
     """Check factory: the value is one of ``choices``."""
     def check(x):
         return None if x in choices else "one of " + ", ".join(repr(c) for c in choices)
+    return check
+
+
+def json_object(example: str) -> Check:
+    """Check factory: a string holding a JSON object, such as ``example``."""
+    def check(text):
+        try:
+            value = json.loads(text)
+        except (TypeError, ValueError):
+            value = None
+        return None if isinstance(value, dict) else f"a JSON object, e.g. '{example}'"
     return check
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.task.episode import EpisodeResult, evaluate
 from ballcup_ros.learning.policy_search import EpisodicOptimizer, make_optimizer
+from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
            "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
@@ -150,21 +151,6 @@ class EpisodeLog:
     rejected: Optional[str] = None
 
 
-class CatchIndices:
-    """``first_catch`` and ``regular_success`` of any history with a ``successes`` sequence."""
-
-    successes: np.ndarray
-
-    @property
-    def first_catch(self) -> Optional[int]:
-        """1-based number of the first episode that caught the ball, or None."""
-        return first_catch_index(self.successes)
-
-    @property
-    def regular_success(self) -> Optional[int]:
-        """1-based number of the last episode of the first window of 10 with >= 8 catches."""
-        return regular_success_index(self.successes)
-
 
 @dataclass
 class History(CatchIndices):
@@ -197,22 +183,6 @@ class History(CatchIndices):
     options: dict
     crossing_offset: Optional[float] = None
 
-
-def first_catch_index(successes) -> Optional[int]:
-    """1-based index of the first True, or None."""
-    hits = np.flatnonzero(np.asarray(successes, dtype=bool))
-    return int(hits[0]) + 1 if hits.size else None
-
-
-def regular_success_index(successes, window: int = 10, required: int = 8) -> Optional[int]:
-    """1-based index of the last episode of the first ``window`` consecutive episodes with at
-    least ``required`` successes, or None."""
-    s = np.asarray(successes, dtype=int)
-    if s.size < window:
-        return None
-    counts = np.convolve(s, np.ones(window, dtype=int), mode="valid")
-    hits = np.flatnonzero(counts >= required)
-    return int(hits[0]) + window if hits.size else None
 
 
 class LearningLoop:

@@ -26,7 +26,6 @@ PoWER's. :func:`learn_sarsa` runs the learning on the direct path.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -37,21 +36,16 @@ import numpy as np
 from ballcup_ros.task import ballistic
 from ballcup_ros.common.params import (Param, ParameterError, in_range, load_parameter_file, non_negative, one_of,
                      positive, validate)
-from ballcup_ros.learning.loop import CatchIndices
+from ballcup_ros.task.metrics import CatchIndices
 from ballcup_ros.task.reward import score_episode
 from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
+from ballcup_ros.common.params import json_object
 
 __all__ = ["SARSA_SCHEMA", "load_sarsa_config", "Observation", "SwingUpCatch", "run_direct",
            "SarsaEpisodeLog", "SarsaHistory", "SarsaRun", "learn_sarsa", "make_agent", "build_episode", "observe",
            "make_discretiser"]
 
 
-def _json_object(text: str):
-    try:
-        value = json.loads(text)
-    except ValueError:
-        value = None
-    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"string.length\": 0.35}'"
 
 
 def _increasing(x) -> Optional[str]:
@@ -83,7 +77,7 @@ SARSA_SCHEMA = [
     Param("seed", int, "seed of the run's Generator", non_negative),
     Param("output_dir", str, "folder for the run's folders"),
     Param("use_sim", bool, "bring up the simulated robot in this process"),
-    Param("sim_overrides", str, "JSON of config/sim.yaml overrides for the embedded sim", _json_object),
+    Param("sim_overrides", str, "JSON of config/sim.yaml overrides for the embedded sim", json_object('{"string.length": 0.35}')),
     Param("record", bool, "write the MCAP bag"),
     Param("robot_timeout", float, "s", positive),
     Param("evaluate_final", bool, "run the greedy policy at the end"),

@@ -308,7 +308,7 @@ class RosRobot:
 
     def send_weights(self, weights: np.ndarray) -> str:
         """Publish the weights (n_joints, n_basis); returns their hash as the dmp node computes it."""
-        from ballcup_ros.ros.nodes.dmp_node import weights_hash
+        from ballcup_ros.ros.interfaces import weights_hash
         w = np.ascontiguousarray(weights, dtype=np.float64)
         if w.shape != (len(self.joint_names), self.n_basis):
             raise ValueError(f"weights must have shape ({len(self.joint_names)}, {self.n_basis}), got {w.shape}")

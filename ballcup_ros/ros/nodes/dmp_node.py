@@ -52,7 +52,6 @@ usage: ros2 run ballcup_ros dmp [--ros-args -p dmp_file:=FILE]
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 
@@ -66,6 +65,7 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
+from ballcup_ros.ros.interfaces import weights_hash
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = [
@@ -89,11 +89,6 @@ def load_dmp_file(path: str) -> tuple[DMP, str]:
     if dmp.n_joints != 7:
         raise ParameterError("dmp_file", path, f"a DMP of 7 joints (it has {dmp.n_joints})")
     return dmp, resolved
-
-
-def weights_hash(weights: np.ndarray) -> str:
-    """Short content hash (12 hex digits) of a float64 weight array."""
-    return hashlib.sha256(np.ascontiguousarray(weights, dtype=np.float64).tobytes()).hexdigest()[:12]
 
 
 def parse_weights(msg, n_joints: int, n_basis: int) -> np.ndarray:

@@ -73,13 +73,11 @@ import numpy as np
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.common.params import json_object
+from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
+                                             take_episode_tail)
+from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 
-def _json_object(text: str):
-    try:
-        value = json.loads(text)
-    except ValueError:
-        return "a JSON object, e.g. '{\"alpha\": 0.3}'"
-    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"alpha\": 0.3}'"
 
 
 SCHEMA = [
@@ -97,7 +95,7 @@ SCHEMA = [
     Param("power.credit", str, "episode or time (return-to-go per basis)", one_of("episode", "time")),
     Param("power.decay", float, "per-episode factor of sigma with exploration decay",
           in_range(0.0, 1.0, lo_open=True)),
-    Param("options", str, "JSON object of further options of the algorithm", _json_object),
+    Param("options", str, "JSON object of further options of the algorithm", json_object('{"alpha": 0.3}')),
     Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
     Param("evaluate_final", bool, "run the mean policy at the end"),
     Param("robot_timeout", float, "s", positive),
@@ -107,25 +105,6 @@ SCHEMA = [
     Param("record", bool, "write the MCAP bag"),
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
 ]
-
-#: topics recorded from the graph: (topic, type name, python type path); /learner/episode is
-#: written into the bag directly by the learner
-RECORDED = [
-    ("/joint_states", "sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
-    ("/ball/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
-    ("/cup/pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs.msg:PoseStamped"),
-    ("/dmp/reference", "trajectory_msgs/msg/JointTrajectory", "trajectory_msgs.msg:JointTrajectory"),
-    ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
-    ("/dmp/weights", "std_msgs/msg/Float64MultiArray", "std_msgs.msg:Float64MultiArray"),
-    ("/dmp/done", "std_msgs/msg/String", "std_msgs.msg:String"),
-]
-
-
-def _import(path: str):
-    import importlib
-    module, name = path.split(":")
-    return getattr(importlib.import_module(module), name)
-
 
 def optimizer_options(params: dict) -> dict:
     """The optimizer's options from the flat validated parameters: ``sigma``,
@@ -155,47 +134,6 @@ def episode_record(log, record, seed: int, algorithm: str) -> dict:
         "episode_params": info.get("reset", {}).get("episode_params"),
         "weights": [float(v) for v in log.params],
     }
-
-
-class _Recorder:
-    """Raw subscriptions on the recorded topics, written as CDR bytes into the bag. Log time is
-    the sim clock as the recorder saw it: the stamp of the latest /joint_states received."""
-
-    def __init__(self, node, writer, clock):
-        from ballcup_ros.ros.nodes._ros import qos
-        self.writer, self.clock = writer, clock
-        self.dropped: dict[str, int] = {}           # non-finite messages kept out of the bag
-        self.subscriptions = []
-        for topic, type_name, type_path in RECORDED:
-            profile = qos("latched") if topic == "/dmp/weights" else qos("stream")
-            self.subscriptions.append(node.create_subscription(
-                _import(type_path), topic, self._writer_for(topic, type_name), profile, raw=True))
-
-    def matched(self) -> bool:
-        """True when every streamed topic's publisher is matched (nothing of episode 1 is lost)."""
-        streamed = {"/joint_states", "/ball/pose", "/cup/pose", "/dmp/reference",
-                    "/effort_controller/commands"}
-        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
-                   if sub.topic_name in streamed)
-
-    def _writer_for(self, topic, type_name):
-        from ballcup_ros.io.monitor import may_hold_nonfinite
-        from ballcup_ros.ros.nodes._ros import message_is_finite
-        typ = _import(next(path for t, _, path in RECORDED if t == topic))
-
-        def write(data: bytes):
-            if may_hold_nonfinite(data):            # rare: confirm by decoding
-                from rclpy.serialization import deserialize_message
-                try:
-                    ok = message_is_finite(deserialize_message(data, typ))
-                except Exception:  # noqa: BLE001 - undecodable: keep it out
-                    ok = False
-                if not ok:
-                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
-                    return
-            now = self.clock() or 0
-            self.writer.write(topic, type_name, data, now)
-        return write
 
 
 class _StopFlag:
@@ -301,63 +239,6 @@ def _check_dmp_limits(dmp, path: str) -> None:
         raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
 
-def _confirm_on_console():
-    if sys.stdin is None or not sys.stdin.isatty():
-        print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
-        return
-    input("[learner] untangle the string, let the ball hang still, then press Enter ")
-
-
-def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> "_Recorder":
-    """Subscribe a :class:`_Recorder` writing into ``writer`` to the recorded topics and wait
-    (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
-    warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
-    from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
-    recorder = _Recorder(node, writer, latest_ns)
-    try:
-        spin_until(recorder.matched, timeout, "the recorded topics")
-    except RobotTimeout as exc:
-        log.warn(f"recording may miss the start: {exc}")
-    return recorder
-
-
-def take_episode_tail(executor) -> None:
-    """Let the recorder take the messages of the episode's last ticks still in the queues."""
-    for _ in range(5):
-        executor.spin_once(timeout_sec=0.002)
-
-
-def drain(executor, seconds: float = 0.3) -> None:
-    """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
-    until = time.monotonic() + seconds
-    while time.monotonic() < until:
-        executor.spin_once(timeout_sec=0.02)
-
-
-def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:
-    """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
-    and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
-    next episode)."""
-    from std_msgs.msg import String
-    msg = String(data=json.dumps(data, allow_nan=False))
-    publisher.publish(msg)
-    if writer is not None:
-        writer.write("/learner/episode", "std_msgs/msg/String", msg, stamp_ns)
-        writer.write_metadata(name, {k: json.dumps(v) for k, v in data.items()})
-        writer.flush()
-
-
-def _run_dir(base: str, seed: int) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = Path(base) / f"{stamp}-seed{seed}"
-    n = 1
-    while path.exists():
-        n += 1
-        path = Path(base) / f"{stamp}-seed{seed}-{n}"
-    path.mkdir(parents=True)
-    return path
-
-
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if _wants_help(argv):
@@ -374,8 +255,6 @@ def main(argv=None) -> int:
     from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
     from ballcup_ros.learning.policy_search import make_optimizer
     from ballcup_ros.learning.resume import state_record
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.robot.cup import CupGeometry
     from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
     from ballcup_ros.ros.nodes._ros import qos
     from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout, RosRobot
@@ -418,7 +297,7 @@ def main(argv=None) -> int:
         for n in nodes:
             executor.add_node(n)
         ros_robot = RosRobot(node, executor, robot_description().joint_names, dmp.n_basis, dmp.dt,
-                             confirm_reset=_confirm_on_console, data_timeout=params["data_timeout"])
+                             confirm_reset=confirm_on_console, data_timeout=params["data_timeout"])
         ros_robot.should_stop = lambda: stop["flag"]
         try:
             ros_robot.wait_for_robot(params["robot_timeout"])
@@ -439,7 +318,7 @@ def main(argv=None) -> int:
             except ResumeError as exc:
                 print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
                 return 2
-        run_dir = _run_dir(params["output_dir"], params["seed"])
+        run_dir = make_run_dir(params["output_dir"], params["seed"])
         done = 0 if point is None else point.n_episodes
         if params["record"]:
             from ballcup_ros.io.bag import BagWriter
@@ -481,7 +360,7 @@ def main(argv=None) -> int:
 
         def on_abort(params_, exc, attempt):
             log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
-            from ballcup_ros.ros.nodes.dmp_node import weights_hash
+            from ballcup_ros.ros.interfaces import weights_hash
             w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
             data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
                     "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}

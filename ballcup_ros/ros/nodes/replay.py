@@ -44,7 +44,6 @@ usage: ros2 run ballcup_ros replay --ros-args -p bag:=runs/.../episodes.mcap [-p
 """
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import signal
@@ -53,6 +52,8 @@ import time
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, one_of
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+from ballcup_ros.common.params import json_object
+from ballcup_ros.ros.interfaces import message_class
 
 
 def _selection(text: str):
@@ -64,12 +65,6 @@ def _selection(text: str):
     return None
 
 
-def _json_object(text: str):
-    try:
-        value = json.loads(text)
-    except ValueError:
-        return "a JSON object, e.g. '{\"string.length\": 0.35}'"
-    return None if isinstance(value, dict) else "a JSON object, e.g. '{\"string.length\": 0.35}'"
 
 
 def _nonempty(text: str):
@@ -97,7 +92,7 @@ SCHEMA = [
     Param("clock", bool, "publish /clock"),
     Param("wait_for", str, "comma-separated topics to wait for a subscriber of"),
     Param("start_delay", float, "s before playing", in_range(0.0, 60.0)),
-    Param("sim_overrides", str, "JSON overrides of config/sim.yaml for resimulate", _json_object),
+    Param("sim_overrides", str, "JSON overrides of config/sim.yaml for resimulate", json_object('{"string.length": 0.35}')),
     Param("dmp_file", str, "DMP file for resimulate, '' = recorded"),
     Param("video_format", str, "gif or mp4", one_of("gif", "mp4")),
     Param("video_speed", float, "video speed relative to real time", in_range(0.01, 10.0)),
@@ -109,11 +104,6 @@ SCHEMA = [
 
 def _split(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
-
-
-def _msg_class(type_name: str):
-    pkg, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def main(argv=None) -> int:
@@ -249,7 +239,7 @@ def _play(node, reader, chosen, params, stop) -> int:
     pubs = {}
     for t in topics:
         profile = qos("latched") if t == "/dmp/weights" else lossless
-        pubs[t] = node.create_publisher(_msg_class(have[t]), t, profile)
+        pubs[t] = node.create_publisher(message_class(have[t]), t, profile)
     clock_pub = node.create_publisher(Clock, "/clock", lossless) if params["clock"] else None
     clock = Clock()
     wanted = _split(params["wait_for"])

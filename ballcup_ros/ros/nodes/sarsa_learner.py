@@ -101,8 +101,9 @@ def main(argv=None) -> int:
     from ballcup_ros.learning.swingup import SarsaRun, build_episode
     from ballcup_ros.ros.nodes import sim_node, torque_node
     from ballcup_ros.ros.nodes._ros import qos
-    from ballcup_ros.ros.nodes.learner import (_confirm_on_console, _run_dir, drain, publish_record, start_recording,
-                          take_episode_tail)
+    from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
+                                                 take_episode_tail)
+    from ballcup_ros.ros.learner_support import run_dir as make_run_dir
     from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
     from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
 
@@ -146,7 +147,7 @@ def main(argv=None) -> int:
             executor.add_node(n)
         cfg = load_sim_config()
         robot = SarsaRosRobot(node, executor, robot_description().joint_names, cfg["control_period"],
-                              confirm_reset=_confirm_on_console)
+                              confirm_reset=confirm_on_console)
         robot.should_stop = lambda: stop["flag"]
         try:
             robot.wait_for_robot(params["robot_timeout"])
@@ -155,7 +156,7 @@ def main(argv=None) -> int:
                   f"this ROS_DOMAIN_ID?)", file=sys.stderr)
             return 1
 
-        run_dir = _run_dir(params["output_dir"], seed)
+        run_dir = make_run_dir(params["output_dir"], seed)
         q_out = Path(params["q_table_out"]) if params["q_table_out"] else run_dir / "q_table.npz"
         options = {k: params[k] for k in TASK_KEYS}
         if params["record"]:

@@ -1,0 +1,68 @@
+"""The graph's interfaces in one place: topic and service names, message types, and the helpers
+both ends of a topic share (no rclpy at import time).
+
+Names are the defaults; every one is remappable with ``--ros-args -r old:=new``. The node
+graph and the protocol of one episode are drawn in docs/architecture.md.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+
+import numpy as np
+
+__all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
+           "DMP_WEIGHTS", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
+           "DMP_GOTO_START", "DMP_STOP", "TOPIC_TYPES", "RECORDED", "STREAMED",
+           "message_class", "weights_hash"]
+
+# -- topics ----------------------------------------------------------------------------------
+JOINT_STATES = "/joint_states"                    # sensor_msgs/JointState, the arm's state
+BALL_POSE = "/ball/pose"                          # geometry_msgs/PoseStamped, motion capture
+CUP_POSE = "/cup/pose"                            # geometry_msgs/PoseStamped, motion capture
+DMP_REFERENCE = "/dmp/reference"                  # trajectory_msgs/JointTrajectory, one point
+EFFORT_COMMANDS = "/effort_controller/commands"   # std_msgs/Float64MultiArray, N m per joint
+DMP_WEIGHTS = "/dmp/weights"                      # std_msgs/Float64MultiArray, joints x basis, latched
+DMP_DONE = "/dmp/done"                            # std_msgs/String (JSON), movement finished
+LEARNER_EPISODE = "/learner/episode"              # std_msgs/String (JSON), one per episode
+
+# -- services (std_srvs/Trigger) -------------------------------------------------------------
+SIM_RESET = "/sim/reset"
+DMP_START = "/dmp/start"
+DMP_GOTO_START = "/dmp/goto_start"
+DMP_STOP = "/dmp/stop"
+
+TOPIC_TYPES = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    BALL_POSE: "geometry_msgs/msg/PoseStamped",
+    CUP_POSE: "geometry_msgs/msg/PoseStamped",
+    DMP_REFERENCE: "trajectory_msgs/msg/JointTrajectory",
+    EFFORT_COMMANDS: "std_msgs/msg/Float64MultiArray",
+    DMP_WEIGHTS: "std_msgs/msg/Float64MultiArray",
+    DMP_DONE: "std_msgs/msg/String",
+    LEARNER_EPISODE: "std_msgs/msg/String",
+}
+
+#: what the learner records from the graph (/learner/episode it writes itself)
+RECORDED = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS, DMP_WEIGHTS, DMP_DONE)
+#: the recorded topics that stream once per control tick
+STREAMED = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS)
+
+
+def message_class(type_name: str):
+    """The Python message class of a ROS type name, e.g. ``"sensor_msgs/msg/JointState"``
+    (``pkg/Type`` is accepted too). Imports the message package on first use."""
+    parts = type_name.split("/")
+    if len(parts) == 3 and parts[1] == "msg":
+        pkg, name = parts[0], parts[2]
+    elif len(parts) == 2:
+        pkg, name = parts
+    else:
+        raise ValueError(f"not a message type name: {type_name!r} (expected pkg/msg/Type)")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def weights_hash(weights: np.ndarray) -> str:
+    """Short content hash (12 hex digits) of a float64 weight array: the ``dmp`` node names the
+    weights it runs by it in its ``/dmp/start`` answer, the learner checks it."""
+    return hashlib.sha256(np.ascontiguousarray(weights, dtype=np.float64).tobytes()).hexdigest()[:12]

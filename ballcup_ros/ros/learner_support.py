@@ -1,0 +1,114 @@
+"""What the two learner executables (``learner``, ``sarsa_learner``) share on the live graph:
+the run folder, the operator's confirmation, the bag recorder of the graph's topics, and the
+per-episode record published on /learner/episode and written into the bag."""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+
+from ballcup_ros.io.monitor import may_hold_nonfinite
+from ballcup_ros.ros.interfaces import (DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES,
+                                        message_class)
+from ballcup_ros.ros.nodes._ros import message_is_finite, qos
+
+__all__ = ["Recorder", "start_recording", "take_episode_tail", "drain", "publish_record",
+           "confirm_on_console", "run_dir"]
+
+
+class Recorder:
+    """Raw subscriptions on the recorded topics, written as CDR bytes into the bag. Log time is
+    the sim clock as the recorder saw it: the stamp of the latest /joint_states received."""
+
+    def __init__(self, node, writer, clock):
+        self.writer, self.clock = writer, clock
+        self.dropped: dict[str, int] = {}           # non-finite messages kept out of the bag
+        self.subscriptions = []
+        for topic in RECORDED:
+            profile = qos("latched") if topic == DMP_WEIGHTS else qos("stream")
+            self.subscriptions.append(node.create_subscription(
+                message_class(TOPIC_TYPES[topic]), topic, self._writer_for(topic, TOPIC_TYPES[topic]),
+                profile, raw=True))
+
+    def matched(self) -> bool:
+        """True when every streamed topic's publisher is matched (nothing of episode 1 is lost)."""
+        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
+                   if sub.topic_name in STREAMED)
+
+    def _writer_for(self, topic, type_name):
+        typ = message_class(type_name)
+
+        def write(data: bytes):
+            if may_hold_nonfinite(data):            # rare: confirm by decoding
+                from rclpy.serialization import deserialize_message
+                try:
+                    ok = message_is_finite(deserialize_message(data, typ))
+                except Exception:  # noqa: BLE001 - undecodable: keep it out
+                    ok = False
+                if not ok:
+                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
+                    return
+            now = self.clock() or 0
+            self.writer.write(topic, type_name, data, now)
+        return write
+
+
+def confirm_on_console():
+    """Ask the operator on the console to settle the ball (no console: assume it hangs still)."""
+    if sys.stdin is None or not sys.stdin.isatty():
+        print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
+        return
+    input("[learner] untangle the string, let the ball hang still, then press Enter ")
+
+
+def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> "Recorder":
+    """Subscribe a :class:`Recorder` writing into ``writer`` to the recorded topics and wait
+    (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
+    warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
+    recorder = Recorder(node, writer, latest_ns)
+    try:
+        spin_until(recorder.matched, timeout, "the recorded topics")
+    except RobotTimeout as exc:
+        log.warn(f"recording may miss the start: {exc}")
+    return recorder
+
+
+def take_episode_tail(executor) -> None:
+    """Let the recorder take the messages of the episode's last ticks still in the queues."""
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.002)
+
+
+def drain(executor, seconds: float = 0.3) -> None:
+    """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:
+    """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
+    and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
+    next episode)."""
+    from std_msgs.msg import String
+    msg = String(data=json.dumps(data, allow_nan=False))
+    publisher.publish(msg)
+    if writer is not None:
+        writer.write(LEARNER_EPISODE, "std_msgs/msg/String", msg, stamp_ns)
+        writer.write_metadata(name, {k: json.dumps(v) for k, v in data.items()})
+        writer.flush()
+
+
+def run_dir(base: str, seed: int) -> Path:
+    """A new folder ``<base>/<date-time>-seed<seed>`` (``-2``, ``-3``, ... when it exists)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = Path(base) / f"{stamp}-seed{seed}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(base) / f"{stamp}-seed{seed}-{n}"
+    path.mkdir(parents=True)
+    return path
