@@ -23,15 +23,15 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ballcup_ros.common.params import Param, in_range, load_defaults, one_of, positive, validate
+from ballcup_ros.common.params import Param, in_range, load_defaults, one_of, positive, validate, vector
 from ballcup_ros.robot.cup import rpy_to_matrix
 from ballcup_ros.robot.description import robot_description
 
 __all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config", "all_finite"]
 
 def _positive_elements(values) -> str | None:
-    bad = [v for v in values if not v > 0]
-    return f"values > 0 (got {bad})" if bad else None
+    """One gain > 0 per joint of the robot description."""
+    return vector(robot_description().n_joints, positive)(values)
 
 
 TORQUE_SCHEMA = [

@@ -77,6 +77,7 @@ from ballcup_ros.common.params import json_object
 from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
                                              take_episode_tail)
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
+from ballcup_ros.learning.policy_search import available_optimizers
 
 
 
@@ -86,8 +87,8 @@ SCHEMA = [
     Param("output_dir", str, "folder for the run's folders"),
     Param("use_sim", bool, "bring up the simulated robot in this process"),
     Param("dmp_file", str, "initial DMP file, '' = shipped"),
-    Param("algorithm", str, "the learning algorithm",
-          one_of("power", "reinforce", "enac", "erwr", "fd", "cmaes")),
+    Param("algorithm", str, "the learning algorithm (a registered optimizer)",
+          one_of(*available_optimizers())),
     Param("sigma", float, "exploration std per DMP weight (before sigma_scaling)", positive),
     Param("sigma_scaling", str, "phase or uniform", one_of("phase", "uniform")),
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
