@@ -119,7 +119,7 @@ def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from ballcup_ros.ros.nodes.replay import _msg_class
+    from ballcup_ros.ros.interfaces import message_class
     _, bag = learned
     expected = _segments(bag)[1]                     # episode 2, from the raw file
     types = BagReader(bag).topics()
@@ -132,7 +132,7 @@ def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
                          reliability=ReliabilityPolicy.RELIABLE)
     for topic in sorted({t for t, _, _ in expected}):
         got[topic] = []
-        node.create_subscription(_msg_class(types[topic]), topic,
+        node.create_subscription(message_class(types[topic]), topic,
                                  lambda data, t=topic: got[t].append(bytes(data)), profile,
                                  raw=True)
 
