@@ -56,6 +56,11 @@ import json
 import math
 
 import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.common import resources
 from ballcup_ros.motion.dmp import DMP
@@ -65,7 +70,10 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
-from ballcup_ros.ros.interfaces import weights_hash
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.ros.interfaces import (DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP,
+                                        DMP_WEIGHTS, JOINT_STATES, weights_hash)
+from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = [
@@ -108,206 +116,186 @@ def parse_weights(msg, n_joints: int, n_basis: int) -> np.ndarray:
     return data.reshape(n_joints, n_basis)
 
 
-def make_node(**node_kwargs):
+class DmpNode(Node):
+    """The ``dmp`` node: topics, services and parameters as in the module docstring; the motion
+    logic is :class:`ballcup_ros.ros.logic.motion_player.MotionPlayer`."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("dmp", **node_kwargs)
+        p = declare_and_validate(self, SCHEMA, "dmp")
+        robot = robot_description()
+        self.joint_names = robot.joint_names
+        limits = robot.limits
+        self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
+        self.player = MotionPlayer(self.dmp.dt, int(round(p["settle_time"] / self.dmp.dt)))
+        self.v_goto = limits.velocity * p["goto_velocity_fraction"]
+        self.goto_min = p["goto_min_duration"]
+        self.mapper = JointStateMapper(self.joint_names)
+        self.limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+        t, q, qd, _ = self.dmp.rollout()
+        unsafe = check_trajectory(t, q, qd, self.limits)
+        if unsafe:
+            raise ParameterError("dmp_file", p["dmp_file"], "a DMP within the joint limits ("
+                                 + "; ".join(str(v) for v in unsafe) + ")")
+        self.dynamics = InverseDynamics()       # feed-forward torque check of a movement
+        self.silence = SilenceDetector(p["state_timeout"])
+        self.weights = self.dmp.weights.copy()
+        self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
+        self.latest = None          # (stamp_ns, header stamp msg, q)
+        self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
+                          rejected_movements=0, aborted_motions=0)
+        self._warn = Throttle(1.0)
+        self._warn_weights = Throttle(1.0)
+
+        self.ref_pub = self.create_publisher(JointTrajectory, DMP_REFERENCE, qos("stream"))
+        self.done_pub = self.create_publisher(String, DMP_DONE, qos("state"))
+        self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
+        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos("state"))
+        self.create_service(Trigger, DMP_START, self._on_start)
+        self.create_service(Trigger, DMP_GOTO_START, self._on_goto)
+        self.create_service(Trigger, DMP_STOP, self._on_stop)
+        self.create_timer(0.05, self._check_silence)
+        self._msg = JointTrajectory(joint_names=self.joint_names)
+        self._pt = JointTrajectoryPoint()
+        self._msg.points = [self._pt]
+        self.get_logger().info(
+            f"DMP ready: {self.dmp.n_joints} joints x {self.dmp.n_basis} basis, "
+            f"{self.dmp.duration:.2f} s, from {self.dmp_file}")
+
+    @property
+    def motion(self):
+        """The active motion (:class:`~ballcup_ros.ros.logic.motion_player.Motion`) or None."""
+        return self.player.motion
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_weights(self, msg):
+        try:
+            w = parse_weights(msg, self.dmp.n_joints, self.dmp.n_basis)
+        except ValueError as exc:
+            self.stats["rejected_weights"] += 1
+            if self._warn_weights(str(exc)):
+                self.get_logger().error(f"/dmp/weights rejected: {exc} "
+                                        f"({self.stats['rejected_weights']} rejected so far)")
+            return
+        self.weights = w
+        self.weights_seq += 1
+        self.weights_digest = weights_hash(w)
+
+    def _on_state(self, msg):
+        try:
+            q, _ = self.mapper(msg.name, msg.position, msg.velocity)
+        except ValueError as exc:
+            self.stats["rejected_states"] += 1
+            if self._warn(str(exc)):
+                self.get_logger().error(f"/joint_states rejected: {exc} "
+                                        f"({self.stats['rejected_states']} rejected so far)")
+            return
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        self.silence.note()
+        previous = None if self.latest is None else self.latest[0]
+        if self.player.ran_backwards(stamp_ns, previous):
+            self._abort(f"/joint_states stamps ran backwards ({previous} -> {stamp_ns} ns): "
+                        "the robot restarted")
+        self.latest = (stamp_ns, msg.header.stamp, q.copy())
+        if self.player.active:
+            self._answer()
+
+    def _check_silence(self):
+        if self.player.active and self.silence.silent():
+            self._abort(f"no /joint_states for {self.silence.silence():.2f} s "
+                        f"(state_timeout {self.silence.timeout} s)")
+
+    def _abort(self, reason: str):
+        kind = self.player.motion.kind
+        record = self.player.abort(reason)
+        self.stats["aborted_motions"] += 1
+        self.get_logger().error(f"{kind} {self.player.motion_id} aborted: {reason}")
+        self.done_pub.publish(String(data=json.dumps(record)))
+
+    # -- motions --------------------------------------------------------------------------
+    def _begin(self, kind, traj):
+        self.stats["motions"] += 1
+        self.player.begin(kind, traj, self.weights_seq, self.weights_digest)
+        self.silence.arm()
+        if self.latest is not None:
+            self._answer()
+
+    def _answer(self):
+        stamp_ns, stamp, _ = self.latest
+        sample = self.player.answer(stamp_ns)
+        if sample is None:
+            return                          # a repeated or reordered state: answered already
+        pt = self._pt
+        pt.positions, pt.velocities, pt.accelerations = sample.q, sample.qd, sample.qdd
+        elapsed = sample.elapsed
+        pt.time_from_start.sec = int(elapsed)
+        pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))
+        self._msg.header.stamp = stamp
+        self.ref_pub.publish(self._msg)
+        self.stats["references"] += 1
+        if self.player.done is not None:
+            self.done_pub.publish(String(data=json.dumps(self.player.done)))
+
+    def _busy(self, response):
+        response.success, response.message = False, f"busy: a {self.player.motion.kind} is active"
+        return response
+
+    def _on_start(self, _request, response):
+        if self.player.active:
+            return self._busy(response)
+        self.dmp.weights = self.weights
+        traj = self.dmp.rollout()
+        violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
+                                      dynamics=self.dynamics)
+        if violations:
+            self.stats["rejected_movements"] += 1
+            reply = TrajectoryRejected(violations).as_dict()
+            reply.update(weights_seq=self.weights_seq, weights_hash=self.weights_digest)
+            self.get_logger().error(f"/dmp/start refused: {reply['reason']}")
+            response.success, response.message = False, json.dumps(reply)
+            return response
+        info = {"motion_id": self.player.motion_id + 1, "weights_seq": self.weights_seq,
+                "weights_hash": self.weights_digest, "start": self.dmp.start.tolist(),
+                "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
+                "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
+                "settle_time": self.player.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
+                "first_stamp_ns": None if self.latest is None else self.latest[0]}
+        self._begin("movement", traj)
+        response.success, response.message = True, json.dumps(info)
+        return response
+
+    def _on_goto(self, _request, response):
+        if self.player.active:
+            return self._busy(response)
+        if self.latest is None:
+            response.success, response.message = False, "no /joint_states received yet"
+            return response
+        q_now, target = self.latest[2], self.dmp.start
+        outside = [f"{n} {x:.3f} rad not in [{a:.3f}, {b:.3f}]" for n, x, a, b in
+                   zip(self.joint_names, target, self.limits.lower, self.limits.upper) if not a <= x <= b]
+        if outside:
+            response.success = False
+            response.message = "start posture beyond the position limits: " + "; ".join(outside)
+            return response
+        duration = min_jerk_duration(q_now, target, self.v_goto, self.goto_min)
+        self._begin("goto_start", min_jerk(q_now, target, duration, self.dmp.dt))
+        response.success = True
+        response.message = json.dumps({"motion_id": self.player.motion_id, "duration": duration,
+                                       "target": target.tolist()})
+        return response
+
+    def _on_stop(self, _request, response):
+        if not self.player.active:
+            response.success, response.message = False, "no active motion"
+            return response
+        self._abort("stopped by /dmp/stop")
+        response.success, response.message = True, json.dumps({"motion_id": self.player.motion_id})
+        return response
+
+
+def make_node(**node_kwargs) -> DmpNode:
     """Create the dmp node (rclpy must be initialised)."""
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray, String
-    from std_srvs.srv import Trigger
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-
-    class DmpNode(Node):
-        def __init__(self):
-            super().__init__("dmp", **node_kwargs)
-            p = declare_and_validate(self, SCHEMA, "dmp")
-            robot = robot_description()
-            self.joint_names = robot.joint_names
-            limits = robot.limits
-            self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
-            self.settle_ticks = int(round(p["settle_time"] / self.dmp.dt))
-            self._dt_ns = int(round(self.dmp.dt * 1e9))
-            self.v_goto = limits.velocity * p["goto_velocity_fraction"]
-            self.goto_min = p["goto_min_duration"]
-            self.mapper = JointStateMapper(self.joint_names)
-            self.limits = SafetyLimits.from_urdf(margin=p["position_margin"])
-            t, q, qd, _ = self.dmp.rollout()
-            unsafe = check_trajectory(t, q, qd, self.limits)
-            if unsafe:
-                raise ParameterError("dmp_file", p["dmp_file"], "a DMP within the joint limits ("
-                                     + "; ".join(str(v) for v in unsafe) + ")")
-            from ballcup_ros.robot.dynamics import InverseDynamics
-            self.dynamics = InverseDynamics()       # feed-forward torque check of a movement
-            self.silence = SilenceDetector(p["state_timeout"])
-            self.weights = self.dmp.weights.copy()
-            self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
-            self.motion = None          # dict of the active motion
-            self.motion_id = 0
-            self.latest = None          # (stamp_ns, header stamp msg, q)
-            self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
-                              rejected_movements=0, aborted_motions=0)
-            self._warn = Throttle(1.0)
-            self._warn_weights = Throttle(1.0)
-
-            self.ref_pub = self.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
-            self.done_pub = self.create_publisher(String, "/dmp/done", qos("state"))
-            self.create_subscription(Float64MultiArray, "/dmp/weights", self._on_weights, qos("latched"))
-            self.create_subscription(JointState, "/joint_states", self._on_state, qos("state"))
-            self.create_service(Trigger, "/dmp/start", self._on_start)
-            self.create_service(Trigger, "/dmp/goto_start", self._on_goto)
-            self.create_service(Trigger, "/dmp/stop", self._on_stop)
-            self.create_timer(0.05, self._check_silence)
-            self._msg = JointTrajectory(joint_names=self.joint_names)
-            self._pt = JointTrajectoryPoint()
-            self._msg.points = [self._pt]
-            self.get_logger().info(
-                f"DMP ready: {self.dmp.n_joints} joints x {self.dmp.n_basis} basis, "
-                f"{self.dmp.duration:.2f} s, from {self.dmp_file}")
-
-        # -- inputs ---------------------------------------------------------------------
-        def _on_weights(self, msg):
-            try:
-                w = parse_weights(msg, self.dmp.n_joints, self.dmp.n_basis)
-            except ValueError as exc:
-                self.stats["rejected_weights"] += 1
-                if self._warn_weights(str(exc)):
-                    self.get_logger().error(f"/dmp/weights rejected: {exc} "
-                                            f"({self.stats['rejected_weights']} rejected so far)")
-                return
-            self.weights = w
-            self.weights_seq += 1
-            self.weights_digest = weights_hash(w)
-
-        def _on_state(self, msg):
-            try:
-                q, _ = self.mapper(msg.name, msg.position, msg.velocity)
-            except ValueError as exc:
-                self.stats["rejected_states"] += 1
-                if self._warn(str(exc)):
-                    self.get_logger().error(f"/joint_states rejected: {exc} "
-                                            f"({self.stats['rejected_states']} rejected so far)")
-                return
-            stamp_ns = stamp_to_ns(msg.header.stamp)
-            self.silence.note()
-            m = self.motion
-            if m is not None and m["first"] is not None and stamp_ns < self.latest[0]:
-                self._abort(f"/joint_states stamps ran backwards ({self.latest[0]} -> {stamp_ns} ns): "
-                            "the robot restarted")
-            self.latest = (stamp_ns, msg.header.stamp, q.copy())
-            if self.motion is not None:
-                self._answer()
-
-        def _check_silence(self):
-            if self.motion is not None and self.silence.silent():
-                self._abort(f"no /joint_states for {self.silence.silence():.2f} s "
-                            f"(state_timeout {self.silence.timeout} s)")
-
-        def _abort(self, reason: str):
-            m, self.motion = self.motion, None
-            self.stats["aborted_motions"] += 1
-            self.get_logger().error(f"{m['kind']} {self.motion_id} aborted: {reason}")
-            self.done_pub.publish(String(data=json.dumps({
-                "kind": m["kind"], "motion_id": self.motion_id, "weights_seq": m["weights_seq"],
-                "weights_hash": m["weights_hash"], "ticks": m["k"], "first_stamp_ns": m["first"],
-                "last_stamp_ns": m.get("last"), "aborted": reason})))
-
-        # -- motions --------------------------------------------------------------------
-        def _begin(self, kind, traj):
-            self.motion_id += 1
-            self.stats["motions"] += 1
-            t, q, qd, qdd = traj
-            hold = q[-1].copy()
-            self.motion = dict(kind=kind, t=t, q=q, qd=qd, qdd=qdd, k=0, hold=hold,
-                               n=len(t) + self.settle_ticks, first=None,
-                               weights_seq=self.weights_seq, weights_hash=self.weights_digest)
-            self.silence.arm()
-            if self.latest is not None:
-                self._answer()
-
-        def _answer(self):
-            m = self.motion
-            stamp_ns, stamp, _ = self.latest
-            if m["first"] is None:
-                m["first"] = stamp_ns
-            # the sample at this stamp: lost states (realtime) skip samples, not stretch time
-            k = int(round((stamp_ns - m["first"]) / self._dt_ns))
-            if k < m["k"]:
-                return                          # a repeated or reordered state: answered already
-            pt = self._pt
-            if k < len(m["t"]):
-                pt.positions, pt.velocities, pt.accelerations = (
-                    m["q"][k].tolist(), m["qd"][k].tolist(), m["qdd"][k].tolist())
-            else:
-                pt.positions, pt.velocities, pt.accelerations = m["hold"].tolist(), [0.0] * 7, [0.0] * 7
-            elapsed = k * self.dmp.dt
-            pt.time_from_start.sec = int(elapsed)
-            pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))
-            self._msg.header.stamp = stamp
-            self.ref_pub.publish(self._msg)
-            self.stats["references"] += 1
-            m["k"], m["last"] = k + 1, stamp_ns
-            if m["k"] >= m["n"]:
-                self.motion = None
-                self.done_pub.publish(String(data=json.dumps({
-                    "kind": m["kind"], "motion_id": self.motion_id, "weights_seq": m["weights_seq"],
-                    "weights_hash": m["weights_hash"], "ticks": m["n"],
-                    "first_stamp_ns": m["first"], "last_stamp_ns": stamp_ns})))
-
-        def _on_start(self, _request, response):
-            if self.motion is not None:
-                response.success, response.message = False, f"busy: a {self.motion['kind']} is active"
-                return response
-            self.dmp.weights = self.weights
-            traj = self.dmp.rollout()
-            violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
-                                          dynamics=self.dynamics)
-            if violations:
-                self.stats["rejected_movements"] += 1
-                reply = TrajectoryRejected(violations).as_dict()
-                reply.update(weights_seq=self.weights_seq, weights_hash=self.weights_digest)
-                self.get_logger().error(f"/dmp/start refused: {reply['reason']}")
-                response.success, response.message = False, json.dumps(reply)
-                return response
-            info = {"motion_id": self.motion_id + 1, "weights_seq": self.weights_seq,
-                    "weights_hash": self.weights_digest, "start": self.dmp.start.tolist(),
-                    "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
-                    "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
-                    "settle_time": self.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
-                    "first_stamp_ns": None if self.latest is None else self.latest[0]}
-            self._begin("movement", traj)
-            response.success, response.message = True, json.dumps(info)
-            return response
-
-        def _on_goto(self, _request, response):
-            if self.motion is not None:
-                response.success, response.message = False, f"busy: a {self.motion['kind']} is active"
-                return response
-            if self.latest is None:
-                response.success, response.message = False, "no /joint_states received yet"
-                return response
-            q_now, target = self.latest[2], self.dmp.start
-            outside = [f"{n} {x:.3f} rad not in [{a:.3f}, {b:.3f}]" for n, x, a, b in
-                       zip(self.joint_names, target, self.limits.lower, self.limits.upper) if not a <= x <= b]
-            if outside:
-                response.success = False
-                response.message = "start posture beyond the position limits: " + "; ".join(outside)
-                return response
-            duration = min_jerk_duration(q_now, target, self.v_goto, self.goto_min)
-            self._begin("goto_start", min_jerk(q_now, target, duration, self.dmp.dt))
-            response.success = True
-            response.message = json.dumps({"motion_id": self.motion_id, "duration": duration,
-                                           "target": target.tolist()})
-            return response
-
-        def _on_stop(self, _request, response):
-            if self.motion is None:
-                response.success, response.message = False, "no active motion"
-                return response
-            self._abort("stopped by /dmp/stop")
-            response.success, response.message = True, json.dumps({"motion_id": self.motion_id})
-            return response
-
-    return DmpNode()
+    return DmpNode(**node_kwargs)
 
 
 def main(argv=None) -> int:

@@ -33,6 +33,8 @@ import time
 from collections import deque
 
 import numpy as np
+from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of
 from ballcup_ros.ros.nodes._ros import declare_and_validate, qos, run
@@ -60,56 +62,56 @@ SCHEMA = [
 ]
 
 
-def make_node(**node_kwargs):
+class Relay(Node):
+    """The ``relay`` node: topics, services and parameters as in the module docstring."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("relay", **node_kwargs)
+        p = declare_and_validate(self, SCHEMA, "relay")
+        if p["input_topic"] == p["output_topic"]:
+            raise ParameterError("output_topic", p["output_topic"], "a topic other than input_topic")
+        module, name = TYPES[p["message_type"]].split(":")
+        typ = getattr(importlib.import_module(module), name)
+        self.drop, self.delay = p["drop"], p["delay"]
+        self.rng = np.random.default_rng(p["seed"])
+        self.stats = dict(received=0, forwarded=0, dropped=0)
+        self._queue: deque = deque()
+        self.pub = self.create_publisher(typ, p["output_topic"], qos("stream"))
+        self.create_subscription(typ, p["input_topic"], self._on_message, qos("stream"), raw=True)
+        self.create_service(Trigger, "~/status", self._on_status)
+        if self.delay > 0:
+            self.create_timer(0.001, self._release)
+        self.get_logger().info(f"relay ready: {p['input_topic']} -> {p['output_topic']} "
+                               f"({p['message_type']}), drop {self.drop:.0%}, delay {self.delay * 1e3:.1f} ms")
+
+    def _on_message(self, data: bytes):
+        self.stats["received"] += 1
+        if self.drop > 0 and self.rng.random() < self.drop:
+            self.stats["dropped"] += 1
+            return
+        if self.delay > 0:
+            self._queue.append((time.monotonic() + self.delay, data))
+            return
+        self._forward(data)
+
+    def _forward(self, data: bytes):
+        self.pub.publish(data)
+        self.stats["forwarded"] += 1
+
+    def _release(self):
+        now = time.monotonic()
+        while self._queue and self._queue[0][0] <= now:
+            self._forward(self._queue.popleft()[1])
+
+    def _on_status(self, _request, response):
+        response.success = True
+        response.message = json.dumps(dict(self.stats, queued=len(self._queue)))
+        return response
+
+
+def make_node(**node_kwargs) -> Relay:
     """Create the relay node (rclpy must be initialised)."""
-    from rclpy.node import Node
-    from std_srvs.srv import Trigger
-
-    class Relay(Node):
-        def __init__(self):
-            super().__init__("relay", **node_kwargs)
-            p = declare_and_validate(self, SCHEMA, "relay")
-            if p["input_topic"] == p["output_topic"]:
-                raise ParameterError("output_topic", p["output_topic"], "a topic other than input_topic")
-            module, name = TYPES[p["message_type"]].split(":")
-            typ = getattr(importlib.import_module(module), name)
-            self.drop, self.delay = p["drop"], p["delay"]
-            self.rng = np.random.default_rng(p["seed"])
-            self.stats = dict(received=0, forwarded=0, dropped=0)
-            self._queue: deque = deque()
-            self.pub = self.create_publisher(typ, p["output_topic"], qos("stream"))
-            self.create_subscription(typ, p["input_topic"], self._on_message, qos("stream"), raw=True)
-            self.create_service(Trigger, "~/status", self._on_status)
-            if self.delay > 0:
-                self.create_timer(0.001, self._release)
-            self.get_logger().info(f"relay ready: {p['input_topic']} -> {p['output_topic']} "
-                                   f"({p['message_type']}), drop {self.drop:.0%}, delay {self.delay * 1e3:.1f} ms")
-
-        def _on_message(self, data: bytes):
-            self.stats["received"] += 1
-            if self.drop > 0 and self.rng.random() < self.drop:
-                self.stats["dropped"] += 1
-                return
-            if self.delay > 0:
-                self._queue.append((time.monotonic() + self.delay, data))
-                return
-            self._forward(data)
-
-        def _forward(self, data: bytes):
-            self.pub.publish(data)
-            self.stats["forwarded"] += 1
-
-        def _release(self):
-            now = time.monotonic()
-            while self._queue and self._queue[0][0] <= now:
-                self._forward(self._queue.popleft()[1])
-
-        def _on_status(self, _request, response):
-            response.success = True
-            response.message = json.dumps(dict(self.stats, queued=len(self._queue)))
-            return response
-
-    return Relay()
+    return Relay(**node_kwargs)
 
 
 def main(argv=None) -> int:

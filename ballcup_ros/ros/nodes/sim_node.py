@@ -38,9 +38,16 @@ import time
 from collections import deque
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
 from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
+from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, SIM_RESET
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
 
 
@@ -51,170 +58,166 @@ def _quat_xyzw(rot: np.ndarray) -> tuple[float, float, float, float]:
     return float(q[1]), float(q[2]), float(q[3]), float(q[0])
 
 
-def make_node(**node_kwargs):
-    """Create the sim node (rclpy must be initialised)."""
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from std_srvs.srv import Trigger
+class SimNode(Node):
+    """The ``sim`` node: topics, services and parameters as in the module docstring."""
 
-    class SimNode(Node):
-        def __init__(self):
-            super().__init__("sim", **node_kwargs)
-            params = declare_and_validate(self, SIM_SCHEMA, "sim",
-                                          extra_checks=lambda flat: load_sim_config(flat))
-            self.sim = BallCupSim(params, rng=np.random.default_rng(params["seed"]))
-            self.mode = params["mode"]
-            self.dt_ns = int(round(self.sim.dt * 1e9))
-            self.offset_ns = 0
-            self.stats = dict(steps=0, commands=0, rejected=0, resets=0, late_ticks=0,
-                              diverged=0, ticks=0)
-            self._periods: deque[int] = deque(maxlen=5000)  # realtime tick periods, ns
-            self._last_tick_ns = None
-            self._command = None            # last valid command since the last reset
-            self._fresh = False             # a command arrived since the last realtime tick
-            self._warn = Throttle(1.0)
+    def __init__(self, **node_kwargs):
+        super().__init__("sim", **node_kwargs)
+        params = declare_and_validate(self, SIM_SCHEMA, "sim",
+                                      extra_checks=lambda flat: load_sim_config(flat))
+        self.sim = BallCupSim(params, rng=np.random.default_rng(params["seed"]))
+        self.mode = params["mode"]
+        self.dt_ns = int(round(self.sim.dt * 1e9))
+        self.offset_ns = 0
+        self.stats = dict(steps=0, commands=0, rejected=0, resets=0, late_ticks=0,
+                          diverged=0, ticks=0)
+        self._periods: deque[int] = deque(maxlen=5000)  # realtime tick periods, ns
+        self._last_tick_ns = None
+        self._command = None            # last valid command since the last reset
+        self._fresh = False             # a command arrived since the last realtime tick
+        self._warn = Throttle(1.0)
 
-            self.js_pub = self.create_publisher(JointState, "/joint_states", qos("stream"))
-            self.ball_pub = self.create_publisher(PoseStamped, "/ball/pose", qos("stream"))
-            self.cup_pub = self.create_publisher(PoseStamped, "/cup/pose", qos("stream"))
-            self.clock_pub = self.create_publisher(Clock, "/clock", qos("state"))
-            self.create_subscription(Float64MultiArray, "/effort_controller/commands",
-                                     self._on_command, qos("state"))
-            self.create_service(Trigger, "/sim/reset", self._on_reset)
-            self.create_service(Trigger, "/sim/status", self._on_status)
+        self.js_pub = self.create_publisher(JointState, JOINT_STATES, qos("stream"))
+        self.ball_pub = self.create_publisher(PoseStamped, BALL_POSE, qos("stream"))
+        self.cup_pub = self.create_publisher(PoseStamped, CUP_POSE, qos("stream"))
+        self.clock_pub = self.create_publisher(Clock, "/clock", qos("state"))
+        self.create_subscription(Float64MultiArray, EFFORT_COMMANDS,
+                                 self._on_command, qos("state"))
+        self.create_service(Trigger, SIM_RESET, self._on_reset)
+        self.create_service(Trigger, "/sim/status", self._on_status)
 
-            self._js = JointState(name=list(self.sim.joint_names))
-            self._ball = PoseStamped()
-            self._ball.header.frame_id = "world"
-            self._ball.pose.orientation.w = 1.0
-            self._cup = PoseStamped()
-            self._cup.header.frame_id = "world"
-            self._clock_msg = Clock()
-            self._clock_wanted = True
-            if self.mode == "realtime":
-                self.create_timer(self.sim.dt, self._on_tick)
-            self.get_logger().info(
-                f"MuJoCo stand-in ready: mode={self.mode}, {1 / self.sim.dt:.0f} Hz, "
-                f"string {self.sim.string_length:.3f} m")
-            self._publish_state()
+        self._js = JointState(name=list(self.sim.joint_names))
+        self._ball = PoseStamped()
+        self._ball.header.frame_id = "world"
+        self._ball.pose.orientation.w = 1.0
+        self._cup = PoseStamped()
+        self._cup.header.frame_id = "world"
+        self._clock_msg = Clock()
+        self._clock_wanted = True
+        if self.mode == "realtime":
+            self.create_timer(self.sim.dt, self._on_tick)
+        self.get_logger().info(
+            f"MuJoCo stand-in ready: mode={self.mode}, {1 / self.sim.dt:.0f} Hz, "
+            f"string {self.sim.string_length:.3f} m")
+        self._publish_state()
 
-        # -- time ----------------------------------------------------------------------
-        @property
-        def now_ns(self) -> int:
-            return self.offset_ns + self.sim.steps * self.dt_ns
+    # -- time ----------------------------------------------------------------------
+    @property
+    def now_ns(self) -> int:
+        return self.offset_ns + self.sim.steps * self.dt_ns
 
-        # -- commands ------------------------------------------------------------------
-        def _on_command(self, msg):
-            self.stats["commands"] += 1
-            tau = self._validate(msg.data)
-            if tau is None:
-                if self._command is None:
-                    return                              # braked until a valid command
-                tau = self._command
-            self._command, self._fresh = tau, True
-            if self.mode == "lockstep":
-                self._step(tau)
-
-        def _validate(self, data):
-            arr = np.asarray(data, dtype=float)
-            fault = None
-            if arr.shape != (7,):
-                fault = f"expected 7 torques, got {arr.size}"
-            elif not math.isfinite(arr.sum()):
-                fault = f"non-finite torque {arr.tolist()}"
-            if fault is None:
-                return arr
-            self.stats["rejected"] += 1
-            if self._warn(fault):
-                self.get_logger().error(
-                    f"/effort_controller/commands rejected: {fault} "
-                    f"({self.stats['rejected']} rejected so far); keeping the last valid command")
-            return None
-
-        def _on_tick(self):
-            now = time.monotonic_ns()
-            if self._last_tick_ns is not None:
-                self._periods.append(now - self._last_tick_ns)
-            self._last_tick_ns = now
-            self.stats["ticks"] += 1
+    # -- commands ------------------------------------------------------------------
+    def _on_command(self, msg):
+        self.stats["commands"] += 1
+        tau = self._validate(msg.data)
+        if tau is None:
             if self._command is None:
-                self.offset_ns += self.dt_ns               # braked: time goes on
-                self._publish_state()
-                return
-            if not self._fresh:
-                self.stats["late_ticks"] += 1
-            self._fresh = False
-            self._step(self._command)
+                return                              # braked until a valid command
+            tau = self._command
+        self._command, self._fresh = tau, True
+        if self.mode == "lockstep":
+            self._step(tau)
 
-        def _step(self, tau):
-            try:
-                self.sim.step(tau)
-            except SimulationDiverged as exc:
-                self.stats["diverged"] += 1
-                self.get_logger().error(f"{exc}; resetting the simulated robot")
-                self._reset()
-                return
-            self.stats["steps"] += 1
+    def _validate(self, data):
+        arr = np.asarray(data, dtype=float)
+        fault = None
+        if arr.shape != (self.sim.n_joints,):
+            fault = f"expected {self.sim.n_joints} torques, got {arr.size}"
+        elif not math.isfinite(arr.sum()):
+            fault = f"non-finite torque {arr.tolist()}"
+        if fault is None:
+            return arr
+        self.stats["rejected"] += 1
+        if self._warn(fault):
+            self.get_logger().error(
+                f"/effort_controller/commands rejected: {fault} "
+                f"({self.stats['rejected']} rejected so far); keeping the last valid command")
+        return None
+
+    def _on_tick(self):
+        now = time.monotonic_ns()
+        if self._last_tick_ns is not None:
+            self._periods.append(now - self._last_tick_ns)
+        self._last_tick_ns = now
+        self.stats["ticks"] += 1
+        if self._command is None:
+            self.offset_ns += self.dt_ns               # braked: time goes on
             self._publish_state()
+            return
+        if not self._fresh:
+            self.stats["late_ticks"] += 1
+        self._fresh = False
+        self._step(self._command)
 
-        # -- services ------------------------------------------------------------------
-        def _reset(self) -> int:
-            self.offset_ns = self.now_ns + self.dt_ns       # the clock never runs backwards
-            self.sim.reset()
-            self._command, self._fresh = None, False
-            self.stats["resets"] += 1
-            self._publish_state()
-            return self.offset_ns
+    def _step(self, tau):
+        try:
+            self.sim.step(tau)
+        except SimulationDiverged as exc:
+            self.stats["diverged"] += 1
+            self.get_logger().error(f"{exc}; resetting the simulated robot")
+            self._reset()
+            return
+        self.stats["steps"] += 1
+        self._publish_state()
 
-        def _on_reset(self, _request, response):
-            start = self._reset()
-            response.success = True
-            response.message = json.dumps({"episode_start_ns": start,
-                                           "episode_params": self.sim.episode_params})
-            return response
+    # -- services ------------------------------------------------------------------
+    def _reset(self) -> int:
+        self.offset_ns = self.now_ns + self.dt_ns       # the clock never runs backwards
+        self.sim.reset()
+        self._command, self._fresh = None, False
+        self.stats["resets"] += 1
+        self._publish_state()
+        return self.offset_ns
 
-        def _on_status(self, _request, response):
-            status = dict(self.stats)
-            if self._periods:
-                periods = np.array(self._periods) * 1e-3
-                status["period_us"] = {"median": float(np.median(periods)),
-                                       "p99": float(np.percentile(periods, 99)),
-                                       "max": float(periods.max()), "n": len(periods)}
-            response.success = True
-            response.message = json.dumps(status)
-            return response
+    def _on_reset(self, _request, response):
+        start = self._reset()
+        response.success = True
+        response.message = json.dumps({"episode_start_ns": start,
+                                       "episode_params": self.sim.episode_params})
+        return response
 
-        # -- publishing ----------------------------------------------------------------
-        def _clock_listeners(self, steps: int) -> bool:
-            # /clock only costs when nobody listens; look again every 250 steps and at resets
-            if steps % 250 == 0:
-                self._clock_wanted = self.clock_pub.get_subscription_count() > 0
-            return self._clock_wanted
+    def _on_status(self, _request, response):
+        status = dict(self.stats)
+        if self._periods:
+            periods = np.array(self._periods) * 1e-3
+            status["period_us"] = {"median": float(np.median(periods)),
+                                   "p99": float(np.percentile(periods, 99)),
+                                   "max": float(periods.max()), "n": len(periods)}
+        response.success = True
+        response.message = json.dumps(status)
+        return response
 
-        def _publish_state(self):
-            sim, stamp = self.sim, ns_to_stamp(self.now_ns)
-            js = self._js
-            js.header.stamp = stamp
-            js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
-            ball, cup = self._ball, self._cup
-            ball.header.stamp = cup.header.stamp = stamp
-            b = sim.ball_pos
-            ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = b[0], b[1], b[2]
-            c = sim.cup_pos
-            cup.pose.position.x, cup.pose.position.y, cup.pose.position.z = c[0], c[1], c[2]
-            o = cup.pose.orientation
-            o.x, o.y, o.z, o.w = _quat_xyzw(sim.cup_orientation)
-            if self._clock_listeners(sim.steps):
-                self._clock_msg.clock = stamp
-                self.clock_pub.publish(self._clock_msg)
-            self.ball_pub.publish(ball)
-            self.cup_pub.publish(cup)
-            self.js_pub.publish(js)                         # last: it triggers the next tick
+    # -- publishing ----------------------------------------------------------------
+    def _clock_listeners(self, steps: int) -> bool:
+        # /clock only costs when nobody listens; look again every 250 steps and at resets
+        if steps % 250 == 0:
+            self._clock_wanted = self.clock_pub.get_subscription_count() > 0
+        return self._clock_wanted
 
-    return SimNode()
+    def _publish_state(self):
+        sim, stamp = self.sim, ns_to_stamp(self.now_ns)
+        js = self._js
+        js.header.stamp = stamp
+        js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
+        ball, cup = self._ball, self._cup
+        ball.header.stamp = cup.header.stamp = stamp
+        b = sim.ball_pos
+        ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = b[0], b[1], b[2]
+        c = sim.cup_pos
+        cup.pose.position.x, cup.pose.position.y, cup.pose.position.z = c[0], c[1], c[2]
+        o = cup.pose.orientation
+        o.x, o.y, o.z, o.w = _quat_xyzw(sim.cup_orientation)
+        if self._clock_listeners(sim.steps):
+            self._clock_msg.clock = stamp
+            self.clock_pub.publish(self._clock_msg)
+        self.ball_pub.publish(ball)
+        self.cup_pub.publish(cup)
+        self.js_pub.publish(js)                         # last: it triggers the next tick
+
+
+def make_node(**node_kwargs) -> SimNode:
+    """Create the sim node (rclpy must be initialised)."""
+    return SimNode(**node_kwargs)
 
 
 def main(argv=None) -> int:

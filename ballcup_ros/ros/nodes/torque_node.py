@@ -5,7 +5,7 @@ Subscribes
   /dmp/reference              trajectory_msgs/JointTrajectory  one point: positions, velocities,
                                                             accelerations; joint_names optional (QoS state)
 Publishes
-  /effort_controller/commands std_msgs/Float64MultiArray    7 torques, N m, in joint_names order
+  /effort_controller/commands std_msgs/Float64MultiArray    one torque per joint, N m, URDF order
                                                             (ros2_control JointGroupEffortController topic)
 Services
   /torque/status              std_srvs/Trigger              message = JSON counters
@@ -16,7 +16,7 @@ Parameters (config/torque.yaml)
   timing            lockstep: answer each reference with exactly one command, computed from the
                     /joint_states of the same stamp; realtime: answer each /joint_states with the
                     latest reference (zero-order hold) under the watchdog
-  kp, kd            7 gains each (N m/rad, N m s/rad)
+  kp, kd            one gain per joint each (N m/rad, N m s/rad)
   watchdog_timeout  s (stamp time) without a fresh reference in realtime -> hold the current posture
   position_margin   rad: references are stopped this short of the URDF position limits
   joints, armature, cup and hanging ball come from the robot description (config/robot.yaml)
@@ -39,200 +39,196 @@ from __future__ import annotations
 
 import json
 import math
-from collections import OrderedDict
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
+from ballcup_ros.common.params import ParameterError
 from ballcup_ros.robot.dynamics import TORQUE_SCHEMA, InverseDynamics
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import ReferenceGuard, SafetyLimits, StateGuard
+from ballcup_ros.ros.interfaces import DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES
+from ballcup_ros.ros.logic.stamp_join import StampJoin
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = TORQUE_SCHEMA
 
 
-def make_node(**node_kwargs):
-    """Create the torque node (rclpy must be initialised)."""
-    from rcl_interfaces.msg import SetParametersResult
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from std_srvs.srv import Trigger
-    from trajectory_msgs.msg import JointTrajectory
+class TorqueNode(Node):
+    """The ``torque`` node: topics, services and parameters as in the module docstring; the
+    lockstep pairing of states and references is :class:`ballcup_ros.ros.logic.stamp_join.StampJoin`."""
 
-    from ballcup_ros.common.params import ParameterError
+    def __init__(self, **node_kwargs):
+        super().__init__("torque", **node_kwargs)
+        p = declare_and_validate(self, SCHEMA, "torque")
+        self.ctrl = InverseDynamics(kp=p["kp"], kd=p["kd"])
+        self.mode, self.timing = p["mode"], p["timing"]
+        self.timeout_ns = int(p["watchdog_timeout"] * 1e9)
+        self.mapper = JointStateMapper(self.ctrl.joint_names)
+        limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+        self.guard = ReferenceGuard(limits)
+        self.state_guard = StateGuard(limits)
+        self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
+                          clipped=0, no_state_for_reference=0, watchdog_holds=0,
+                          guarded=0, safety_stops=0)
+        self.join = StampJoin(depth=50)     # stamp -> (q, qd) and stamp -> reference
+        self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
+        self._hold = None           # posture held by the watchdog
+        self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard", "stop")}
+        self.pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
+                                         qos("state"))
+        self._cmd = Float64MultiArray()
+        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos("state"))
+        self.create_subscription(JointTrajectory, DMP_REFERENCE, self._on_reference,
+                                 qos("state"))
+        self.create_service(Trigger, "/torque/status", self._on_status)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(f"inverse dynamics ready: mode={self.mode}, timing={self.timing}")
 
-    class TorqueNode(Node):
-        def __init__(self):
-            super().__init__("torque", **node_kwargs)
-            p = declare_and_validate(self, SCHEMA, "torque")
-            self.ctrl = InverseDynamics(kp=p["kp"], kd=p["kd"])
-            self.mode, self.timing = p["mode"], p["timing"]
-            self.timeout_ns = int(p["watchdog_timeout"] * 1e9)
-            self.mapper = JointStateMapper(self.ctrl.joint_names)
-            limits = SafetyLimits.from_urdf(margin=p["position_margin"])
-            self.guard = ReferenceGuard(limits)
-            self.state_guard = StateGuard(limits)
-            self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
-                              clipped=0, no_state_for_reference=0, watchdog_holds=0,
-                              guarded=0, safety_stops=0)
-            self._states: OrderedDict[int, tuple] = OrderedDict()   # stamp -> (q, qd)
-            self._pending: OrderedDict[int, tuple] = OrderedDict()  # stamp -> reference
-            self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
-            self._hold = None           # posture held by the watchdog
-            self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard", "stop")}
-            self.pub = self.create_publisher(Float64MultiArray, "/effort_controller/commands",
-                                             qos("state"))
-            self._cmd = Float64MultiArray()
-            self.create_subscription(JointState, "/joint_states", self._on_state, qos("state"))
-            self.create_subscription(JointTrajectory, "/dmp/reference", self._on_reference,
-                                     qos("state"))
-            self.create_service(Trigger, "/torque/status", self._on_status)
-            self.add_on_set_parameters_callback(self._on_set_parameters)
-            self.get_logger().info(f"inverse dynamics ready: mode={self.mode}, timing={self.timing}")
-
-        # -- parameters at run time ---------------------------------------------------
-        def _on_set_parameters(self, params):
-            for prm in params:
-                spec = next((s for s in SCHEMA if s.name == prm.name), None)
-                if spec is None or prm.name not in ("mode", "kp", "kd", "watchdog_timeout"):
-                    return SetParametersResult(successful=False,
-                                               reason=f"parameter '{prm.name}' cannot be changed at run time")
-                try:
-                    value = spec.coerce(prm.value)
-                except ParameterError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-                if prm.name == "mode":
-                    self.mode, self._hold = value, None
-                    self.get_logger().info(f"mode -> {value}")
-                elif prm.name == "watchdog_timeout":
-                    self.timeout_ns = int(value * 1e9)
-                else:
-                    setattr(self.ctrl, prm.name, np.asarray(value, dtype=float))
-            return SetParametersResult(successful=True)
-
-        # -- inputs ---------------------------------------------------------------------
-        def _on_state(self, msg):
+    # -- parameters at run time ---------------------------------------------------
+    def _on_set_parameters(self, params):
+        for prm in params:
+            spec = next((s for s in SCHEMA if s.name == prm.name), None)
+            if spec is None or prm.name not in ("mode", "kp", "kd", "watchdog_timeout"):
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{prm.name}' cannot be changed at run time")
             try:
-                q, qd = self.mapper(msg.name, msg.position, msg.velocity)
-            except ValueError as exc:
-                self.stats["rejected_states"] += 1
-                if self._warn["state"](str(exc)):
-                    self.get_logger().error(f"/joint_states rejected: {exc} "
-                                            f"({self.stats['rejected_states']} rejected so far)")
-                return
-            stamp = stamp_to_ns(msg.header.stamp)
-            if self.mode == "gravity_comp":
-                self._publish(self.ctrl.gravity(q))
-                return
-            if self.timing == "realtime":
-                self._realtime(stamp, q, qd)
-                return
-            self._states[stamp] = (q, qd)
-            while len(self._states) > 50:
-                self._states.popitem(last=False)
-            ref = self._pending.pop(stamp, None)      # the reference came first (other path)
-            if ref is not None:
-                self._answer(ref, (q, qd))
-
-        def _on_reference(self, msg):
-            ref = self._parse_reference(msg)
-            if ref is None:
-                return
-            self._ref = ref
-            if self.mode != "computed" or self.timing != "lockstep":
-                return
-            state = self._states.get(ref[0])
-            if state is None:
-                # DDS does not order topics: the state may still be on its way
-                self._pending[ref[0]] = ref
-                while len(self._pending) > 50:
-                    self._pending.popitem(last=False)
-                    self.stats["no_state_for_reference"] += 1
-                    if self._warn["reference"]():
-                        self.get_logger().error("/dmp/reference without /joint_states of the same stamp")
-                return
-            self._answer(ref, state)
-
-        def _answer(self, ref, state):
-            self._publish(self.ctrl.computed_torque(state[0], state[1], *ref[1:], saturate=False))
-
-        def _parse_reference(self, msg):
-            fault = None
-            if len(msg.points) != 1:
-                fault = f"expected one trajectory point, got {len(msg.points)}"
+                value = spec.coerce(prm.value)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if prm.name == "mode":
+                self.mode, self._hold = value, None
+                self.get_logger().info(f"mode -> {value}")
+            elif prm.name == "watchdog_timeout":
+                self.timeout_ns = int(value * 1e9)
             else:
-                pt = msg.points[0]
-                arrs = [np.asarray(v, dtype=float) for v in (pt.positions, pt.velocities, pt.accelerations)]
-                names = list(msg.joint_names)
-                if names and names != self.ctrl.joint_names:
-                    if sorted(names) != sorted(self.ctrl.joint_names):
-                        fault = f"unknown joint names {names}"
-                    else:
-                        idx = [names.index(n) for n in self.ctrl.joint_names]
-                        arrs = [a[idx] if a.shape == (7,) else a for a in arrs]
-                if fault is None:
-                    if any(a.shape != (7,) for a in arrs):
-                        fault = f"expected 7 positions, velocities and accelerations, got {[a.size for a in arrs]}"
-                    elif not all(math.isfinite(a.sum()) for a in arrs):
-                        fault = "non-finite values"
-            if fault is not None:
-                self.stats["rejected_references"] += 1
-                if self._warn["reference"](fault):
-                    self.get_logger().error(f"/dmp/reference rejected: {fault} "
-                                            f"({self.stats['rejected_references']} rejected so far)")
-                return None
-            q, qd, qdd, changed = self.guard(*arrs)
-            if changed is not None:
-                self.stats["guarded"] += 1
-                if self._warn["guard"]():
-                    self.get_logger().warn(f"/dmp/reference beyond the limits: {changed} "
-                                           f"({self.stats['guarded']} guarded so far)")
-            return (stamp_to_ns(msg.header.stamp), q, qd, qdd)
+                setattr(self.ctrl, prm.name, np.asarray(value, dtype=float))
+        return SetParametersResult(successful=True)
 
-        # -- realtime: zero-order hold + watchdog --------------------------------------
-        def _realtime(self, stamp, q, qd):
-            tripped = self.state_guard.tripped
-            reason = self.state_guard(q, qd)
-            if reason is not None:
-                # beyond a velocity or position limit: brake (gravity + damping to rest) until
-                # the arm is slow and inside its limits again
-                if tripped is None:
-                    self.stats["safety_stops"] += 1
-                    if self._warn["stop"]():
-                        self.get_logger().error(f"safety stop: {reason}; braking until the arm is at rest")
-                self._hold = None
-                self._publish(self.ctrl.gravity(q) - self.ctrl.kd * qd)
-                return
-            ref = self._ref
-            if ref is None or stamp - ref[0] > self.timeout_ns:
-                if self._hold is None:
-                    self._hold = q.copy()
-                    self.stats["watchdog_holds"] += 1
-                    if ref is not None and self._warn["watchdog"]():
-                        self.get_logger().warn("no fresh /dmp/reference: holding the current posture")
-                zero = np.zeros(7)
-                self._publish(self.ctrl.computed_torque(q, qd, self._hold, zero, zero, saturate=False))
-                return
+    # -- inputs ---------------------------------------------------------------------
+    def _on_state(self, msg):
+        try:
+            q, qd = self.mapper(msg.name, msg.position, msg.velocity)
+        except ValueError as exc:
+            self.stats["rejected_states"] += 1
+            if self._warn["state"](str(exc)):
+                self.get_logger().error(f"/joint_states rejected: {exc} "
+                                        f"({self.stats['rejected_states']} rejected so far)")
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.mode == "gravity_comp":
+            self._publish(self.ctrl.gravity(q))
+            return
+        if self.timing == "realtime":
+            self._realtime(stamp, q, qd)
+            return
+        ref = self.join.add_state(stamp, (q, qd))   # a reference that came first
+        if ref is not None:
+            self._answer(ref, (q, qd))
+
+    def _on_reference(self, msg):
+        ref = self._parse_reference(msg)
+        if ref is None:
+            return
+        self._ref = ref
+        if self.mode != "computed" or self.timing != "lockstep":
+            return
+        state, dropped = self.join.add_reference(ref[0], ref)
+        if state is None:                   # the state may still be on its way
+            if dropped:
+                self.stats["no_state_for_reference"] += dropped
+                if self._warn["reference"]():
+                    self.get_logger().error("/dmp/reference without /joint_states of the same stamp")
+            return
+        self._answer(ref, state)
+
+    def _answer(self, ref, state):
+        self._publish(self.ctrl.computed_torque(state[0], state[1], *ref[1:], saturate=False))
+
+    def _parse_reference(self, msg):
+        fault = None
+        if len(msg.points) != 1:
+            fault = f"expected one trajectory point, got {len(msg.points)}"
+        else:
+            pt = msg.points[0]
+            arrs = [np.asarray(v, dtype=float) for v in (pt.positions, pt.velocities, pt.accelerations)]
+            names = list(msg.joint_names)
+            if names and names != self.ctrl.joint_names:
+                if sorted(names) != sorted(self.ctrl.joint_names):
+                    fault = f"unknown joint names {names}"
+                else:
+                    idx = [names.index(n) for n in self.ctrl.joint_names]
+                    arrs = [a[idx] if a.shape == (self.ctrl.n_joints,) else a for a in arrs]
+            if fault is None:
+                if any(a.shape != (self.ctrl.n_joints,) for a in arrs):
+                    fault = f"expected {self.ctrl.n_joints} positions, velocities and accelerations, got {[a.size for a in arrs]}"
+                elif not all(math.isfinite(a.sum()) for a in arrs):
+                    fault = "non-finite values"
+        if fault is not None:
+            self.stats["rejected_references"] += 1
+            if self._warn["reference"](fault):
+                self.get_logger().error(f"/dmp/reference rejected: {fault} "
+                                        f"({self.stats['rejected_references']} rejected so far)")
+            return None
+        q, qd, qdd, changed = self.guard(*arrs)
+        if changed is not None:
+            self.stats["guarded"] += 1
+            if self._warn["guard"]():
+                self.get_logger().warn(f"/dmp/reference beyond the limits: {changed} "
+                                       f"({self.stats['guarded']} guarded so far)")
+        return (stamp_to_ns(msg.header.stamp), q, qd, qdd)
+
+    # -- realtime: zero-order hold + watchdog --------------------------------------
+    def _realtime(self, stamp, q, qd):
+        tripped = self.state_guard.tripped
+        reason = self.state_guard(q, qd)
+        if reason is not None:
+            # beyond a velocity or position limit: brake (gravity + damping to rest) until
+            # the arm is slow and inside its limits again
+            if tripped is None:
+                self.stats["safety_stops"] += 1
+                if self._warn["stop"]():
+                    self.get_logger().error(f"safety stop: {reason}; braking until the arm is at rest")
             self._hold = None
-            self._publish(self.ctrl.computed_torque(q, qd, *ref[1:], saturate=False))
+            self._publish(self.ctrl.gravity(q) - self.ctrl.kd * qd)
+            return
+        ref = self._ref
+        if ref is None or stamp - ref[0] > self.timeout_ns:
+            if self._hold is None:
+                self._hold = q.copy()
+                self.stats["watchdog_holds"] += 1
+                if ref is not None and self._warn["watchdog"]():
+                    self.get_logger().warn("no fresh /dmp/reference: holding the current posture")
+            zero = np.zeros(self.ctrl.n_joints)
+            self._publish(self.ctrl.computed_torque(q, qd, self._hold, zero, zero, saturate=False))
+            return
+        self._hold = None
+        self._publish(self.ctrl.computed_torque(q, qd, *ref[1:], saturate=False))
 
-        def _publish(self, tau):
-            tau, n = self.ctrl.saturate(tau)
-            if n:
-                self.stats["clipped"] += n
-            if not math.isfinite(tau.sum()):          # never reaches the arm
-                return
-            self._cmd.data = tau.tolist()
-            self.stats["commands"] += 1
-            self.pub.publish(self._cmd)
+    def _publish(self, tau):
+        tau, n = self.ctrl.saturate(tau)
+        if n:
+            self.stats["clipped"] += n
+        if not math.isfinite(tau.sum()):          # never reaches the arm
+            return
+        self._cmd.data = tau.tolist()
+        self.stats["commands"] += 1
+        self.pub.publish(self._cmd)
 
-        def _on_status(self, _request, response):
-            response.success = True
-            response.message = json.dumps(dict(self.stats, mode=self.mode, timing=self.timing))
-            return response
+    def _on_status(self, _request, response):
+        response.success = True
+        response.message = json.dumps(dict(self.stats, mode=self.mode, timing=self.timing))
+        return response
 
-    return TorqueNode()
+
+def make_node(**node_kwargs) -> TorqueNode:
+    """Create the torque node (rclpy must be initialised)."""
+    return TorqueNode(**node_kwargs)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,74 @@
+"""The nodes' logic without ROS: the dmp node's motion player and the torque node's stamp join,
+driven with plain numbers."""
+import numpy as np
+import pytest
+
+from ballcup_ros.ros.logic.motion_player import MotionPlayer
+from ballcup_ros.ros.logic.stamp_join import StampJoin
+
+DT_NS = 2_000_000
+
+
+def trajectory(n=5, joints=3):
+    t = np.arange(n) * 0.002
+    q = np.outer(np.arange(n), np.ones(joints)).astype(float)
+    return t, q, q + 100, q + 200
+
+
+def test_each_state_gets_the_sample_at_its_stamp_then_the_hold_then_done():
+    player = MotionPlayer(0.002, settle_ticks=2)
+    player.begin("movement", trajectory(), weights_seq=4, weights_hash="abc")
+    t0 = 10 * DT_NS
+    got = [player.answer(t0 + k * DT_NS) for k in range(7)]
+    assert [s.q[0] for s in got[:5]] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert got[5].q == [4.0] * 3 and got[5].qd == [0.0] * 3 and got[6].qdd == [0.0] * 3
+    assert got[3].elapsed == pytest.approx(0.006)
+    assert not player.active
+    assert player.done == {"kind": "movement", "motion_id": 1, "weights_seq": 4, "weights_hash": "abc",
+                           "ticks": 7, "first_stamp_ns": t0, "last_stamp_ns": t0 + 6 * DT_NS}
+
+
+def test_a_lost_state_skips_its_sample_and_a_repeated_one_gets_no_answer():
+    player = MotionPlayer(0.002, settle_ticks=0)
+    player.begin("goto_start", trajectory())
+    assert player.answer(0).q[0] == 0.0
+    assert player.answer(2 * DT_NS).q[0] == 2.0          # the state at 1 dt was lost
+    assert player.answer(2 * DT_NS) is None               # repeated
+    assert player.answer(DT_NS) is None                   # reordered: answered already
+    assert player.active and player.done is None
+
+
+def test_stamps_running_backwards_and_aborts():
+    player = MotionPlayer(0.002, settle_ticks=0)
+    assert not player.ran_backwards(5, 10)                # no motion
+    player.begin("movement", trajectory())
+    assert not player.ran_backwards(5, 10)                # not yet answered
+    player.answer(100)
+    assert player.ran_backwards(50, 100) and not player.ran_backwards(102, 100)
+    record = player.abort("stopped")
+    assert record["aborted"] == "stopped" and record["ticks"] == 1 and record["last_stamp_ns"] == 100
+    assert not player.active and player.answer(200) is None
+
+
+def test_motion_ids_count_up():
+    player = MotionPlayer(0.002, settle_ticks=0)
+    assert player.begin("goto_start", trajectory()).motion_id == 1
+    player.abort("x")
+    assert player.begin("movement", trajectory()).motion_id == 2
+
+
+def test_the_join_pairs_equal_stamps_in_either_order():
+    join = StampJoin(depth=3)
+    assert join.add_state(1, "s1") is None
+    assert join.add_reference(1, "r1") == ("s1", 0)       # state first
+    assert join.add_reference(2, "r2") == (None, 0)       # reference first: it waits
+    assert join.add_state(2, "s2") == "r2"
+    assert join.add_state(2, "s2 again") is None          # answered once
+
+
+def test_the_join_drops_references_whose_state_never_comes():
+    join = StampJoin(depth=2)
+    results = [join.add_reference(s, f"r{s}") for s in (10, 11, 12, 13)]
+    assert [d for _, d in results] == [0, 0, 1, 1] and join.dropped == 2
+    assert join.add_state(10, "late") is None             # its reference was dropped
+    assert join.add_state(13, "s13") == "r13"
