@@ -233,8 +233,8 @@ def test_joints_in_another_order_are_mapped_by_name(graph):
     # reversed, and with an extra joint the arm does not have (a gripper): ignored
     names = REVERSED + ["gripper"]
     js_pub.publish(_js(names=names, pos=list(q[::-1]) + [9.0], vel=[0.0] * 8, stamp_ns=stamp))
-    assert _wait(graph, lambda: stamp in torque._states and dmp.latest[0] == stamp)
-    np.testing.assert_array_equal(torque._states[stamp][0], q)
+    assert _wait(graph, lambda: torque.join.state(stamp) is not None and dmp.latest[0] == stamp)
+    np.testing.assert_array_equal(torque.join.state(stamp)[0], q)
     np.testing.assert_array_equal(dmp.latest[2], q)
     ref_pub.publish(_ref(pos=q[::-1], names=REVERSED, stamp_ns=stamp + 2_000_000))
     assert _wait(graph, lambda: torque._ref is not None and torque._ref[0] == stamp + 2_000_000)

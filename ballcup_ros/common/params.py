@@ -99,6 +99,26 @@ class Param:
                 raise ParameterError(self.name, value, allowed)
         return out
 
+    @property
+    def bounds(self) -> tuple | None:
+        """(low, high) of an :func:`in_range` check, else None."""
+        return getattr(self.check, "bounds", None)
+
+    @property
+    def choices(self) -> tuple | None:
+        """The allowed values of a :func:`one_of` check, else None."""
+        return getattr(self.check, "choices", None)
+
+    def constraints(self) -> str:
+        """What is allowed, in words (the descriptor's ``additional_constraints``)."""
+        if self.choices is not None:
+            return "one of " + ", ".join(str(c) for c in self.choices)
+        if self.bounds is not None:
+            return f"in [{self.bounds[0]}, {self.bounds[1]}]"
+        if self.check is not None and self.check.__name__ in ("positive", "non_negative"):
+            return {"positive": "> 0", "non_negative": ">= 0"}[self.check.__name__]
+        return ""
+
     def _kind_name(self) -> str:
         return self.kind if isinstance(self.kind, str) else self.kind.__name__
 
@@ -123,6 +143,7 @@ def in_range(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = Fal
         ok = all((v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
                  for v in _seq(x))
         return None if ok else f"a value in {lb}{lo}, {hi}{rb}"
+    check.bounds = (lo, hi)             # read by the ROS parameter descriptors
     return check
 
 
@@ -130,6 +151,7 @@ def one_of(*choices: Any) -> Check:
     """Check factory: the value is one of ``choices``."""
     def check(x):
         return None if x in choices else "one of " + ", ".join(repr(c) for c in choices)
+    check.choices = choices             # read by the ROS parameter descriptors
     return check
 
 

@@ -19,29 +19,31 @@ import numpy as np
 
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.task.episode import EpisodeResult, evaluate
-from ballcup_ros.learning.policy_search import EpisodicOptimizer, make_optimizer
+from ballcup_ros.common.params import load_defaults
+from ballcup_ros.learning.policy_search import EpisodicOptimizer, available_optimizers, make_optimizer
 from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
            "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
            "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS", "reward_credit"]
 
+def _shipped_options() -> tuple[float, str, dict[str, dict[str, Any]]]:
+    """sigma, sigma_scaling and the per-algorithm options of ``config/learner.yaml``: the one
+    place they are declared (the learner node reads the same file)."""
+    flat = load_defaults("learner")
+    power = {name.split(".", 1)[1]: value for name, value in flat.items() if name.startswith("power.")}
+    sigma = float(flat["sigma"])
+    options = {name: {"sigma": sigma} for name in available_optimizers()}
+    options["power"] = {"sigma": sigma, **power}
+    return sigma, flat["sigma_scaling"], options
+
+
 #: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
 #: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
-DEFAULT_SIGMA = 30.0
 #: how sigma is spread over the DMP weights: "phase" or "uniform"
 SIGMA_SCALINGS = ("phase", "uniform")
-DEFAULT_SIGMA_SCALING = "phase"
-#: default options per algorithm (the learner node's config/learner.yaml mirrors these)
-DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": DEFAULT_SIGMA, "n_best": 3, "exploration": "decay", "decay": 0.97,
-              "credit": "episode"},
-    "reinforce": {"sigma": DEFAULT_SIGMA},
-    "enac": {"sigma": DEFAULT_SIGMA},
-    "erwr": {"sigma": DEFAULT_SIGMA},
-    "fd": {"sigma": DEFAULT_SIGMA},
-    "cmaes": {"sigma": DEFAULT_SIGMA},
-}
+#: default options per algorithm, from config/learner.yaml
+DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, DEFAULT_OPTIONS = _shipped_options()
 
 
 def exploration_sigma(dmp: DMP, sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> np.ndarray:

@@ -27,6 +27,10 @@ class StampJoin:
         self._pending: OrderedDict[int, Any] = OrderedDict()
         self.dropped = 0          # references dropped without a state of their stamp
 
+    def state(self, stamp_ns: int) -> Optional[Any]:
+        """The kept state of this stamp, or None."""
+        return self._states.get(stamp_ns)
+
     def add_state(self, stamp_ns: int, state) -> Optional[Any]:
         """Keep a state; returns the reference of the same stamp that was waiting for it."""
         self._states[stamp_ns] = state

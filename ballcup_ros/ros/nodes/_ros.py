@@ -56,6 +56,20 @@ def qos(kind: str):
     raise ValueError(f"unknown QoS kind {kind!r}")
 
 
+def descriptor(p: Param):
+    """The rclpy ParameterDescriptor of a schema entry: its description, what is allowed in
+    words, and the numeric range of an ``in_range`` check (what ``ros2 param describe`` shows)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    desc = ParameterDescriptor(description=p.description, additional_constraints=p.constraints(),
+                               dynamic_typing=True)
+    if p.bounds is not None and p.kind is float:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(p.bounds[0]),
+                                                        to_value=float(p.bounds[1]), step=0.0)]
+    elif p.bounds is not None and p.kind is int:
+        desc.integer_range = [IntegerRange(from_value=int(p.bounds[0]), to_value=int(p.bounds[1]), step=0)]
+    return desc
+
+
 def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
                          extra_checks: Callable[[dict], None] | None = None,
                          defaults: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -64,12 +78,17 @@ def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
 
     Returns the flat validated mapping. Raises ParameterError on a bad or unknown value.
     """
-    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterValueException
     defaults = load_defaults(defaults_of) if defaults is None else defaults
     values = {}
     for p in schema:
-        desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
-        values[p.name] = node.declare_parameter(p.name, defaults.get(p.name), desc).value
+        try:
+            values[p.name] = node.declare_parameter(p.name, defaults.get(p.name), descriptor(p)).value
+        except InvalidParameterValueException:
+            value = node._parameter_overrides[p.name].value if p.name in getattr(
+                node, "_parameter_overrides", {}) else defaults.get(p.name)
+            p.coerce(value)                 # raises ParameterError naming what is allowed
+            raise
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     known = {p.name for p in schema} | {"use_sim_time"}
     for name in overrides:
