@@ -1006,34 +1006,20 @@ def track_direct(ref: JointReference, sim=None, controller=None) -> TrackResult:
     with reference row k; one row per tick is recorded (the reset state first).
     """
     from ballcup_ros.robot.dynamics import InverseDynamics
-    from ballcup_ros.task.episode import EpisodeRecord
     from ballcup_ros.sim.simulator import BallCupSim
+    from ballcup_ros.task.runner import TrajectorySource, run_episode
     sim = sim if sim is not None else BallCupSim()
     ctrl = controller if controller is not None else InverseDynamics(sim.robot)
-    n = len(ref)
-    sim.reset(ref.q[0])
-    rec = {k: np.empty((n, 7)) for k in ("q", "qd", "effort", "q_ref")}
-    rec.update({k: np.empty((n, 3)) for k in ("ball_pos", "cup_pos", "cup_axis")})
-    clipped, ratio = 0, np.zeros(7)
     limits = ctrl.torque_limits
+    ratio, clipped = np.zeros(ctrl.n_joints), [0]
 
-    def store(i):
-        rec["q"][i], rec["qd"][i], rec["effort"][i] = sim.q, sim.qd, sim.data.actuator_force
-        rec["ball_pos"][i], rec["cup_pos"][i] = sim.ball_pos, sim.cup_pos
-        rec["cup_axis"][i] = sim.cup_orientation[:, 2]
-
-    store(0)
-    for k in range(n - 1):
-        rec["q_ref"][k] = ref.q[k]
-        tau = ctrl.computed_torque(sim.q, sim.qd, ref.q[k], ref.qd[k], ref.qdd[k], saturate=False)
+    def watch(tau):                       # before saturation: how close to the limits
         np.maximum(ratio, np.abs(tau) / limits, out=ratio)
-        tau, c = ctrl.saturate(tau)
-        clipped += c
-        sim.step(tau)
-        store(k + 1)
-    rec["q_ref"][n - 1] = ref.q[n - 1]
-    record = EpisodeRecord(t=np.arange(n) * sim.dt, **rec,
-                           info={"transport": "direct", "episode_params": dict(sim.episode_params)})
+        clipped[0] += ctrl.saturate(tau)[1]
+
+    source = TrajectorySource(ref.q[:-1], ref.qd[:-1], ref.qdd[:-1], final=ref.q[-1])
+    record = run_episode(sim, ctrl, source, q0=ref.q[0], on_torque=watch)
+    clipped = clipped[0]
     outcome = score_paths(record.t, record.ball_pos, record.cup_pos, record.cup_axis, sim.cup_geometry)
     return TrackResult(record=record, outcome=outcome, clipped=clipped, max_torque_ratio=ratio)
 

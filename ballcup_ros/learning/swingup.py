@@ -37,6 +37,7 @@ from ballcup_ros.task import ballistic
 from ballcup_ros.common.params import (Param, ParameterError, in_range, load_parameter_file, non_negative, one_of,
                      positive, validate)
 from ballcup_ros.task.metrics import CatchIndices
+from ballcup_ros.task.runner import Observation, observe, run_episode
 from ballcup_ros.task.reward import score_episode
 from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
 from ballcup_ros.common.params import json_object
@@ -156,25 +157,6 @@ def make_agent(cfg: Mapping[str, Any], rng: np.random.Generator,
                       traces=cfg["traces"], q_init=cfg["q_init"])
 
 
-@dataclass
-class Observation:
-    """What the controller reads at one tick (the transports fill it from the sim or topics).
-
-    Attributes
-    ----------
-    q, qd : ndarray, (7,)
-        Measured joint positions (rad) and velocities (rad/s).
-    ball_pos, cup_pos : ndarray, (3,)
-        Ball centre and rim centre (m, world).
-    cup_axis : ndarray, (3,)
-        Unit vector out of the cup's opening.
-    """
-
-    q: np.ndarray
-    qd: np.ndarray
-    ball_pos: np.ndarray
-    cup_pos: np.ndarray
-    cup_axis: np.ndarray
 
 
 class SwingUpCatch:
@@ -218,13 +200,19 @@ class SwingUpCatch:
         self.active = False
 
     # -- episode -----------------------------------------------------------------------------
-    def begin(self, q0, *, learn: bool = True, explore: bool = True) -> None:
-        """Start an episode from the measured posture ``q0`` (7,) rad (the arm at rest)."""
+    def configure(self, *, learn: bool = True, explore: bool = True) -> None:
+        """Whether the next episodes update the table (``learn``) and explore (epsilon-greedy)."""
+        self.learn, self.explore = bool(learn), bool(explore)
+
+    def begin(self, q0, *, learn: bool | None = None, explore: bool | None = None) -> None:
+        """Start an episode from the measured posture ``q0`` (n_joints,) rad (the arm at rest);
+        ``learn``/``explore`` given here replace the :meth:`configure` ones."""
         if self.ref is None:
             self.ref = self._ref_cls(self.kin, q0, self.dt)
         else:
             self.ref.reset(q0)
-        self.learn, self.explore = bool(learn), bool(explore)
+        self.configure(learn=self.learn if learn is None else learn,
+                       explore=self.explore if explore is None else explore)
         self.active = True
         self.k = 0
         self.phase = "swing"
@@ -462,6 +450,10 @@ class SwingUpCatch:
         self.outcome = outcome
         return None
 
+    def info(self) -> dict:
+        """The episode record's facts of this source."""
+        return {"sarsa": self.summary()}
+
     def summary(self) -> dict:
         """Facts of the finished (or running) episode, JSON-friendly."""
         return {"outcome": self.outcome, "shaped_return": float(self.shaped_return),
@@ -483,22 +475,10 @@ def _limit(acc: np.ndarray, amax: float) -> np.ndarray:
 
 # -- the direct transport ---------------------------------------------------------------------------
 
-def observe(sim) -> Observation:
-    """The observation of a BallCupSim, as the topics carry it: the cup's axis from its
-    orientation quaternion (as ``/cup/pose`` has it), so both transports see the same bits."""
-    return Observation(q=sim.q, qd=sim.qd, ball_pos=sim.ball_pos, cup_pos=sim.cup_pos,
-                       cup_axis=_axis_of(sim.cup_quaternion))
-
-
-def _axis_of(quat_wxyz: np.ndarray) -> np.ndarray:
-    from ballcup_ros.task.reward import quaternion_z_axis
-    w, x, y, z = quat_wxyz
-    return quaternion_z_axis(np.array([[x, y, z, w]]))[0]
-
-
 def run_direct(sim, controller, episode: SwingUpCatch, *, learn: bool = True,
                explore: bool = True, max_ticks: int = 100000):
-    """One episode of ``episode`` on BallCupSim through the computed-torque ``controller``.
+    """One episode of ``episode`` on BallCupSim through the computed-torque ``controller``
+    (the one episode loop, :func:`ballcup_ros.task.runner.run_episode`).
 
     Returns
     -------
@@ -506,28 +486,8 @@ def run_direct(sim, controller, episode: SwingUpCatch, *, learn: bool = True,
         One row per observation (the reset state first, the state the episode ended on
         last), like ``DirectRobot.run``.
     """
-    from ballcup_ros.task.episode import EpisodeRecord, _alloc, _store
-    sim.reset()
-    rec = _alloc(max_ticks + 1)
-    _store(rec, 0, sim)
-    episode.begin(rec["q"][0], learn=learn, explore=explore)
-    n = 0
-    while n < max_ticks:
-        obs = Observation(q=rec["q"][n], qd=rec["qd"][n], ball_pos=rec["ball_pos"][n],
-                          cup_pos=rec["cup_pos"][n], cup_axis=_axis_of(sim.cup_quaternion))
-        ref = episode.tick(obs)
-        if ref is None:
-            break
-        rec["q_ref"][n] = ref[0]
-        sim.step(controller.computed_torque(rec["q"][n], rec["qd"][n], *ref))
-        n += 1
-        _store(rec, n, sim)
-    rec["q_ref"][n] = rec["q_ref"][n - 1] if n else rec["q"][0]
-    out = {k: (v[:n + 1] if v is not None else None) for k, v in rec.items()}
-    out["t"] = np.arange(n + 1) * sim.dt
-    return EpisodeRecord(**out, info={"transport": "direct", "episode_params": dict(sim.episode_params),
-                                      "sarsa": episode.summary()})
-
+    episode.configure(learn=learn, explore=explore)
+    return run_episode(sim, controller, episode, max_ticks=max_ticks)
 
 
 # -- learning ------------------------------------------------------------------------------------------

@@ -15,52 +15,22 @@ back from an MCAP bag - into an :class:`EpisodeResult`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
 from ballcup_ros.motion.dmp import DMP
-from ballcup_ros.task.reward import EpisodeScore, score_episode
 from ballcup_ros.robot.cup import CupGeometry
+from ballcup_ros.task.episode_record import EpisodeRecord
+from ballcup_ros.task.reward import EpisodeScore, score_episode
+from ballcup_ros.task.runner import TrajectorySource, run_episode
 
 __all__ = ["EpisodeRecord", "EpisodeResult", "DirectRobot", "evaluate", "rollout",
            "default_dmp", "default_settle_time", "default_crossing_offset"]
 
 
-@dataclass
-class EpisodeRecord:
-    """Time series of one episode, one row per control tick (the reset state first).
-
-    Attributes
-    ----------
-    t : ndarray, (n,)
-        s since the episode's start.
-    q, qd, effort : ndarray, (n, 7)
-        Measured joint positions (rad), velocities (rad/s), applied torques (N m).
-    q_ref : ndarray, (n, 7)
-        Reference positions (rad) answered at each tick (the last row repeats the hold).
-    ball_pos, cup_pos : ndarray, (n, 3)
-        Ball centre and rim centre (m, world).
-    cup_axis : ndarray, (n, 3)
-        Unit vector out of the cup's opening (world).
-    info : dict
-        Transport-specific facts (weights hash, stamps, episode parameters, ...).
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    effort: np.ndarray
-    q_ref: np.ndarray
-    ball_pos: np.ndarray
-    cup_pos: np.ndarray
-    cup_axis: np.ndarray
-    info: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.t)
 
 
 @dataclass
@@ -187,36 +157,8 @@ class DirectRobot:
         violations = check_trajectory(t_ref, q_ref, qd_ref, self.limits, qdd=qdd_ref, dynamics=ctrl)
         if violations:
             raise TrajectoryRejected(violations)
-        hold = q_ref[-1]
-        zero = np.zeros(7)
-        n_move = len(t_ref)
-        n = n_move + int(round(self.settle_time / sim.dt))
-        sim.reset()
-        rec = _alloc(n + 1)
-        _store(rec, 0, sim)
-        for k in range(n):
-            if k < n_move:
-                ref = (q_ref[k], qd_ref[k], qdd_ref[k])
-            else:
-                ref = (hold, zero, zero)
-            rec["q_ref"][k] = ref[0]
-            # the state just stored is sim.q, sim.qd: reuse it rather than read it again
-            sim.step(ctrl.computed_torque(rec["q"][k], rec["qd"][k], *ref, check=False))
-            _store(rec, k + 1, sim)
-        rec["q_ref"][n] = hold
-        rec["t"] = np.arange(n + 1) * sim.dt
-        return EpisodeRecord(**rec, info={"transport": "direct",
-                                          "episode_params": dict(sim.episode_params)})
-
-
-def _alloc(n: int) -> dict[str, Any]:
-    return {"t": None, "q": np.empty((n, 7)), "qd": np.empty((n, 7)), "effort": np.empty((n, 7)),
-            "q_ref": np.empty((n, 7)), "ball_pos": np.empty((n, 3)), "cup_pos": np.empty((n, 3)),
-            "cup_axis": np.empty((n, 3))}
-
-
-def _store(rec: dict, i: int, sim) -> None:
-    sim.write_observation(rec, i)
+        source = TrajectorySource(q_ref, qd_ref, qdd_ref, int(round(self.settle_time / sim.dt)))
+        return run_episode(sim, ctrl, source)
 
 
 def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
