@@ -180,8 +180,8 @@ def report(results, algorithms, args, wall, tuning, out_md: Path, fig: Path) -> 
         rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
         ev = [r["eval_success_rate"] for r in rs]
         caught = sum(r["first_catch"] is not None for r in rs)
-        from ballcup_ros.learning.loop import DEFAULT_OPTIONS
-        sigma = rs[0]["options"].get("sigma", DEFAULT_OPTIONS.get(a, {}).get("sigma", "-")) if rs else "-"
+        from ballcup_ros.learning.exploration import default_options
+        sigma = rs[0]["options"].get("sigma", default_options(a).get("sigma", "-")) if rs else "-"
         rows.append((a, sigma, f"{caught}/{len(rs)}",
                      f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
                      f"{np.median([sum(r['successes']) for r in rs]):.0f}",

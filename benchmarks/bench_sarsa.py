@@ -41,7 +41,7 @@ def _summary(h, wall):
             "first_catch": h.first_catch, "regular_success": h.regular_success,
             "catches": int(s.sum()), "last50_rate": float(s[-50:].mean()),
             "greedy_success": bool(ev.success) if ev else None,
-            "greedy_outcome": ev.outcome if ev else None, "wall_time": wall}
+            "greedy_outcome": ev.details["outcome"] if ev else None, "wall_time": wall}
 
 
 def one_seed(job):

@@ -6,7 +6,7 @@ import yaml
 
 from ballcup_ros.common import resources
 from ballcup_ros.common.params import flatten, validate
-from ballcup_ros.learning.policy_search import available_optimizers
+from ballcup_ros.learning.policy_search import available_optimizers, episodic_optimizers
 from ballcup_ros.learning.swingup import SARSA_SCHEMA
 from ballcup_ros.robot.description import ROBOT_SCHEMA
 from ballcup_ros.robot.dynamics import TORQUE_SCHEMA
@@ -33,7 +33,7 @@ def test_the_shipped_yaml_holds_exactly_the_schema(node):
 
 def test_the_learners_algorithm_choices_are_the_registry():
     (algorithm,) = [p for p in learner.SCHEMA if p.name == "algorithm"]
-    assert set(algorithm.choices) == set(available_optimizers())
+    assert set(algorithm.choices) == set(episodic_optimizers()) == set(available_optimizers()) - {"sarsa"}
 
 
 @pytest.mark.ros

@@ -225,7 +225,7 @@ def test_learning_is_deterministic_under_a_seed_and_learns_from_what_happened():
     c = learn_sarsa(3, seed=5, **opts)
     np.testing.assert_array_equal(a.agent.q, b.agent.q)
     np.testing.assert_array_equal(a.shaped_returns, b.shaped_returns)
-    assert [e.summary["ticks"] for e in a.episodes] == [e.summary["ticks"] for e in b.episodes]
+    assert [e.details["summary"]["ticks"] for e in a.episodes] == [e.details["summary"]["ticks"] for e in b.episodes]
     assert not np.array_equal(a.agent.q, c.agent.q)
     assert a.seed == 4 and a.algorithm == "sarsa" and len(a.returns) == 3 and a.successes.dtype == bool
     # the table moved only where the agent acted

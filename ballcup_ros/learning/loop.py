@@ -13,65 +13,20 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Callable, Optional
 
 import numpy as np
 
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.task.episode import EpisodeResult, evaluate
-from ballcup_ros.common.params import load_defaults
-from ballcup_ros.learning.policy_search import EpisodicOptimizer, available_optimizers, make_optimizer
+from ballcup_ros.learning.exploration import (DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options,
+                                             exploration_sigma, optimizer_options)
+from ballcup_ros.learning.policy_search import EpisodicOptimizer, optimizer_class
 from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
            "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
-           "regular_success_index", "first_catch_index", "DEFAULT_OPTIONS", "reward_credit"]
-
-def _shipped_options() -> tuple[float, str, dict[str, dict[str, Any]]]:
-    """sigma, sigma_scaling and the per-algorithm options of ``config/learner.yaml``: the one
-    place they are declared (the learner node reads the same file)."""
-    flat = load_defaults("learner")
-    power = {name.split(".", 1)[1]: value for name, value in flat.items() if name.startswith("power.")}
-    sigma = float(flat["sigma"])
-    options = {name: {"sigma": sigma} for name in available_optimizers()}
-    options["power"] = {"sigma": sigma, **power}
-    return sigma, flat["sigma_scaling"], options
-
-
-#: exploration std shared by every algorithm (config/learner.yaml: sigma); with the default
-#: "phase" scaling, weight i of every joint gets sigma / c_i (c_i: the phase at basis i's centre)
-#: how sigma is spread over the DMP weights: "phase" or "uniform"
-SIGMA_SCALINGS = ("phase", "uniform")
-#: default options per algorithm, from config/learner.yaml
-DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, DEFAULT_OPTIONS = _shipped_options()
-
-
-def exploration_sigma(dmp: DMP, sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> np.ndarray:
-    """Per-weight exploration std, shape (n_joints * n_basis,), in the weights' flat order.
-
-    "uniform": ``sigma`` for every weight. "phase": ``sigma / c_i`` for basis i (the same for
-    every joint), with ``c_i`` the canonical phase at the basis centre. The forcing term is
-    ``sum psi_i w_i x / sum psi_i``: a weight acts scaled by the phase x, which decays from 1 to
-    ~0.016 over the movement, so uniform noise hardly moves the late part of the movement - the
-    part that places the cup under the falling ball. Dividing by the phase gives every basis a
-    comparable effect on the trajectory (measured: docs/learning.md).
-    """
-    if scaling not in SIGMA_SCALINGS:
-        raise ValueError(f"sigma_scaling: got {scaling!r}; allowed: {list(SIGMA_SCALINGS)}")
-    base = np.broadcast_to(np.asarray(sigma, dtype=float), (dmp.n_weights,)).copy()
-    if scaling == "phase":
-        base /= np.tile(dmp.centers, dmp.n_joints)
-    return base
-
-
-def optimizer_options(algorithm: str, dmp: DMP, options: dict) -> dict:
-    """The optimizer's options: :data:`DEFAULT_OPTIONS` overlaid by ``options``, with
-    ``sigma`` spread over the weights by ``sigma_scaling`` (popped from the options)."""
-    opts = {**DEFAULT_OPTIONS.get(algorithm, {}), **options}
-    scaling = opts.pop("sigma_scaling", DEFAULT_SIGMA_SCALING)
-    opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
-    return opts
-
+           "regular_success_index", "first_catch_index", "default_options", "reward_credit"]
 
 def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
     """Share of each DMP weight's influence that precedes the reward at ``t_c``.
@@ -121,8 +76,9 @@ class EpisodeLog:
     ----------
     index : int
         0-based count of episodes fed to the optimizer (or -1 for evaluations).
-    params : ndarray, (n_params,)
-        The explored DMP weights (flat, joint after joint).
+    params : ndarray, (n_params,) or None
+        The explored DMP weights (flat, joint after joint); None for an optimizer that learns
+        inside the episode (SARSA).
     reward, success, t_c, miss_distance :
         From :func:`ballcup_ros.task.episode.evaluate`.
     kind : str
@@ -138,6 +94,9 @@ class EpisodeLog:
         :class:`ballcup_ros.robot.safety.TrajectoryRejected`); None when it ran. A rejected
         episode has return 0 and *is* fed to the optimizer: it is the true outcome of the
         explored parameters (deterministic, nothing went wrong), unlike an aborted episode.
+    details : dict
+        The optimizer's facts of the episode (:meth:`Optimizer.details`; SARSA: outcome,
+        shaped return, epsilon, summary).
     """
 
     index: int
@@ -151,7 +110,7 @@ class EpisodeLog:
     wall_time: float
     result: EpisodeResult = field(repr=False)
     rejected: Optional[str] = None
-
+    details: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -193,15 +152,18 @@ class LearningLoop:
     Parameters
     ----------
     robot : object
-        A transport with ``run(dmp) -> EpisodeRecord`` (DirectRobot) or ``run(weights) ->
-        EpisodeRecord`` (RosRobot; see ``weights_only``) that raises :class:`EpisodeAborted`
+        A transport with ``run(policy) -> EpisodeRecord``: a DMP or a reference source
+        (DirectRobot), the weights (RosRobot; see ``weights_only``) or a reference source
+        (SarsaRosRobot). It raises :class:`EpisodeAborted`
         (or RobotError) when an episode's data is unusable, and
         :class:`ballcup_ros.robot.safety.TrajectoryRejected` when it refuses the movement (a limit):
         such an episode is scored 0 and fed to the optimizer (see ``EpisodeLog.rejected``).
-    dmp : DMP
-        The policy; its weights are replaced by the optimizer's parameters per episode.
-    optimizer : EpisodicOptimizer
-        Over ``dmp.weights_flat``.
+    dmp : DMP or None
+        The policy of an episodic optimizer; its weights are replaced by the optimizer's
+        parameters per episode (None for an optimizer that learns inside the episode).
+    optimizer : Optimizer
+        An episodic one over ``dmp.weights_flat``, or one whose ``ask`` gives the episode's
+        reference source (``in_episode``).
     cup : CupGeometry
         For scoring.
     on_episode : callable, optional
@@ -230,9 +192,10 @@ class LearningLoop:
                  max_attempts: int = 5, weights_only: bool = False,
                  crossing_offset: float | None = None, first_index: int = 0,
                  keep_records: bool = False):
-        if optimizer.n_params != dmp.n_weights:
+        if not optimizer.in_episode and optimizer.n_params != dmp.n_weights:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
-        self.robot, self.dmp, self.optimizer, self.cup = robot, dmp.copy(), optimizer, cup
+        self.robot, self.optimizer, self.cup = robot, optimizer, cup
+        self.dmp = None if dmp is None else dmp.copy()
         self.on_episode, self.on_abort = on_episode, on_abort
         self.max_attempts, self.weights_only = max_attempts, weights_only
         from ballcup_ros.task.episode import default_crossing_offset
@@ -242,14 +205,22 @@ class LearningLoop:
         self.keep_records = keep_records
         self.logs: list[EpisodeLog] = []
 
-    def _run(self, params: np.ndarray, index: int, kind: str) -> EpisodeLog:
-        from ballcup_ros.robot.safety import TrajectoryRejected
+    def _policy(self, params):
+        """What the robot runs: the DMP with ``params`` as weights (or the weights alone), or the
+        optimizer's reference source itself."""
+        if self.optimizer.in_episode:
+            return params
         self.dmp.weights_flat = params
+        return self.dmp.weights if self.weights_only else self.dmp
+
+    def _run(self, params, index: int, kind: str) -> EpisodeLog:
+        from ballcup_ros.robot.safety import TrajectoryRejected
+        policy = self._policy(params)
         t0 = time.perf_counter()
         rejected = None
         for attempt in range(1, self.max_attempts + 1):
             try:
-                record = self.robot.run(self.dmp.weights if self.weights_only else self.dmp)
+                record = self.robot.run(policy)
                 result = evaluate(record, self.cup, self.crossing_offset)
                 break
             except TrajectoryRejected as exc:
@@ -260,10 +231,11 @@ class LearningLoop:
                     self.on_abort(params, exc, attempt)
                 if attempt == self.max_attempts:
                     raise
-        log = EpisodeLog(index=index, params=params.copy(), reward=result.reward,
-                         success=result.success, t_c=result.t_c, miss_distance=result.miss_distance,
-                         kind=kind, attempts=attempt, wall_time=time.perf_counter() - t0,
-                         result=result, rejected=rejected)
+        log = EpisodeLog(index=index, params=params.copy() if isinstance(params, np.ndarray) else None,
+                         reward=result.reward, success=result.success, t_c=result.t_c,
+                         miss_distance=result.miss_distance, kind=kind, attempts=attempt,
+                         wall_time=time.perf_counter() - t0, result=result, rejected=rejected,
+                         details=self.optimizer.details(params))
         if self.on_episode is not None:
             self.on_episode(log, record)
         return log
@@ -284,16 +256,21 @@ class LearningLoop:
         return log
 
     def evaluate_mean(self) -> EpisodeLog:
-        """Run the current mean policy without exploration (not fed to the optimizer)."""
-        return self._run(self.optimizer.mean, -1, "evaluate")
+        """Run the current policy without exploration (not fed to the optimizer)."""
+        return self._run(self.optimizer.greedy(), -1, "evaluate")
 
     def history(self, evaluation: EpisodeLog | None, seed, algorithm: str, options: dict) -> History:
-        self.dmp.weights_flat = self.optimizer.mean
-        return History(returns=np.array([l.reward for l in self.logs]),
-                       successes=np.array([l.success for l in self.logs], dtype=bool),
-                       weights=self.dmp.weights.copy(), episodes=list(self.logs),
-                       evaluation=evaluation, seed=seed, algorithm=algorithm, options=dict(options),
-                       crossing_offset=self.crossing_offset)
+        """The run's history: the optimizer's ``history_class`` (default :class:`History`) with
+        its own fields (:meth:`Optimizer.history_fields`)."""
+        fields = dict(returns=np.array([l.reward for l in self.logs]),
+                      successes=np.array([l.success for l in self.logs], dtype=bool),
+                      episodes=list(self.logs), evaluation=evaluation, seed=seed,
+                      algorithm=algorithm, options=dict(options), crossing_offset=self.crossing_offset)
+        fields.update(self.optimizer.history_fields(self.logs))
+        if "weights" not in fields:
+            self.dmp.weights_flat = self.optimizer.mean
+            fields["weights"] = self.dmp.weights.copy()
+        return (self.optimizer.history_class or History)(**fields)
 
 
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
@@ -314,10 +291,11 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     seed : int or None
         Seed of the run's Generator (recorded in the history).
     algorithm : str
-        A registered optimizer (``ballcup_ros.learning.policy_search.available_optimizers()``), or
-        "sarsa": the SARSA swing-up with the analytic catch
-        (:func:`ballcup_ros.learning.swingup.learn_sarsa`; ``options`` are ``config/sarsa.yaml`` names,
-        ``dmp`` is not used, the result a :class:`~ballcup_ros.learning.swingup.SarsaHistory`).
+        A registered optimizer (``ballcup_ros.learning.policy_search.available_optimizers()``).
+        "sarsa" learns inside the episode (the swing-up with the analytic catch,
+        :class:`ballcup_ros.learning.swingup.SarsaSwingUp`): its ``options`` are
+        ``config/sarsa.yaml`` names plus ``q_table``/``agent``, ``dmp`` is not used, the
+        result a :class:`~ballcup_ros.learning.swingup.SarsaHistory`, and it cannot resume.
     dmp : DMP, optional
         Initial policy; default the shipped imitated demonstration.
     sim : BallCupSim, optional
@@ -339,8 +317,9 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         count: ``episodes - k`` more are run). The optimizer's options must be the same;
         ``seed`` is replaced by the recorded one. The history holds all episodes.
     **options
-        Optimizer options, over :data:`DEFAULT_OPTIONS` (e.g. ``sigma=10.0``), and
-        ``sigma_scaling`` ("phase", default, or "uniform"; see :func:`exploration_sigma`).
+        Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
+        e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
+        :func:`exploration_sigma`).
 
     Returns
     -------
@@ -348,24 +327,21 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         ``.returns``, ``.successes`` (one per episode, in order), ``.weights`` (final mean,
         (n_joints, n_basis)), ``.first_catch``, ``.regular_success``, ``.evaluation``.
     """
-    if algorithm == "sarsa":            # the value-function route (docs/sarsa.md): its own runner
-        from ballcup_ros.learning.swingup import learn_sarsa
-        return learn_sarsa(episodes, seed, sim=sim, evaluate_final=evaluate_final,
-                           on_episode=on_episode, **options)
+    from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
     from ballcup_ros.task.episode import DirectRobot, default_dmp
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    cls = optimizer_class(algorithm)
+    if not cls.resumable and (record is not None or resume_from is not None):
+        raise ValueError(f"record/resume_from: the {algorithm!r} optimizer keeps no resumable state")
     dmp = default_dmp() if dmp is None else dmp
     robot = DirectRobot(sim)
-    recorded = {**DEFAULT_OPTIONS.get(algorithm, {}), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
-    opts = optimizer_options(algorithm, dmp, options)
-    from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
     point = None
     if resume_from is not None:
         point = load_resume_point(resume_from)
         seed = point.seed
     rng = np.random.default_rng(seed)
-    optimizer = make_optimizer(algorithm, dmp.weights_flat, rng, **opts)
+    optimizer, recorded = cls.for_learning(dmp=dmp, rng=rng, sim=robot.sim, **options)
     if point is not None:
         resume_optimizer(optimizer, point)
         if point.n_episodes > episodes:

@@ -49,11 +49,16 @@ from typing import Any, Callable, ClassVar, Dict, Optional, Type, Union
 
 import numpy as np
 
+from ballcup_ros.learning.exploration import DEFAULT_SIGMA_SCALING, default_options, optimizer_options
+
 __all__ = [
+    "Optimizer",
     "EpisodicOptimizer",
+    "optimizer_class",
     "STATE_FORMAT",
     "as_generator",
     "available_optimizers",
+    "episodic_optimizers",
     "make_optimizer",
     "optimizer_from_state",
     "register_optimizer",
@@ -72,8 +77,9 @@ _BUILTIN_MODULES: Dict[str, str] = {
     "erwr": "ballcup_ros.learning.erwr",
     "fd": "ballcup_ros.learning.finite_differences",
     "cmaes": "ballcup_ros.learning.cmaes",
+    "sarsa": "ballcup_ros.learning.swingup",
 }
-_REGISTRY: Dict[str, Type["EpisodicOptimizer"]] = {}
+_REGISTRY: Dict[str, Type["Optimizer"]] = {}
 
 
 def as_generator(rng: RngLike) -> np.random.Generator:
@@ -104,7 +110,56 @@ def _plain(x):
     return x
 
 
-class EpisodicOptimizer(abc.ABC):
+class Optimizer(abc.ABC):
+    """What the learning loop asks and tells, one episode at a time.
+
+    An episodic optimizer (:class:`EpisodicOptimizer`) asks for the parameters of the policy
+    for the next episode and learns from the return it is told. An optimizer that learns
+    inside the episode (``in_episode = True``, SARSA) asks for a reference source that
+    explores and updates as it runs (``ballcup_ros.task.runner``); the return it is told only
+    closes the episode. The registry (:func:`register_optimizer`) takes both kinds.
+    """
+
+    name: ClassVar[str] = ""
+    #: True when :meth:`ask` returns a reference source that learns while it runs
+    in_episode: ClassVar[bool] = False
+    #: True when :meth:`state_dict` lets a run resume (``ballcup_ros.learning.resume``)
+    resumable: ClassVar[bool] = False
+    #: True when ``tell`` takes the per-parameter ``credit`` (see the module notes)
+    uses_credit: bool = False
+    #: the class of the run's history (None: the learning loop's ``History``)
+    history_class: ClassVar[Optional[type]] = None
+
+    @classmethod
+    @abc.abstractmethod
+    def for_learning(cls, *, dmp, rng: np.random.Generator, sim=None, **options) -> tuple["Optimizer", dict]:
+        """Build the optimizer for learning ball-in-a-cup from ``dmp`` (the imitated policy)
+        with the run's Generator and the user's options; returns it and the options to record
+        (the shipped defaults filled in)."""
+
+    @abc.abstractmethod
+    def ask(self):
+        """The policy of the next episode: parameters (n_params,) or a reference source."""
+
+    @abc.abstractmethod
+    def tell(self, policy, ret: float, credit=None) -> None:
+        """Report the episode that ran ``policy`` and its return."""
+
+    @abc.abstractmethod
+    def greedy(self):
+        """The policy to evaluate without exploration (and without learning)."""
+
+    def details(self, policy) -> dict:
+        """Facts of the episode that just ran ``policy``, for its log (JSON-friendly)."""
+        return {}
+
+    def history_fields(self, logs: list) -> dict:
+        """Fields the run's history adds for this optimizer from the episodes' logs (e.g. SARSA's
+        table); a ``weights`` entry replaces the final DMP weights."""
+        return {}
+
+
+class EpisodicOptimizer(Optimizer):
     """Base class of the project's episodic policy-search algorithms (ask / tell).
 
     Parameters
@@ -123,10 +178,20 @@ class EpisodicOptimizer(abc.ABC):
         Number of ``tell`` calls per update.
     """
 
-    name: ClassVar[str] = ""
     batch_size: ClassVar[int] = 1
-    #: True when ``_tell`` takes the per-parameter ``credit`` (see the module notes)
-    uses_credit: bool = False
+    resumable: ClassVar[bool] = True
+
+    @classmethod
+    def for_learning(cls, *, dmp, rng: np.random.Generator, sim=None, **options) -> tuple["EpisodicOptimizer", dict]:
+        """Over the DMP's flat weights, from the imitated ones, with the shipped options of
+        ``config/learner.yaml`` under ``options`` and the exploration std spread over the
+        weights by ``sigma_scaling`` (:mod:`ballcup_ros.learning.exploration`)."""
+        recorded = {**default_options(cls.name), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
+        return cls(dmp.weights_flat, rng, **optimizer_options(cls.name, dmp, options)), recorded
+
+    def greedy(self) -> np.ndarray:
+        """The current mean (:attr:`mean`)."""
+        return self.mean
 
     def __init__(self, mean, rng: RngLike = None):
         m = np.array(mean, dtype=float)      # copy
@@ -332,11 +397,11 @@ class EpisodicOptimizer(abc.ABC):
 
 # -- registry ------------------------------------------------------------------------------------
 
-def register_optimizer(name: str) -> Callable[[Type[EpisodicOptimizer]], Type[EpisodicOptimizer]]:
-    """Class decorator: make an :class:`EpisodicOptimizer` subclass available by ``name``."""
+def register_optimizer(name: str) -> Callable[[Type[Optimizer]], Type[Optimizer]]:
+    """Class decorator: make an :class:`Optimizer` subclass available by ``name``."""
     def deco(cls):
-        if not (isinstance(cls, type) and issubclass(cls, EpisodicOptimizer)):
-            raise TypeError(f"{cls!r} is not an EpisodicOptimizer subclass")
+        if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
+            raise TypeError(f"{cls!r} is not an Optimizer subclass")
         other = _REGISTRY.get(name)
         if other is not None and other is not cls and other.__qualname__ != cls.__qualname__:
             raise ValueError(f"optimizer name {name!r} already registered by {other!r}")
@@ -346,7 +411,17 @@ def register_optimizer(name: str) -> Callable[[Type[EpisodicOptimizer]], Type[Ep
     return deco
 
 
-def _lookup(name: str) -> Type[EpisodicOptimizer]:
+def optimizer_class(name: str) -> Type[Optimizer]:
+    """The registered optimizer class of ``name``; ValueError naming the available ones."""
+    return _lookup(name)
+
+
+def episodic_optimizers() -> list:
+    """Sorted names of the registered optimizers that learn from whole episodes' returns."""
+    return [n for n in available_optimizers() if not _lookup(n).in_episode]
+
+
+def _lookup(name: str) -> Type[Optimizer]:
     if name not in _REGISTRY and name in _BUILTIN_MODULES:
         importlib.import_module(_BUILTIN_MODULES[name])
     try:

@@ -27,8 +27,7 @@ PoWER's. :func:`learn_sarsa` runs the learning on the direct path.
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Optional
 
 import numpy as np
@@ -39,11 +38,12 @@ from ballcup_ros.common.params import (Param, ParameterError, in_range, load_par
 from ballcup_ros.task.metrics import CatchIndices
 from ballcup_ros.task.runner import Observation, observe, run_episode
 from ballcup_ros.task.reward import score_episode
+from ballcup_ros.learning.policy_search import Optimizer, register_optimizer
 from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
 from ballcup_ros.common.params import json_object
 
 __all__ = ["SARSA_SCHEMA", "load_sarsa_config", "Observation", "SwingUpCatch", "run_direct",
-           "SarsaEpisodeLog", "SarsaHistory", "SarsaRun", "learn_sarsa", "make_agent", "build_episode", "observe",
+           "SarsaHistory", "SarsaSwingUp", "learn_sarsa", "make_agent", "build_episode", "observe",
            "make_discretiser"]
 
 
@@ -490,86 +490,83 @@ def run_direct(sim, controller, episode: SwingUpCatch, *, learn: bool = True,
     return run_episode(sim, controller, episode, max_ticks=max_ticks)
 
 
+
 # -- learning ------------------------------------------------------------------------------------------
 
 @dataclass
-class SarsaEpisodeLog:
-    """One SARSA episode: ``index`` (0-based; -1 for the greedy evaluation), ``reward`` (rim
-    reward), ``success``, ``t_c``, ``miss_distance``, ``outcome`` (caught, missed, timeout,
-    workspace), ``shaped_return`` (the SARSA rewards' sum), ``epsilon``, ``wall_time``."""
-
-    index: int
-    reward: float
-    success: bool
-    t_c: Optional[float]
-    miss_distance: Optional[float]
-    outcome: str
-    shaped_return: float
-    epsilon: float
-    kind: str
-    wall_time: float
-    summary: dict = field(default_factory=dict)
-    result: Any = field(default=None, repr=False)
-
-
-@dataclass
 class SarsaHistory(CatchIndices):
-    """What a SARSA run produced (the fields ``learn()`` users read from PoWER's History).
+    """What a SARSA run produced: the fields of PoWER's ``History`` and SARSA's own.
 
     Attributes
     ----------
     returns : ndarray, (n,)
         Rim reward of each learning episode (the same score as PoWER's returns).
     successes : ndarray of bool, (n,)
+    weights : ndarray, (n_states, 5)
+        The final Q-table - the SARSA run's "policy parameters".
+    episodes : list of EpisodeLog
+        ``details`` hold the outcome, the shaped return, epsilon and the episode's summary.
+    evaluation : EpisodeLog or None
+        The greedy policy, once, without learning.
+    seed, algorithm, options, crossing_offset
     shaped_returns : ndarray, (n,)
         Sum of SARSA's rewards per episode.
     outcomes : list of str
-    episodes : list of SarsaEpisodeLog
-    evaluation : SarsaEpisodeLog or None
-        The greedy policy, once, without learning.
     agent : SarsaAgent
         The final table (``agent.q``).
-    seed, algorithm, options
     """
 
     returns: np.ndarray
     successes: np.ndarray
-    shaped_returns: np.ndarray
-    outcomes: list
+    weights: np.ndarray
     episodes: list
-    evaluation: Optional[SarsaEpisodeLog]
-    agent: SarsaAgent
+    evaluation: Optional[Any]
     seed: Optional[int]
     algorithm: str
     options: dict
+    crossing_offset: Optional[float] = None
+    shaped_returns: np.ndarray = None
+    outcomes: list = None
+    agent: SarsaAgent = None
 
-    @property
-    def weights(self) -> np.ndarray:
-        """The Q-table (n_states, 5) - the SARSA run's "policy parameters"."""
-        return self.agent.q
 
+@register_optimizer("sarsa")
+class SarsaSwingUp(Optimizer):
+    """SARSA swing-up and analytic catch as an optimizer that learns inside the episode.
 
-class SarsaRun:
-    """Episodes of SARSA learning on a transport, with epsilon decay and logs.
+    :meth:`ask` returns the episode (a :class:`SwingUpCatch` reference source) exploring with
+    this episode's epsilon and updating the table while it runs; :meth:`tell` closes it (the
+    epsilon schedule moves on). :meth:`greedy` is the same source without exploration or
+    learning.
 
     Parameters
     ----------
     cfg : mapping
         Flat configuration (:func:`load_sarsa_config`).
-    run_episode : callable
-        ``run_episode(episode: SwingUpCatch, learn: bool, explore: bool) -> EpisodeRecord``
-        (the transport).
     episode : SwingUpCatch
-    cup : CupGeometry
-    on_episode : callable, optional
-        ``on_episode(log, record)`` after each episode.
     """
 
-    def __init__(self, cfg, run_episode: Callable, episode: SwingUpCatch, cup,
-                 on_episode: Callable | None = None):
-        self.cfg, self.run_episode, self.episode, self.cup = dict(cfg), run_episode, episode, cup
-        self.on_episode = on_episode
-        self.logs: list[SarsaEpisodeLog] = []
+    in_episode = True
+    history_class = SarsaHistory
+
+    def __init__(self, cfg: Mapping[str, Any], episode: SwingUpCatch):
+        self.cfg, self.episode = dict(cfg), episode
+        self.n_told = 0
+
+    @classmethod
+    def for_learning(cls, *, dmp=None, rng: np.random.Generator, sim=None, q_table=None,
+                     agent: SarsaAgent | None = None, **options) -> tuple["SarsaSwingUp", dict]:
+        """``options`` are ``config/sarsa.yaml`` names; ``q_table`` (a saved table) or ``agent``
+        (its table) start the table; the controller's model is the shipped robot description
+        whatever ``sim`` simulates (the sim-to-real step). ``dmp`` is not used."""
+        cfg = load_sarsa_config(options)
+        episode, _ = build_episode(cfg, rng, dt=0.002 if sim is None else sim.dt)
+        if agent is not None:
+            episode.agent.q = agent.q.copy()
+            episode.agent.visits = agent.visits.copy()
+        if q_table is not None:
+            episode.agent.load(q_table, episode.disc)
+        return cls(cfg, episode), {k: cfg[k] for k in TASK_KEYS}
 
     @property
     def agent(self) -> SarsaAgent:
@@ -579,38 +576,28 @@ class SarsaRun:
         c = self.cfg
         return max(c["epsilon_min"], c["epsilon"] * c["epsilon_decay"] ** index)
 
-    def _run(self, index: int, kind: str) -> SarsaEpisodeLog:
-        from ballcup_ros.task.episode import evaluate
-        learn = kind == "explore"
-        eps = self.epsilon_for(index) if learn else 0.0
-        self.agent.epsilon = eps
-        t0 = time.perf_counter()
-        record = self.run_episode(self.episode, learn, learn)
-        result = evaluate(record, self.cup)
-        summ = self.episode.summary()
-        log = SarsaEpisodeLog(index=index, reward=result.reward, success=result.success, t_c=result.t_c,
-                              miss_distance=result.miss_distance, outcome=summ["outcome"],
-                              shaped_return=summ["shaped_return"], epsilon=eps, kind=kind,
-                              wall_time=time.perf_counter() - t0, summary=summ, result=result)
-        if self.on_episode is not None:
-            self.on_episode(log, record)
-        return log
+    def ask(self) -> SwingUpCatch:
+        self.agent.epsilon = self.epsilon_for(self.n_told)
+        self.episode.configure(learn=True, explore=True)
+        return self.episode
 
-    def step(self) -> SarsaEpisodeLog:
-        log = self._run(len(self.logs), "explore")
-        self.logs.append(log)
-        return log
+    def tell(self, policy, ret: float, credit=None) -> None:
+        self.n_told += 1
 
-    def evaluate_greedy(self) -> SarsaEpisodeLog:
-        return self._run(-1, "evaluate")
+    def greedy(self) -> SwingUpCatch:
+        self.agent.epsilon = 0.0
+        self.episode.configure(learn=False, explore=False)
+        return self.episode
 
-    def history(self, evaluation, seed) -> SarsaHistory:
-        return SarsaHistory(returns=np.array([l.reward for l in self.logs]),
-                            successes=np.array([l.success for l in self.logs], dtype=bool),
-                            shaped_returns=np.array([l.shaped_return for l in self.logs]),
-                            outcomes=[l.outcome for l in self.logs], episodes=list(self.logs),
-                            evaluation=evaluation, agent=self.agent, seed=seed, algorithm="sarsa",
-                            options={k: self.cfg[k] for k in TASK_KEYS})
+    def details(self, policy) -> dict:
+        summary = self.episode.summary()
+        return {"outcome": summary["outcome"], "shaped_return": summary["shaped_return"],
+                "epsilon": self.agent.epsilon, "summary": summary}
+
+    def history_fields(self, logs: list) -> dict:
+        return {"agent": self.agent, "weights": self.agent.q,
+                "shaped_returns": np.array([l.details["shaped_return"] for l in logs]),
+                "outcomes": [l.details["outcome"] for l in logs]}
 
 
 def build_episode(cfg, rng: np.random.Generator, robot=None, dt: float = 0.002):
@@ -627,7 +614,8 @@ def build_episode(cfg, rng: np.random.Generator, robot=None, dt: float = 0.002):
 def learn_sarsa(episodes: int = 300, seed: int | None = 0, *, sim=None, sim_config=None,
                 q_table=None, agent: SarsaAgent | None = None, evaluate_final: bool = True,
                 on_episode: Callable | None = None, **options) -> SarsaHistory:
-    """Learn the swing-up with SARSA on the simulated arm through the direct path (no ROS).
+    """``learn(episodes, seed, "sarsa", ...)``: the swing-up learned with SARSA on the simulated
+    arm through the direct path (no ROS).
 
     Parameters
     ----------
@@ -637,8 +625,8 @@ def learn_sarsa(episodes: int = 300, seed: int | None = 0, *, sim=None, sim_conf
         Seed of the run's Generator (exploration), recorded in the history.
     sim : BallCupSim, optional
         The robot (default: the shipped configuration, or ``sim_config`` overrides). The
-        controller always uses the *nominal* model (``config/sim.yaml``) - on a changed
-        sim this is the sim-to-real step.
+        controller always uses the shipped robot description - on a changed sim this is the
+        sim-to-real step.
     q_table : path, optional
         Start from a saved table (e.g. learned on the nominal model).
     agent : SarsaAgent, optional
@@ -656,26 +644,8 @@ def learn_sarsa(episodes: int = 300, seed: int | None = 0, *, sim=None, sim_conf
         ``.returns`` (rim reward per episode), ``.successes``, ``.first_catch``,
         ``.regular_success``, ``.agent`` (the table), ``.evaluation``.
     """
-    from ballcup_ros.robot.dynamics import InverseDynamics
+    from ballcup_ros.learning.loop import learn
     from ballcup_ros.sim.simulator import BallCupSim
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    cfg = load_sarsa_config({**options, "episodes": int(episodes), "seed": 0 if seed is None else int(seed)})
-    rng = np.random.default_rng(seed)
     sim = sim if sim is not None else BallCupSim(sim_config)
-    episode, cup = build_episode(cfg, rng, dt=sim.dt)
-    if agent is not None:
-        episode.agent.q = agent.q.copy()
-        episode.agent.visits = agent.visits.copy()
-    if q_table is not None:
-        episode.agent.load(q_table, episode.disc)
-    ctrl = InverseDynamics()              # the nominal model, as the torque node has
-
-    def run_episode(ep, learn, explore):
-        return run_direct(sim, ctrl, ep, learn=learn, explore=explore)
-
-    run = SarsaRun(cfg, run_episode, episode, cup, on_episode=on_episode)
-    for _ in range(episodes):
-        run.step()
-    evaluation = run.evaluate_greedy() if evaluate_final else None
-    return run.history(evaluation, seed)
+    return learn(episodes, seed, "sarsa", sim=sim, evaluate_final=evaluate_final,
+                 on_episode=on_episode, q_table=q_table, agent=agent, **options)

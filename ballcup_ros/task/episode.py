@@ -121,6 +121,9 @@ class DirectRobot:
         ``config/dmp.yaml``. The feed-forward torques are checked with ``controller``.
     """
 
+    #: most control ticks of a reference source that does not say how many it needs (200 s)
+    MAX_TICKS = 100_000
+
     def __init__(self, sim=None, controller=None, settle_time: float | None = None,
                  limits=None):
         from ballcup_ros.robot.dynamics import InverseDynamics
@@ -140,8 +143,10 @@ class DirectRobot:
     def cup_geometry(self) -> CupGeometry:
         return self.sim.cup_geometry
 
-    def run(self, dmp: DMP) -> EpisodeRecord:
-        """Reset, run ``dmp`` then the settle time, and return the recording.
+    def run(self, policy) -> EpisodeRecord:
+        """Reset, run ``policy`` and return the recording: a DMP (its rollout, then the settle
+        time) or any reference source (:mod:`ballcup_ros.task.runner`; at most
+        ``MAX_TICKS`` ticks unless it says how many).
 
         Raises
         ------
@@ -151,6 +156,9 @@ class DirectRobot:
         """
         from ballcup_ros.robot.safety import TrajectoryRejected, check_trajectory
         sim, ctrl = self.sim, self.controller
+        if not isinstance(policy, DMP):
+            return run_episode(sim, ctrl, policy, max_ticks=getattr(policy, "n_ticks", self.MAX_TICKS))
+        dmp = policy
         if abs(dmp.dt - sim.dt) > 1e-12:
             raise ValueError(f"dmp.dt = {dmp.dt} s differs from the control period {sim.dt} s")
         t_ref, q_ref, qd_ref, qdd_ref = dmp.rollout()

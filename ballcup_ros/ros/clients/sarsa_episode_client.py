@@ -24,7 +24,8 @@ import numpy as np
 
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.task.reward import quaternion_z_axis
-from ballcup_ros.learning.swingup import Observation, SwingUpCatch
+from ballcup_ros.learning.swingup import SwingUpCatch
+from ballcup_ros.task.runner import Observation
 from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
 
@@ -129,10 +130,11 @@ class SarsaRosRobot:
                 robot.reset(timeout)
         robot.spin_until(lambda: robot.latest_js_ns is not None, timeout, "/joint_states")
 
-    def run(self, episode: SwingUpCatch, learn: bool = True, explore: bool = True,
+    def run(self, episode: SwingUpCatch, learn: bool | None = None, explore: bool | None = None,
             timeout: float = 120.0):
         """One episode: reset, then answer every state until ``episode`` is over; returns the
-        EpisodeRecord (from the recorded topics, like RosRobot's)."""
+        EpisodeRecord (from the recorded topics, like RosRobot's). ``learn``/``explore``
+        default to the episode's :meth:`~SwingUpCatch.configure`."""
         robot = self.robot
         self.episode, self.start_ns, self.done_ns = None, None, None
         reset_info = robot.reset()

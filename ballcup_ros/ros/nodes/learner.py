@@ -77,7 +77,7 @@ from ballcup_ros.common.params import json_object
 from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
                                              take_episode_tail)
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
-from ballcup_ros.learning.policy_search import available_optimizers
+from ballcup_ros.learning.policy_search import episodic_optimizers
 
 
 
@@ -87,8 +87,8 @@ SCHEMA = [
     Param("output_dir", str, "folder for the run's folders"),
     Param("use_sim", bool, "bring up the simulated robot in this process"),
     Param("dmp_file", str, "initial DMP file, '' = shipped"),
-    Param("algorithm", str, "the learning algorithm (a registered optimizer)",
-          one_of(*available_optimizers())),
+    Param("algorithm", str, "a registered episodic optimizer (SARSA runs as sarsa_learner)",
+          one_of(*episodic_optimizers())),
     Param("sigma", float, "exploration std per DMP weight (before sigma_scaling)", positive),
     Param("sigma_scaling", str, "phase or uniform", one_of("phase", "uniform")),
     Param("power.n_best", int, "rollouts reused", in_range(1, 1000)),
@@ -110,7 +110,7 @@ SCHEMA = [
 def optimizer_options(params: dict) -> dict:
     """The optimizer's options from the flat validated parameters: ``sigma``,
     ``sigma_scaling``, the ``<algorithm>.*`` parameters (prefix stripped) and the JSON
-    ``options`` (``ballcup_ros.learning.loop.optimizer_options`` resolves them for a DMP)."""
+    ``options`` (the optimizer's ``for_learning`` resolves them for a DMP)."""
     prefix = params["algorithm"] + "."
     opts = {"sigma": params["sigma"], "sigma_scaling": params["sigma_scaling"]}
     opts.update({k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)})
@@ -254,7 +254,7 @@ def main(argv=None) -> int:
     from std_msgs.msg import String
 
     from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
-    from ballcup_ros.learning.policy_search import make_optimizer
+    from ballcup_ros.learning.policy_search import optimizer_class
     from ballcup_ros.learning.resume import state_record
     from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
     from ballcup_ros.ros.nodes._ros import qos
@@ -309,9 +309,8 @@ def main(argv=None) -> int:
 
         seed, algorithm = params["seed"], params["algorithm"]
         options = optimizer_options(params)
-        from ballcup_ros.learning.loop import optimizer_options as resolve
-        optimizer = make_optimizer(algorithm, dmp.weights_flat, np.random.default_rng(seed),
-                                   **resolve(algorithm, dmp, options))
+        optimizer, _ = optimizer_class(algorithm).for_learning(
+            dmp=dmp, rng=np.random.default_rng(seed), **options)
         if point is not None:
             from ballcup_ros.learning.resume import ResumeError, resume_optimizer
             try:

@@ -66,10 +66,37 @@ def episode_record(log, record, seed: int) -> dict:
     info = record.info
     return {"index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
             "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": "sarsa",
-            "outcome": log.outcome, "shaped_return": log.shaped_return, "epsilon": log.epsilon,
+            "outcome": log.details["outcome"], "shaped_return": log.details["shaped_return"],
+            "epsilon": log.details["epsilon"],
             "wall_time": round(log.wall_time, 4), "sarsa": info.get("sarsa"),
             "first_stamp_ns": info.get("first_stamp_ns"), "gaps": info.get("gaps"),
             "episode_params": info.get("reset", {}).get("episode_params")}
+
+
+class _RetryingRobot:
+    """The SARSA episode client as the learning loop drives it: a lost robot is waited for and
+    the episode tried again (three tries); an episode whose data has gaps is tried again too."""
+
+    TRIES = 3
+
+    def __init__(self, robot, log, timeout: float):
+        self.robot, self.log, self.timeout = robot, log, timeout
+
+    def run(self, episode):
+        from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout
+        for attempt in range(1, self.TRIES + 1):
+            try:
+                record = self.robot.run(episode)
+            except (RobotTimeout, RobotError) as exc:
+                if attempt == self.TRIES:
+                    raise RobotTimeout(str(exc)) from None
+                self.log.warn(f"episode aborted (try {attempt}): {exc}; waiting for the robot")
+                self.robot.wait_for_robot(self.timeout)
+                continue
+            if not any(record.info.get("gaps", {}).values()):
+                return record
+            self.log.warn(f"episode data has gaps {record.info['gaps']} (try {attempt})")
+        return record
 
 
 def _sim_parameters(overrides: dict):
@@ -98,7 +125,8 @@ def main(argv=None) -> int:
     from std_msgs.msg import String
 
     from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.learning.swingup import SarsaRun, build_episode
+    from ballcup_ros.learning.loop import LearningLoop
+    from ballcup_ros.learning.swingup import SarsaSwingUp, build_episode
     from ballcup_ros.ros.nodes import sim_node, torque_node
     from ballcup_ros.ros.nodes._ros import qos
     from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
@@ -180,26 +208,12 @@ def main(argv=None) -> int:
                            robot.latest_js_ns or 0)
             if ep.kind == "explore":
                 print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance)
-                      + f"  {ep.outcome}", flush=True)
+                      + f"  {ep.details['outcome']}", flush=True)
                 if "ep" not in best or ep.reward > best["ep"].reward:
                     best.update(ep=ep, record=record)
 
-        def run_episode(ep, learn, explore):
-            for attempt in range(1, 4):
-                try:
-                    record = robot.run(ep, learn, explore)
-                except (RobotTimeout, RobotError) as exc:
-                    if attempt == 3:
-                        raise RobotTimeout(str(exc)) from None
-                    log.warn(f"episode aborted (try {attempt}): {exc}; waiting for the robot")
-                    robot.wait_for_robot(params["robot_timeout"])
-                    continue
-                if not any(record.info.get("gaps", {}).values()):
-                    return record
-                log.warn(f"episode data has gaps {record.info['gaps']} (try {attempt})")
-            return record
-
-        run = SarsaRun(params, run_episode, episode, cup, on_episode=on_episode)
+        loop = LearningLoop(_RetryingRobot(robot, log, params["robot_timeout"]), None,
+                            SarsaSwingUp(params, episode), cup, on_episode=on_episode, max_attempts=1)
         t0 = time.monotonic()
         print(f"[sarsa_learner] {params['episodes']} episodes of sarsa (alpha {params['alpha']}, gamma "
               f"{params['gamma']}, epsilon {params['epsilon']}, lambda {params['lam']}, "
@@ -209,15 +223,15 @@ def main(argv=None) -> int:
             for _ in range(params["episodes"]):
                 if stop["flag"]:
                     break
-                run.step()
+                loop.step()
             if params["evaluate_final"] and not stop["flag"]:
-                evaluation = run.evaluate_greedy()
+                evaluation = loop.evaluate_mean()
         except Interrupted:
             pass
         except RobotTimeout as exc:
             print(f"[sarsa_learner] error: the robot did not come back: {exc}", file=sys.stderr)
             status = 1
-        history = run.history(evaluation, seed)
+        history = loop.history(evaluation, seed, "sarsa", options)
         episode.agent.save(q_out, episode.disc, extra={"seed": seed, "episodes": len(history.returns),
                                                         "sim_overrides": sim_overrides,
                                                         "q_table_in": params["q_table_in"]})
@@ -245,7 +259,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer, q_out
     if "ep" in best:
         ep = best["ep"]
         plot_episode_paths(best["record"], run_dir / "best_episode.png",
-                           title=f"best episode ({ep.index + 1}): return {ep.reward:.3f}, {ep.outcome}",
+                           title=f"best episode ({ep.index + 1}): return {ep.reward:.3f}, {ep.details['outcome']}",
                            crossing=ep.result.score.crossing)
     text = summary_text(history.returns, history.successes, history.first_catch,
                         history.regular_success, history.evaluation, history.seed, wall_time, run_dir)
@@ -259,6 +273,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer, q_out
         "q_table": str(q_out),
         "evaluation": None if history.evaluation is None else {
             "return": history.evaluation.reward, "success": history.evaluation.success,
-            "outcome": history.evaluation.outcome, "miss_distance": history.evaluation.miss_distance}},
+            "outcome": history.evaluation.details["outcome"],
+            "miss_distance": history.evaluation.miss_distance}},
         indent=1))
     print("\n" + text, flush=True)
