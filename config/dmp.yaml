@@ -2,6 +2,7 @@
 dmp:
   ros__parameters:
     dmp_file: ""                 # DMP file (YAML/JSON from `fit`); "" = the shipped initial DMP
+    robot_config: ""             # robot description file (config/robot.yaml layout); "" = the shipped arm
     settle_time: 1.0             # s of holding the final posture after a movement, before "done"
     goto_velocity_fraction: 0.3  # goto_start peak joint speed as a fraction of the URDF velocity limit
     goto_min_duration: 1.0       # s, shortest goto_start motion

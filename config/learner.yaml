@@ -6,6 +6,7 @@ learner:
     output_dir: runs            # a new folder per run: <output_dir>/<date-time>-seed<seed>/
     use_sim: true               # true: bring up sim, dmp and torque in this process; false: use the running graph
     dmp_file: ""                # initial DMP; "" = the shipped one, imitated from the shipped demonstration
+    robot_config: ""            # robot description file (config/robot.yaml layout); "" = the shipped arm
     algorithm: power            # power | reinforce | enac | erwr | fd | cmaes
     sigma: 30.0                 # exploration std (weight units), every algorithm ...
     sigma_scaling: phase        # ... divided by the phase at each basis centre (phase) or not (uniform)

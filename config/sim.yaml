@@ -4,6 +4,7 @@
 sim:
   ros__parameters:
     mode: lockstep              # lockstep | realtime (node only)
+    robot_config: ""            # robot description file (config/robot.yaml layout); "" = the shipped arm
     seed: 0                     # seeds the perturbations below (when enabled)
     control_period: 0.002       # s, one command per period (500 Hz)
     physics_timestep: 0.001     # s, control_period must be a whole multiple (2 ms is unstable with the stiff string)

@@ -2,6 +2,7 @@
 torque:
   ros__parameters:
     mode: computed               # computed | gravity_comp
+    robot_config: ""             # robot description file (config/robot.yaml layout); "" = the shipped arm
     timing: lockstep             # lockstep (answer each reference) | realtime (answer each /joint_states, watchdog)
     kp: [200.0, 300.0, 100.0, 100.0, 10.0, 10.0, 2.5]    # N m / rad
     kd: [7.0, 15.0, 5.0, 2.5, 0.3, 0.3, 0.05]            # N m s / rad

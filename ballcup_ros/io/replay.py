@@ -367,8 +367,8 @@ def episode_record(reader: BagReader, info: EpisodeInfo,
     Returns
     -------
     EpisodeRecord
-        ``t`` (n,) s since the first row, ``q``, ``qd``, ``effort`` (n, 7), ``q_ref``
-        (n, 7; NaN where no reference was recorded), ``ball_pos``, ``cup_pos``, ``cup_axis``
+        ``t`` (n,) s since the first row, ``q``, ``qd``, ``effort`` (n, n_joints), ``q_ref``
+        (n, n_joints; NaN where no reference was recorded), ``ball_pos``, ``cup_pos``, ``cup_axis``
         (n, 3); ``info["stamps_ns"]`` (n,) int.
 
     Raises
@@ -416,8 +416,9 @@ def episode_record(reader: BagReader, info: EpisodeInfo,
         raise ReplayError(f"{reader.path} episode {info.label}: no tick has a joint state, a "
                           f"ball pose and a cup pose (counts: {len(js)}, {len(ball)}, {len(cup)})")
     n = len(stamps)
-    q, qd, eff = np.empty((n, 7)), np.empty((n, 7)), np.full((n, 7), np.nan)
-    q_ref = np.full((n, 7), np.nan)
+    nj = len(joint_names)
+    q, qd, eff = np.empty((n, nj)), np.empty((n, nj)), np.full((n, nj), np.nan)
+    q_ref = np.full((n, nj), np.nan)
     ball_pos, cup_pos, quat = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
     last_ref = None
     for i, s in enumerate(stamps):

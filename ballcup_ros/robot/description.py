@@ -19,11 +19,12 @@ import numpy as np
 
 from ballcup_ros.common import resources
 from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults,
-                                       non_negative, positive, unflatten, validate, vector)
+                                       load_parameter_file, non_negative, positive, unflatten,
+                                       validate, vector)
 from ballcup_ros.robot.cup import CupGeometry
 
 __all__ = ["JointLimits", "joint_limits", "RobotDescription", "robot_description",
-           "load_robot_config", "ROBOT_SCHEMA", "MOVED_TO_ROBOT"]
+           "load_robot_config", "robot_from_file", "ROBOT_SCHEMA", "ROBOT_CONFIG", "MOVED_TO_ROBOT"]
 
 
 @dataclass(frozen=True)
@@ -179,3 +180,27 @@ def robot_description(robot: "RobotDescription | Mapping[str, Any] | None" = Non
     if robot is None:
         return _shipped()
     return RobotDescription.from_config(load_robot_config(robot))
+
+
+#: the parameter by which every node (and the sim's configuration) names its robot: the one
+#: declaration that sim, torque, dmp and the learner share
+ROBOT_CONFIG = Param("robot_config", str,
+                     "robot description file in config/robot.yaml's layout ('' = the shipped arm)")
+
+
+@lru_cache(maxsize=8)
+def robot_from_file(path: str = "") -> RobotDescription:
+    """The robot description of a ``robot:`` parameter file (config/robot.yaml's layout; values
+    it leaves out keep the shipped ones); ``""`` = the shipped one. A relative ``urdf`` in the
+    file is taken relative to the file. Raises ParameterError naming ``robot_config`` or the
+    bad value."""
+    if not path:
+        return robot_description()
+    try:
+        values = load_parameter_file(path, "robot")
+    except ParameterError as exc:
+        raise ParameterError("robot_config", path, f"a robot parameter file ({exc.allowed})") from None
+    urdf = values.get("urdf")
+    if urdf and not Path(urdf).is_absolute():
+        values["urdf"] = str(Path(path).resolve().parent / urdf)
+    return RobotDescription.from_config(load_robot_config(values))

@@ -23,33 +23,36 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ballcup_ros.common.params import Param, in_range, load_defaults, one_of, positive, validate, vector
+from ballcup_ros.common.params import Param, ParameterError, in_range, load_defaults, one_of, positive, validate
 from ballcup_ros.robot.cup import rpy_to_matrix
-from ballcup_ros.robot.description import robot_description
+from ballcup_ros.robot.description import ROBOT_CONFIG, robot_description
 
 __all__ = ["InverseDynamics", "TORQUE_SCHEMA", "load_torque_config", "all_finite"]
 
-def _positive_elements(values) -> str | None:
-    """One gain > 0 per joint of the robot description."""
-    return vector(robot_description().n_joints, positive)(values)
 
 
 TORQUE_SCHEMA = [
     Param("mode", str, "computed or gravity_comp", one_of("computed", "gravity_comp")),
     Param("timing", str, "lockstep or realtime (torque node)", one_of("lockstep", "realtime")),
-    Param("kp", "float[]", "N m/rad, position gain per joint", _positive_elements),
-    Param("kd", "float[]", "N m s/rad, velocity gain per joint", _positive_elements),
+    ROBOT_CONFIG,
+    Param("kp", "float[]", "N m/rad, position gain per joint (one per URDF joint)", positive),
+    Param("kd", "float[]", "N m s/rad, velocity gain per joint (one per URDF joint)", positive),
     Param("watchdog_timeout", float, "s without a reference before holding", positive),
     Param("position_margin", float, "rad: references are stopped this short of the position limits",
           in_range(0.0, 0.5)),
 ]
 
 
-def load_torque_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The shipped ``config/torque.yaml`` with ``overrides`` (dotted names), validated."""
+def load_torque_config(overrides: Mapping[str, Any] | None = None, n_joints: int | None = None) -> dict[str, Any]:
+    """The shipped ``config/torque.yaml`` with ``overrides`` (dotted names), validated; with
+    ``n_joints``, the gains must have one value per joint."""
     flat = load_defaults("torque")
     flat.update(overrides or {})
-    return validate(TORQUE_SCHEMA, flat)
+    out = validate(TORQUE_SCHEMA, flat)
+    for name in ("kp", "kd"):
+        if n_joints is not None and len(out[name]) != n_joints:
+            raise ParameterError(name, out[name], f"{n_joints} gains, one per joint of the robot")
+    return out
 
 
 class InverseDynamics:

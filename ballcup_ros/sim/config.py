@@ -10,12 +10,13 @@ from typing import Any, Mapping
 
 from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults,
                                        non_negative, one_of, unflatten, validate)
-from ballcup_ros.robot.description import MOVED_TO_ROBOT, robot_description
+from ballcup_ros.robot.description import MOVED_TO_ROBOT, ROBOT_CONFIG, robot_description, robot_from_file
 
 __all__ = ["SIM_SCHEMA", "load_sim_config"]
 
 SIM_SCHEMA = [
     Param("mode", str, "lockstep or realtime (sim node)", one_of("lockstep", "realtime")),
+    ROBOT_CONFIG,
     Param("seed", int, "seed of the perturbation generator", non_negative),
     Param("control_period", float, "s per command", in_range(1e-4, 0.1)),
     Param("physics_timestep", float, "s per physics step", in_range(1e-5, 0.1)),
@@ -47,7 +48,8 @@ def load_sim_config(overrides: Mapping[str, Any] | None = None, robot=None) -> d
         Nested (``{"string": {"length": 0.35}}``) or dotted (``{"string.length": 0.35}``)
         values replacing the defaults.
     robot : RobotDescription or mapping, optional
-        The arm the start posture must fit (default the shipped one).
+        The arm the start posture must fit (default: the ``robot_config`` file's, '' = the
+        shipped one).
 
     Returns
     -------
@@ -68,7 +70,7 @@ def load_sim_config(overrides: Mapping[str, Any] | None = None, robot=None) -> d
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError("physics_timestep", flat["physics_timestep"],
                              f"a whole fraction of control_period = {flat['control_period']}")
-    lim = robot_description(robot).limits
+    lim = (robot_description(robot) if robot is not None else robot_from_file(flat["robot_config"])).limits
     if len(flat["start_posture"]) != len(lim.names):
         raise ParameterError("start_posture", flat["start_posture"],
                              f"{len(lim.names)} angles, one per URDF joint {list(lim.names)}")

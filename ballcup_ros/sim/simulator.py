@@ -21,7 +21,7 @@ from typing import Any, Mapping
 import mujoco
 import numpy as np
 
-from ballcup_ros.robot.description import robot_description
+from ballcup_ros.robot.description import robot_description, robot_from_file
 from ballcup_ros.sim.config import load_sim_config
 from ballcup_ros.sim.model import build_model, string_solref
 
@@ -44,7 +44,8 @@ class BallCupSim:
         Source of the perturbations (used only when ``perturbation.enabled``).
         Default: ``numpy.random.default_rng(config seed)``.
     robot : RobotDescription or mapping, optional
-        The arm and its cup (default the shipped ``config/robot.yaml``); a mapping overrides it.
+        The arm and its cup (default the configuration's ``robot_config`` file, '' = the
+        shipped ``config/robot.yaml``); a mapping overrides the shipped one.
 
     Attributes
     ----------
@@ -62,9 +63,8 @@ class BallCupSim:
 
     def __init__(self, config: Mapping[str, Any] | None = None,
                  rng: np.random.Generator | None = None, robot=None):
-        self.robot = robot_description(robot)
-        self.config = load_sim_config(config, self.robot)
-        cfg = self.config
+        self.config = cfg = load_sim_config(config, robot)
+        self.robot = robot_description(robot) if robot is not None else robot_from_file(cfg["robot_config"])
         self.n_joints = n = self.robot.n_joints
         self.model = build_model(cfg, self.robot)
         self.data = mujoco.MjData(self.model)

@@ -134,7 +134,8 @@ class DirectRobot:
         if limits is None:
             from ballcup_ros.common.params import load_defaults
             from ballcup_ros.robot.safety import SafetyLimits
-            limits = SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"]))
+            limits = SafetyLimits.from_urdf(self.sim.robot.urdf_path,
+                                            margin=float(load_defaults("dmp")["position_margin"]))
         self.limits = limits
         if self.settle_time < 0:
             raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")

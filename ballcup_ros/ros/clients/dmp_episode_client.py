@@ -420,7 +420,7 @@ class RosRobot:
             q.append(a)
             qd.append(b)
             e = np.asarray(m.effort, dtype=float)
-            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(7, np.nan))
+            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(len(self.joint_names), np.nan))
         ball_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
                              for p in (ball[s] for s in keep)])
         cups = [cup[s] for s in keep]
@@ -432,7 +432,7 @@ class RosRobot:
         for s in keep:
             if s in ref:
                 last_ref = np.asarray(ref[s].points[0].positions, dtype=float)
-            q_ref.append(last_ref if last_ref is not None else np.full(7, np.nan))
+            q_ref.append(last_ref if last_ref is not None else np.full(len(self.joint_names), np.nan))
         info.update(gaps=gaps, transport="ros", first_stamp_ns=first_ns)
         return EpisodeRecord(t=(np.array(keep) - first_ns) * 1e-9, q=np.array(q), qd=np.array(qd),
                              effort=np.array(eff), q_ref=np.array(q_ref), ball_pos=ball_pos,

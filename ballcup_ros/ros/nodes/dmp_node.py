@@ -3,7 +3,7 @@
 Subscribes
   /joint_states   sensor_msgs/JointState        each tick of an active motion is answered (QoS state)
   /dmp/weights    std_msgs/Float64MultiArray    layout dims ``joints`` x ``basis`` row-major, sizes
-                                                (7, n_basis of the loaded DMP); anything else is
+                                                (n_joints, n_basis of the loaded DMP); anything else is
                                                 rejected with a log (QoS latched: reliable,
                                                 transient local)
 Publishes
@@ -31,7 +31,7 @@ Services
   /dmp/stop       std_srvs/Trigger              abort the active motion (its /dmp/done then has
                                                 "aborted": reason); success false when none is active
 Parameters (config/dmp.yaml)
-  dmp_file, settle_time, goto_velocity_fraction, goto_min_duration,
+  dmp_file, robot_config (robot description file, '' = the shipped arm), settle_time, goto_velocity_fraction, goto_min_duration,
   position_margin (rad kept free of the URDF position limits), state_timeout (s without
   /joint_states during a motion -> the motion is aborted, never resumed)
 
@@ -68,7 +68,7 @@ from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
-from ballcup_ros.robot.description import robot_description
+from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.ros.interfaces import (DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP,
@@ -78,6 +78,7 @@ from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run,
 
 SCHEMA = [
     Param("dmp_file", str, "path of a DMP file, or '' for the shipped initial DMP"),
+    ROBOT_CONFIG,
     Param("settle_time", float, "s", non_negative),
     Param("goto_velocity_fraction", float, "fraction of the velocity limits", in_range(0.01, 1.0)),
     Param("goto_min_duration", float, "s", in_range(0.1, 60.0)),
@@ -87,15 +88,17 @@ SCHEMA = [
 ]
 
 
-def load_dmp_file(path: str) -> tuple[DMP, str]:
-    """Load the DMP of the ``dmp_file`` parameter ('' = shipped); ParameterError if unusable."""
+def load_dmp_file(path: str, n_joints: int = 7) -> tuple[DMP, str]:
+    """Load the DMP of the ``dmp_file`` parameter ('' = shipped) for a robot of ``n_joints``;
+    ParameterError if unusable."""
     try:
         resolved = str(resources.data_path("initial_dmp.yaml")) if path == "" else path
         dmp = DMP.load(resolved)
     except (OSError, ValueError) as exc:
         raise ParameterError("dmp_file", path, f"a readable DMP file ({exc})") from None
-    if dmp.n_joints != 7:
-        raise ParameterError("dmp_file", path, f"a DMP of 7 joints (it has {dmp.n_joints})")
+    if dmp.n_joints != n_joints:
+        raise ParameterError("dmp_file", path, f"a DMP of {n_joints} joints, one per joint of the robot "
+                                               f"(it has {dmp.n_joints})")
     return dmp, resolved
 
 
@@ -123,21 +126,22 @@ class DmpNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("dmp", **node_kwargs)
         p = declare_and_validate(self, SCHEMA, "dmp")
-        robot = robot_description()
+        robot = robot_from_file(p["robot_config"])
         self.joint_names = robot.joint_names
         limits = robot.limits
-        self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"])
+        self.dmp, self.dmp_file = load_dmp_file(p["dmp_file"], robot.n_joints)
         self.player = MotionPlayer(self.dmp.dt, int(round(p["settle_time"] / self.dmp.dt)))
         self.v_goto = limits.velocity * p["goto_velocity_fraction"]
         self.goto_min = p["goto_min_duration"]
         self.mapper = JointStateMapper(self.joint_names)
-        self.limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"])
         t, q, qd, _ = self.dmp.rollout()
         unsafe = check_trajectory(t, q, qd, self.limits)
         if unsafe:
             raise ParameterError("dmp_file", p["dmp_file"], "a DMP within the joint limits ("
                                  + "; ".join(str(v) for v in unsafe) + ")")
-        self.dynamics = InverseDynamics()       # feed-forward torque check of a movement
+        # the feed-forward torque check of a movement needs the model, not the feedback gains
+        self.dynamics = InverseDynamics(robot, kp=np.ones(robot.n_joints), kd=np.ones(robot.n_joints))
         self.silence = SilenceDetector(p["state_timeout"])
         self.weights = self.dmp.weights.copy()
         self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)

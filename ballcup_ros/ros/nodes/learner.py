@@ -72,7 +72,7 @@ import numpy as np
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
-from ballcup_ros.robot.description import robot_description
+from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.common.params import json_object
 from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
                                              take_episode_tail)
@@ -87,6 +87,7 @@ SCHEMA = [
     Param("output_dir", str, "folder for the run's folders"),
     Param("use_sim", bool, "bring up the simulated robot in this process"),
     Param("dmp_file", str, "initial DMP file, '' = shipped"),
+    ROBOT_CONFIG,
     Param("algorithm", str, "a registered episodic optimizer (SARSA runs as sarsa_learner)",
           one_of(*episodic_optimizers())),
     Param("sigma", float, "exploration std per DMP weight (before sigma_scaling)", positive),
@@ -207,13 +208,14 @@ def validate_parameters(node):
     """The learner's parameters declared on ``node`` and validated, with the run to continue
     and the initial DMP: ``(params, point, dmp, dmp_path)`` (``point`` None for a new run, see
     :func:`_resume_point`); ParameterError for a bad value, an unusable ``dmp_file`` (missing,
-    unreadable, not a 7-joint DMP, beyond the joint limits), an unusable ``resume_from`` or an
-    ``output_dir`` that cannot be written."""
+    unreadable, not one row per joint of the robot, beyond the joint limits), an unusable
+    ``resume_from`` or an ``output_dir`` that cannot be written."""
     from ballcup_ros.ros.nodes import dmp_node
     params = declare_and_validate(node, SCHEMA, "learner")
     point = _resume_point(params)
-    dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"])
-    _check_dmp_limits(dmp, dmp_path)
+    robot = robot_from_file(params["robot_config"])
+    dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"], robot.n_joints)
+    _check_dmp_limits(dmp, dmp_path, robot)
     _check_output_dir(params["output_dir"])
     return params, point, dmp, dmp_path
 
@@ -230,12 +232,13 @@ def _check_output_dir(path: str) -> None:
         raise ParameterError("output_dir", path, "a writable directory")
 
 
-def _check_dmp_limits(dmp, path: str) -> None:
-    """ParameterError when the initial DMP itself would break the safety limits."""
+def _check_dmp_limits(dmp, path: str, robot) -> None:
+    """ParameterError when the initial DMP itself would break the robot's safety limits."""
     from ballcup_ros.common.params import load_defaults
     from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
+    margin = float(load_defaults("dmp")["position_margin"])
     try:
-        check_dmp(dmp, SafetyLimits.from_urdf(margin=float(load_defaults("dmp")["position_margin"])))
+        check_dmp(dmp, SafetyLimits.from_urdf(robot.urdf_path, margin=margin))
     except TrajectoryRejected as exc:
         raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
@@ -288,8 +291,11 @@ def main(argv=None) -> int:
                 # the embedded robot runs on the shipped parameters (the command line's -p are
                 # the learner's); for other robot parameters run control_graph and use_sim:=false
                 own = {"use_global_arguments": False}
-                nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
-                          dmp_node.make_node(**own, parameter_overrides=[Parameter("dmp_file", value=dmp_path)])]
+                robot_config = [Parameter("robot_config", value=params["robot_config"])]
+                nodes += [sim_node.make_node(**own, parameter_overrides=robot_config),
+                          torque_node.make_node(**own, parameter_overrides=robot_config),
+                          dmp_node.make_node(**own, parameter_overrides=[
+                              *robot_config, Parameter("dmp_file", value=dmp_path)])]
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
             return 2
@@ -297,7 +303,8 @@ def main(argv=None) -> int:
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        ros_robot = RosRobot(node, executor, robot_description().joint_names, dmp.n_basis, dmp.dt,
+        robot_model = robot_from_file(params["robot_config"])
+        ros_robot = RosRobot(node, executor, robot_model.joint_names, dmp.n_basis, dmp.dt,
                              confirm_reset=confirm_on_console, data_timeout=params["data_timeout"])
         ros_robot.should_stop = lambda: stop["flag"]
         try:
@@ -367,7 +374,7 @@ def main(argv=None) -> int:
             publish_record(episode_pub, writer, "aborted", data, ros_robot.latest_js_ns or 0)
 
         robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
-        loop = LearningLoop(robot, dmp, optimizer, robot_description().cup,
+        loop = LearningLoop(robot, dmp, optimizer, robot_model.cup,
                             on_episode=on_episode, on_abort=on_abort, weights_only=True,
                             crossing_offset=params["crossing_offset"], first_index=done)
         t0 = time.monotonic()

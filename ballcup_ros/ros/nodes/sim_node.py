@@ -6,7 +6,7 @@ Publishes
   /cup/pose                   geometry_msgs/PoseStamped   rim centre, z out of the opening (QoS stream)
   /clock                      rosgraph_msgs/Clock         simulated time (QoS state)
 Subscribes
-  /effort_controller/commands std_msgs/Float64MultiArray  7 joint torques, N m (QoS state)
+  /effort_controller/commands std_msgs/Float64MultiArray  one torque per joint, N m (QoS state)
 Services
   /sim/reset                  std_srvs/Trigger            arm to the start posture at rest, ball hanging
                                                           at rest; message = JSON {"episode_start_ns"}
@@ -24,8 +24,8 @@ Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
 Time: every message of one step carries the same stamp. Stamps and /clock never run
 backwards: the clock goes on across resets (the episode's start time is in the reset reply).
 Protocol (lockstep): a /joint_states after each reset and after each step; the sim steps
-exactly once per command received and otherwise waits. A command that is not 7 finite
-numbers is rejected (throttled error, counted) and the last valid one is used instead; until
+exactly once per command received and otherwise waits. A command that is not one finite
+number per joint is rejected (throttled error, counted) and the last valid one is used instead; until
 the first valid command after a reset the arm stays braked (no step).
 
 usage: ros2 run ballcup_ros sim [--ros-args ...]   |   python -m ballcup_ros sim [--ros-args ...]

@@ -49,7 +49,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ballcup_ros.common.params import ParameterError
-from ballcup_ros.robot.dynamics import TORQUE_SCHEMA, InverseDynamics
+from ballcup_ros.robot.description import robot_from_file
+from ballcup_ros.robot.dynamics import TORQUE_SCHEMA, InverseDynamics, load_torque_config
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import ReferenceGuard, SafetyLimits, StateGuard
 from ballcup_ros.ros.interfaces import DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES
@@ -66,11 +67,13 @@ class TorqueNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("torque", **node_kwargs)
         p = declare_and_validate(self, SCHEMA, "torque")
-        self.ctrl = InverseDynamics(kp=p["kp"], kd=p["kd"])
+        robot = robot_from_file(p["robot_config"])
+        load_torque_config(p, n_joints=robot.n_joints)      # one gain per joint of this robot
+        self.ctrl = InverseDynamics(robot, kp=p["kp"], kd=p["kd"])
         self.mode, self.timing = p["mode"], p["timing"]
         self.timeout_ns = int(p["watchdog_timeout"] * 1e9)
         self.mapper = JointStateMapper(self.ctrl.joint_names)
-        limits = SafetyLimits.from_urdf(margin=p["position_margin"])
+        limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"])
         self.guard = ReferenceGuard(limits)
         self.state_guard = StateGuard(limits)
         self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
@@ -99,6 +102,8 @@ class TorqueNode(Node):
                                            reason=f"parameter '{prm.name}' cannot be changed at run time")
             try:
                 value = spec.coerce(prm.value)
+                if prm.name in ("kp", "kd") and len(value) != self.ctrl.n_joints:
+                    raise ParameterError(prm.name, value, f"{self.ctrl.n_joints} gains, one per joint")
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             if prm.name == "mode":
