@@ -7,8 +7,8 @@
   mounted 0.84 m above the floor by the fixed joint `mount`. At q = 0 the arm points
   straight up. The cup and ball are not part of this file: they are a payload at
   `flange`, configured in config/robot.yaml and added identically by the MuJoCo
-  model (ballcup_ros.model) and the Pinocchio model (ballcup_ros.dynamics).
-  Reflected motor inertia (armature) has no URDF field: it lives in config/sim.yaml.
+  model (ballcup_ros.sim.model) and the Pinocchio model (ballcup_ros.robot.dynamics).
+  Reflected motor inertia (armature) has no URDF field: it lives in config/robot.yaml.
   This single file feeds both MuJoCo and Pinocchio.
 -->
 <robot name="wam7">
