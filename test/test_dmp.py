@@ -14,6 +14,7 @@ import pytest
 
 from ballcup_ros.motion.dmp import (ALPHA_X, ALPHA_Z, BETA_Z, DEFAULT_METHOD, DMP, METHODS,
                              cross_validate_n_basis, imitation_error)
+from ballcup_ros.motion.min_jerk import min_jerk_profile
 
 DT = 0.002
 T = 3.0
@@ -23,8 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 # ----------------------------------------------------------------------------- helpers
 
 def minjerk(s):
-    s = np.clip(s, 0.0, 1.0)
-    return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+    return min_jerk_profile(s)[0]
 
 
 def swing_demo(duration=T, dt=DT):

@@ -280,7 +280,7 @@ def test_rewards_recomputed_offline_from_the_recorded_poses(learned):
     _, bag = learned
     r = BagReader(bag)
     for info in replay.list_episodes(r):
-        rec = replay.episode_record(r, info)
+        rec = replay.read_episode_record(r, info)
         res = replay.recompute_result(rec)
         assert res.reward == pytest.approx(info.ret, abs=1e-12)
         assert res.success == info.success
@@ -377,7 +377,7 @@ def test_video_of_a_recorded_episode(learned, tmp_path):
     assert child.returncode == 0, child.stdout + child.stderr
     r = BagReader(bag)
     info = replay.list_episodes(r)[0]
-    rec = replay.episode_record(r, info)
+    rec = replay.read_episode_record(r, info)
     gif = Image.open(tmp_path / "episode_1.gif")
     # one frame per 0.2 s of the recording (speed 2, 10 fps)
     assert gif.n_frames == len(np.arange(rec.t[0], rec.t[-1] + 1e-12, 0.2))
@@ -449,7 +449,7 @@ def test_a_bag_of_another_robot_is_a_clear_error(other_world, tmp_path, names):
     path = _write_bag(tmp_path / "other.mcap", rec, dmp.weights, dmp, joint_names=names)
     r = BagReader(path)
     with pytest.raises(replay.ReplayError, match="another robot") as exc:
-        replay.episode_record(r, replay.list_episodes(r)[0])
+        replay.read_episode_record(r, replay.list_episodes(r)[0])
     assert str(len(names)) in str(exc.value) and names[0] in str(exc.value)
     child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={path}", "-p",
                                 "resimulate:=true"), capture_output=True, text=True, timeout=60)
@@ -463,7 +463,7 @@ def test_a_missing_topic_is_named(other_world, tmp_path):
                       topics=["/joint_states", "/cup/pose"])
     r = BagReader(path)
     with pytest.raises(replay.ReplayError, match="'/ball/pose'"):
-        replay.episode_record(r, replay.list_episodes(r)[0])
+        replay.read_episode_record(r, replay.list_episodes(r)[0])
     child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={path}", "-p",
                                 "resimulate:=true"), capture_output=True, text=True, timeout=60)
     assert child.returncode == 2 and "missing topic(s) '/ball/pose'" in child.stderr

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
+from ballcup_ros.motion.min_jerk import min_jerk_profile
 
 __all__ = [
     "MOVE_DURATION", "REST_BEFORE", "REST_AFTER", "BELIEVED_STRING_LENGTH", "DT",
@@ -79,16 +80,6 @@ PLANAR_LIMITS = {"wam_j2": (-1.9, 1.9), "wam_j4": (0.8, 2.6), "wam_j6": (-1.45, 
 
 # ============================================================================ the plan
 
-def _min_jerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Minimum-jerk profile s(u), s'(u), s''(u) for u clipped to [0, 1]."""
-    u = np.clip(u, 0.0, 1.0)
-    u2, u3 = u * u, u * u * u
-    s = 10 * u3 - 15 * u2 * u2 + 6 * u3 * u2
-    ds = 30 * u2 - 60 * u3 + 30 * u2 * u2
-    dds = 60 * u - 180 * u2 + 120 * u3
-    return s, ds, dds
-
-
 @dataclass(frozen=True)
 class CupPlan:
     """The cup's planned motion: a sum of minimum-jerk submovements of the rim centre.
@@ -121,7 +112,7 @@ class CupPlan:
         times ``t`` (s from the movement start; before 0 and after the end: at rest)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         u = (t[:, None] - self.onsets[None, :]) / self.durations[None, :]
-        s, ds, dds = _min_jerk(u)
+        s, ds, dds = min_jerk_profile(u)
         inside = (u > 0.0) & (u < 1.0)
         ds, dds = ds * inside, dds * inside
         d2 = np.zeros((len(t), 3))

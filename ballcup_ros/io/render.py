@@ -214,7 +214,7 @@ def render_episode(record, out_dir, stem: str, *, fps: float = 25.0, speed: floa
     Parameters
     ----------
     record : EpisodeRecord
-        From :func:`ballcup_ros.io.replay.episode_record` (recorded q and ball positions).
+        From :func:`ballcup_ros.io.replay.read_episode_record` (recorded q and ball positions).
     out_dir : path
     stem : str
     fps : float

@@ -23,7 +23,7 @@ Example
 >>> r = BagReader("runs/x/episodes.mcap")
 >>> eps = replay.list_episodes(r)                        # [EpisodeInfo, ...]
 >>> print(replay.listing(eps))
->>> rec = replay.episode_record(r, eps[0])               # EpisodeRecord from the bag
+>>> rec = replay.read_episode_record(r, eps[0])               # EpisodeRecord from the bag
 >>> replay.recompute_result(rec).reward                  # == eps[0].ret for this simulator
 >>> replay.resimulate(r, eps[:2])                        # [Departure(max_m, rms_m, ...), ...]
 """
@@ -42,7 +42,7 @@ from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.task.episode import EpisodeRecord, EpisodeResult, evaluate
 
 __all__ = ["EpisodeInfo", "Departure", "ReplayError", "list_episodes", "listing",
-           "parse_selection", "select", "episode_messages", "playback", "episode_record",
+           "parse_selection", "select", "episode_messages", "playback", "read_episode_record",
            "recompute_result", "episode_dmp", "resimulate", "departure", "JOINT_STATES",
            "BALL_POSE", "CUP_POSE", "POSE_TOPICS"]
 
@@ -351,7 +351,7 @@ def _check_joints(names: list, joint_names: list, where: str) -> np.ndarray:
     return np.array([names.index(n) for n in joint_names])
 
 
-def episode_record(reader: BagReader, info: EpisodeInfo,
+def read_episode_record(reader: BagReader, info: EpisodeInfo,
                    joint_names: Sequence[str] | None = None) -> EpisodeRecord:
     """The episode's time series from the bag: one row per control tick, by stamp, from the
     movement's first tick to one period after its last (as the learner scored it), or every
@@ -459,7 +459,7 @@ def recompute_result(record: EpisodeRecord, cup=None) -> EpisodeResult:
     Parameters
     ----------
     record : EpisodeRecord
-        E.g. from :func:`episode_record` (also a real arm's bag with motion capture).
+        E.g. from :func:`read_episode_record` (also a real arm's bag with motion capture).
     cup : CupGeometry, optional
         Default: the shipped cup (``config/sim.yaml``).
     """
@@ -585,7 +585,7 @@ def resimulate(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
     out = []
     for info in episodes:
         dmp = episode_dmp(info, dmp_file)
-        recorded = episode_record(reader, info, names)
+        recorded = read_episode_record(reader, info, names)
         again = robot.run(dmp)
         result = evaluate(again, robot.cup_geometry)
         mx, rms, n = departure(recorded.ball_pos, again.ball_pos)

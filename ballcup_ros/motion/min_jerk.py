@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["min_jerk", "min_jerk_duration"]
+__all__ = ["min_jerk", "min_jerk_duration", "min_jerk_profile"]
+
+
+def min_jerk_profile(u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The minimum-jerk profile s(u) = 10u^3 - 15u^4 + 6u^5 and its first two derivatives
+    s'(u), s''(u), for u (any shape) clipped to [0, 1]: s goes from 0 to 1 at rest."""
+    u = np.clip(u, 0.0, 1.0)
+    u2, u3 = u * u, u * u * u
+    s = 10 * u3 - 15 * u2 * u2 + 6 * u3 * u2
+    ds = 30 * u2 - 60 * u3 + 30 * u2 * u2
+    dds = 60 * u - 180 * u2 + 120 * u3
+    return s, ds, dds
 
 
 def min_jerk_duration(q_from, q_to, v_max, min_duration: float = 1.0) -> float:
@@ -42,9 +53,6 @@ def min_jerk(q_from, q_to, duration: float, dt: float):
         raise ValueError(f"duration and dt must be > 0, got {duration}, {dt}")
     m = int(np.ceil(duration / dt - 1e-9)) + 1
     t = np.arange(m) * dt
-    s = np.minimum(t / duration, 1.0)[:, None]
+    s, ds, dds = min_jerk_profile(t / duration)
     d = (q1 - q0)[None, :]
-    pos = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
-    vel = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / duration
-    acc = (60 * s - 180 * s ** 2 + 120 * s ** 3) / duration ** 2
-    return t, q0 + d * pos, d * vel, d * acc
+    return t, q0 + d * s[:, None], d * (ds / duration)[:, None], d * (dds / duration ** 2)[:, None]

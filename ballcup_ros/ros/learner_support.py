@@ -14,8 +14,35 @@ from ballcup_ros.ros.interfaces import (DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, 
                                         message_class)
 from ballcup_ros.ros.nodes._ros import message_is_finite, qos
 
-__all__ = ["Recorder", "start_recording", "take_episode_tail", "drain", "publish_record",
+__all__ = ["episode_summary", "Recorder", "start_recording", "take_episode_tail", "drain", "publish_record",
            "confirm_on_console", "run_dir"]
+
+
+def episode_summary(log, record, seed: int, algorithm: str) -> dict:
+    """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode (JSON):
+    the score, the run, the transport's stamps and gaps, the DMP (episodic optimizers) or the
+    optimizer's own facts (``log.details``: SARSA's outcome, shaped return, epsilon)."""
+    info = {} if record is None else record.info
+    start = info.get("start", {})
+    out = {
+        "index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
+        "rejected": log.rejected,
+        "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
+        "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
+        "weights_hash": start.get("weights_hash"),
+        "first_stamp_ns": info.get("first_stamp_ns"),
+        "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
+        "dmp": {k: start.get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
+        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"),
+        "rejected_samples": info.get("rejected_samples"),
+        "episode_params": info.get("reset", {}).get("episode_params"),
+    }
+    out.update({k: v for k, v in log.details.items() if k != "summary"})
+    if "sarsa" in info:
+        out["sarsa"] = info["sarsa"]
+    if log.params is not None:
+        out["weights"] = [float(v) for v in log.params]
+    return out
 
 
 class Recorder:

@@ -74,7 +74,7 @@ from ballcup_ros.common.params import Param, ParameterError, in_range, non_negat
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.common.params import json_object
-from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
+from ballcup_ros.ros.learner_support import (confirm_on_console, episode_summary, drain, publish_record, start_recording,
                                              take_episode_tail)
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.learning.policy_search import episodic_optimizers
@@ -119,23 +119,6 @@ def optimizer_options(params: dict) -> dict:
     return opts
 
 
-def episode_record(log, record, seed: int, algorithm: str) -> dict:
-    """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode."""
-    info = {} if record is None else record.info
-    return {
-        "index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
-        "rejected": log.rejected,
-        "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
-        "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
-        "weights_hash": info.get("start", {}).get("weights_hash"),
-        "first_stamp_ns": info.get("first_stamp_ns"),
-        "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
-        "dmp": {k: info.get("start", {}).get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
-        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"),
-        "rejected_samples": info.get("rejected_samples"),
-        "episode_params": info.get("reset", {}).get("episode_params"),
-        "weights": [float(v) for v in log.params],
-    }
 
 
 class _StopFlag:
@@ -350,7 +333,7 @@ def main(argv=None) -> int:
 
         def on_episode(ep, record):
             take_episode_tail(executor)
-            publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed, algorithm),
+            publish_record(episode_pub, writer, "episode", episode_summary(ep, record, seed, algorithm),
                            ros_robot.latest_js_ns or 0)
             if ep.kind == "explore":
                 line = progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)

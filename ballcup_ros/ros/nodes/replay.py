@@ -206,7 +206,7 @@ def _video(reader, chosen, params, stop) -> int:
         for info in chosen:
             if stop["flag"]:
                 break
-            record = replay.episode_record(reader, info)
+            record = replay.read_episode_record(reader, info)
             out = render.render_episode(record, params["video"], f"episode_{info.label}",
                                         fps=params["video_fps"], speed=params["video_speed"],
                                         fmt=params["video_format"], renderer=renderer)

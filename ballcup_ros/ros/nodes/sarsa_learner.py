@@ -61,16 +61,6 @@ from ballcup_ros.robot.description import robot_description
 SCHEMA = SARSA_SCHEMA
 
 
-def episode_record(log, record, seed: int) -> dict:
-    """The per-episode facts written as MCAP metadata ``episode`` and on /learner/episode."""
-    info = record.info
-    return {"index": log.index, "kind": log.kind, "return": log.reward, "success": log.success,
-            "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": "sarsa",
-            "outcome": log.details["outcome"], "shaped_return": log.details["shaped_return"],
-            "epsilon": log.details["epsilon"],
-            "wall_time": round(log.wall_time, 4), "sarsa": info.get("sarsa"),
-            "first_stamp_ns": info.get("first_stamp_ns"), "gaps": info.get("gaps"),
-            "episode_params": info.get("reset", {}).get("episode_params")}
 
 
 class _RetryingRobot:
@@ -129,7 +119,7 @@ def main(argv=None) -> int:
     from ballcup_ros.learning.swingup import SarsaSwingUp, build_episode
     from ballcup_ros.ros.nodes import sim_node, torque_node
     from ballcup_ros.ros.nodes._ros import qos
-    from ballcup_ros.ros.learner_support import (confirm_on_console, drain, publish_record, start_recording,
+    from ballcup_ros.ros.learner_support import (confirm_on_console, episode_summary, drain, publish_record, start_recording,
                                                  take_episode_tail)
     from ballcup_ros.ros.learner_support import run_dir as make_run_dir
     from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
@@ -204,7 +194,7 @@ def main(argv=None) -> int:
 
         def on_episode(ep, record):
             take_episode_tail(executor)
-            publish_record(episode_pub, writer, "episode", episode_record(ep, record, seed),
+            publish_record(episode_pub, writer, "episode", episode_summary(ep, record, seed, "sarsa"),
                            robot.latest_js_ns or 0)
             if ep.kind == "explore":
                 print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance)

@@ -33,7 +33,6 @@ usage: ros2 run ballcup_ros teach_in [--ros-args -p output:=demo.mcap -p duratio
 """
 from __future__ import annotations
 
-import importlib
 import os
 import signal
 import sys
@@ -45,6 +44,7 @@ from typing import Callable, Iterable, Mapping
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative
 from ballcup_ros.ros.nodes._ros import qos
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.ros.interfaces import message_class
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
 #: message types of the topics recorded by default
@@ -67,11 +67,6 @@ DEFAULTS = {"output": "demonstration.mcap", "duration": 0.0, "topics": DEFAULT_T
 
 class TeachInError(RuntimeError):
     """The teach-in cannot go on (no joint states, no parameter service, mode refused)."""
-
-
-def _message_class(msg_type: str):
-    pkg, kind, name = msg_type.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 class BagRecorder:
@@ -113,7 +108,7 @@ class BagRecorder:
             msg_type = known[topic]
             self.types[topic] = msg_type
             self.counts[topic] = 0
-            node.create_subscription(_message_class(msg_type), topic, self._keeper(topic),
+            node.create_subscription(message_class(msg_type), topic, self._keeper(topic),
                                      qos("stream"), raw=True)
 
     def _keeper(self, topic: str):
@@ -270,7 +265,6 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
 
     Raises TeachInError (nothing written) when it cannot record.
     """
-    from ballcup_ros.sim.config import load_sim_config
     recorder = BagRecorder(node, params["topics"])
     got = {"js": 0}
     js_topic = "/joint_states"
@@ -279,7 +273,7 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
 
     def count_js(_data):
         got["js"] += 1
-    node.create_subscription(_message_class(KNOWN_TYPES[js_topic]), js_topic, count_js,
+    node.create_subscription(message_class(KNOWN_TYPES[js_topic]), js_topic, count_js,
                              qos("stream"), raw=True)
     torque, timeout = params["torque_node"], params["timeout"]
     switched = False
