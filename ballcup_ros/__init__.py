@@ -7,6 +7,14 @@ Heavy submodules are imported lazily, so ``import ballcup_ros`` stays cheap.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
+
+# MuJoCo picks its OpenGL backend when it is first imported, and any module of the package can
+# be the first to import it: offscreen EGL (what the episode renderer needs without a display)
+# is the default unless the user set MUJOCO_GL.
+if "mujoco" not in sys.modules:
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib
 import sys
 
+from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.executables import EXECUTABLES
 
 
@@ -25,7 +26,6 @@ def main(argv: list[str] | None = None) -> int:
     if target is None:
         print(f"ballcup_ros: unknown executable {name!r}\n{_usage()}", file=sys.stderr)
         return 2
-    from ballcup_ros.ros.dds import apply_dds_defaults
     if not ({"-h", "--help"} & set(rest[: rest.index("--ros-args")] if "--ros-args" in rest else rest)):
         apply_dds_defaults()        # before anything imports rclpy; children inherit it
     module, func = target.split(":")

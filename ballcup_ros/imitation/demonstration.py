@@ -41,12 +41,33 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
+import cma
+import mujoco
+import mujoco.rollout
 import numpy as np
+import pinocchio as pin
+
+from ballcup_ros.common import resources
+from ballcup_ros.common.params import flatten
+from ballcup_ros.imitation.fitting import fit_bag, read_demonstration, trim
+from ballcup_ros.learning.cmaes import GeneratorRandn
+from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
 from ballcup_ros.motion.min_jerk import min_jerk_profile
+from ballcup_ros.robot.cup import restitution_to_dampratio
+from ballcup_ros.robot.description import joint_limits
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.sim import model as scene
+from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.episode import rollout
+from ballcup_ros.task.reward import rim_heights, score_episode
+from ballcup_ros.task.runner import TrajectorySource, run_episode
 
 __all__ = [
     "MOVE_DURATION", "REST_BEFORE", "REST_AFTER", "BELIEVED_STRING_LENGTH", "DT",
@@ -194,7 +215,6 @@ class ToyOutcome:
 
 def score_paths(t, ball_pos, cup_pos, cup_axis, cup, first_contact=None) -> ToyOutcome:
     """Score recorded ball and rim paths with the project's reward and success test."""
-    from ballcup_ros.task.reward import rim_heights, score_episode
     sc = score_episode(t, ball_pos, cup_pos, cup_axis, cup)
     h = rim_heights(ball_pos, cup_pos, cup_axis)
     frac = None
@@ -231,12 +251,7 @@ class PlannerToy:
     _OMEGA = 200.0      # rad/s, bandwidth of the hand's PD
 
     def __init__(self, beliefs: Mapping[str, Any] | None = None, q0=None):
-        import mujoco
 
-        from ballcup_ros.sim import model as scene
-        from ballcup_ros.sim.simulator import BallCupSim
-        from ballcup_ros.sim.config import load_sim_config
-        from ballcup_ros.robot.cup import restitution_to_dampratio
 
         self.beliefs = dict(beliefs or {})
         cfg = load_sim_config(self.beliefs)
@@ -322,7 +337,6 @@ def simulate_batch(toys: Sequence[PlannerToy], plans: Sequence[CupPlan],
     list of lists
         ``out[i][j]``: plan i on toy j.
     """
-    from mujoco import rollout
 
     toy0 = toys[0]
     m0 = toy0.model
@@ -339,7 +353,7 @@ def simulate_batch(toys: Sequence[PlannerToy], plans: Sequence[CupPlan],
             control[j::len(toys)] += da + toy0._kp * dp + toy0._kd * dv
     init = np.stack([toy.initial_state for _ in plans for toy in toys])
     datas = list(datas) if datas else [toy0.data]
-    state, sensor = rollout.rollout(models, datas, init, control)
+    state, sensor = mujoco.rollout.rollout(models, datas, init, control)
     nq = m0.nq
     t = np.arange(n) * DT
     out = []
@@ -391,9 +405,7 @@ class PlanarArm:
     """
 
     def __init__(self, q0=None):
-        import mujoco
 
-        from ballcup_ros.sim.simulator import BallCupSim
         arm = BallCupSim()
         m, d = arm.model, arm.data
         q0 = np.asarray(arm.config["start_posture"] if q0 is None else q0, dtype=float)
@@ -436,7 +448,6 @@ class PlanarArm:
             self._segments.append((kind, a, b, float(r)))
             sizes[body] = float(r)
         self.shoulder_xz = self.shoulder[[0, 2]]
-        from ballcup_ros.robot.description import joint_limits
         #: rad/s, allowed speeds of j2, j4, j6: SPEED_FRACTION of the URDF's limits
         self.max_speed = SPEED_FRACTION * joint_limits().velocity[[1, 3, 5]]
 
@@ -583,9 +594,7 @@ def cma_es(fun: Callable[[np.ndarray], float], x0, sigma0: float, rng: np.random
     best_x, best_f, info
         ``info``: evaluations, generations, final sigma, best value per generation.
     """
-    import cma
 
-    from ballcup_ros.learning.cmaes import GeneratorRandn
     x0 = np.asarray(x0, dtype=float)
     opts = {"bounds": [bounds[0], bounds[1]], "maxfevals": int(max_evals), "seed": np.nan,
             "randn": GeneratorRandn(int(rng.integers(0, 2 ** 63 - 1))), "verbose": -9,
@@ -620,7 +629,6 @@ _WORKER: dict = {}
 
 
 def _make_toys(beliefs, offsets=ROBUST_OFFSETS) -> list[PlannerToy]:
-    from ballcup_ros.common.params import flatten
     flat = flatten(dict(beliefs))
     length = float(flat.get("string.length", 0.40))
     toys = []
@@ -644,7 +652,6 @@ class _Objective:
     ROBUST_BELOW = 0.2
 
     def __init__(self, beliefs, threads: int = 1, seed: int = 0):
-        import mujoco
         self.toys = _make_toys(beliefs)
         self.toy = self.toys[len(self.toys) // 2]
         # the believed toy again, with the hand's path wobbling by a few millimetres: an arm
@@ -768,7 +775,6 @@ def optimise_plan(seed: int, beliefs: Mapping[str, Any] | None = None, *, max_ev
 def check_on_planners_arm(plan: CupPlan, beliefs: Mapping[str, Any]) -> dict:
     """Run ``plan`` (IK, no variability) on the simulated arm with the *believed* toy
     through the computed-torque controller; the catch the planner expects."""
-    from ballcup_ros.sim.simulator import BallCupSim
     demo = demonstration_from_plan(plan, 0, beliefs, noise_amplitude=0.0)
     tr = track_direct(demo.reference, sim=BallCupSim(beliefs))
     o = tr.outcome
@@ -816,10 +822,7 @@ class CupIK:
     """
 
     def __init__(self, robot=None, posture=None):
-        import pinocchio as pin
 
-        from ballcup_ros.robot.dynamics import InverseDynamics
-        from ballcup_ros.sim.config import load_sim_config
 
         self._pin = pin
         idyn = InverseDynamics(robot)
@@ -996,9 +999,6 @@ def track_direct(ref: JointReference, sim=None, controller=None) -> TrackResult:
     The sim is reset to ``ref.q[0]``; at tick k the controller answers the measured state
     with reference row k; one row per tick is recorded (the reset state first).
     """
-    from ballcup_ros.robot.dynamics import InverseDynamics
-    from ballcup_ros.sim.simulator import BallCupSim
-    from ballcup_ros.task.runner import TrajectorySource, run_episode
     sim = sim if sim is not None else BallCupSim()
     ctrl = controller if controller is not None else InverseDynamics(sim.robot)
     limits = ctrl.torque_limits
@@ -1123,17 +1123,11 @@ def make_figures(out_dir, bag=None, dmp_file=None) -> dict:
     ``demonstration_sensitivity.png`` (the plan's miss on the toy against the string
     length). Returns the figures' numbers.
     """
-    from pathlib import Path
 
-    import matplotlib
+    import matplotlib  # lazy: only the figures need matplotlib (slow to import)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ballcup_ros.common import resources
-    from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
-    from ballcup_ros.task.episode import rollout
-    from ballcup_ros.imitation.fitting import fit_bag, read_demonstration, trim
-    from ballcup_ros.task.reward import rim_heights
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -1204,7 +1198,6 @@ def make_figures(out_dir, bag=None, dmp_file=None) -> dict:
 
     plan_meta = None
     try:
-        import json
         plan_meta = json.loads(resources.data_path("demonstration_plan.json").read_text())
     except (FileNotFoundError, ValueError):
         pass
@@ -1237,6 +1230,5 @@ def make_figures(out_dir, bag=None, dmp_file=None) -> dict:
 
 
 if __name__ == "__main__":       # python -m ballcup_ros.imitation.demonstration docs/figures
-    import sys
     print(json.dumps(make_figures(sys.argv[1] if len(sys.argv) > 1 else "docs/figures"),
                      indent=1, default=str))

@@ -21,7 +21,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ballcup_ros.io.bag import BagError, BagReader
+from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis, imitation_error
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.sim.config import load_sim_config
 
 __all__ = ["DemonstrationError", "Demonstration", "read_demonstration", "trim", "fit_bag", "DEFAULTS"]
 
@@ -73,7 +76,6 @@ def read_demonstration(path, joint_names: Sequence[str] | None = None) -> Demons
         joints than ``joint_names`` (default: the robot description's), a stamp is not later than
         the one before, a position is not finite, or there are fewer than 3 messages.
     """
-    from ballcup_ros.io.bag import BagError, BagReader
     if joint_names is None:
         joint_names = robot_description().joint_names
     joint_names = list(joint_names)
@@ -199,13 +201,11 @@ def fit_bag(bag, output=None, *, n_basis: int | str = 31, candidates: Sequence[i
     report : dict
         The same facts plus the arrays ``t``, ``q`` of the trimmed demonstration.
     """
-    from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis, imitation_error
     joint_names = robot_description().joint_names
     bag = Path(bag)
     demo = read_demonstration(bag, joint_names)
     sl, trim_info = trim(demo, trim_threshold, trim_margin)
     t, q = demo.t[sl], demo.q[sl]
-    from ballcup_ros.sim.config import load_sim_config
     dt = float(load_sim_config()["control_period"])
     cv = None
     if isinstance(n_basis, str):

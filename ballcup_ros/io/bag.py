@@ -512,7 +512,7 @@ class BagWriter:
         enc = self._encoders.get(msg_type)
         if enc is None:
             try:
-                from mcap_ros2._dynamic import serialize_dynamic
+                from mcap_ros2._dynamic import serialize_dynamic  # private module: fail here, not at import
             except ImportError as exc:   # pragma: no cover - mcap-ros2-support is pinned
                 raise BagError("encoding message objects needs mcap_ros2._dynamic."
                                "serialize_dynamic (mcap-ros2-support 0.5/0.6); pass CDR "

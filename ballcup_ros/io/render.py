@@ -9,21 +9,24 @@ the rim plane ("ball up"), the downward rim crossing ("t_c") and the ball in the
 first tick of the final stay in the cup) or the end.
 
 Offscreen OpenGL: MuJoCo picks its backend from ``MUJOCO_GL`` *when mujoco is first
-imported*. This module sets ``MUJOCO_GL=egl`` if unset and mujoco is not imported yet; EGL
+imported*. ``import ballcup_ros`` sets ``MUJOCO_GL=egl`` if unset and mujoco is not imported yet; EGL
 works with Debian's ``libegl1`` (plus a Mesa driver, ``libegl-mesa0``); ``MUJOCO_GL=osmesa``
 needs ``libosmesa6``. :func:`check_offscreen` says what is wrong when neither works.
 """
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-if "mujoco" not in sys.modules:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
+import mujoco
 import numpy as np
+
+from ballcup_ros.io.replay import recompute_result
+from ballcup_ros.robot.description import robot_description
+from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.sim.model import build_model
+from ballcup_ros.task.reward import rim_heights
 
 __all__ = ["RenderError", "check_offscreen", "key_frames", "EpisodeRenderer", "write_gif",
            "write_mp4", "contact_sheet", "render_episode"]
@@ -42,7 +45,6 @@ def check_offscreen(width: int = 64, height: int = 48) -> str:
     RenderError
         Naming the backend, MuJoCo's error and the Debian package to install.
     """
-    import mujoco
     model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
     backend = os.environ.get("MUJOCO_GL", "") or "glfw (default)"
     try:
@@ -72,9 +74,7 @@ def key_frames(record, result=None) -> dict[str, int]:
         a downward rim crossing, ``in the cup`` only when the episode ends with the ball in
         the cup (the first tick of that final stay).
     """
-    from ballcup_ros.task.reward import rim_heights
     if result is None:
-        from ballcup_ros.io.replay import recompute_result
         result = recompute_result(record)
     n = len(record.t)
     h = rim_heights(record.ball_pos, record.cup_pos, record.cup_axis)
@@ -104,10 +104,6 @@ class EpisodeRenderer:
     """
 
     def __init__(self, width: int = 320, height: int = 240, sim_config=None, robot=None):
-        import mujoco
-        from ballcup_ros.robot.description import robot_description
-        from ballcup_ros.sim.model import build_model
-        from ballcup_ros.sim.config import load_sim_config
         if not (16 <= width <= 640 and 16 <= height <= 480):
             raise ValueError(f"width x height: got {width} x {height}; expected 16..640 x 16..480")
         robot = robot_description(robot)
@@ -149,7 +145,7 @@ class EpisodeRenderer:
 
 def write_gif(frames: Sequence[np.ndarray], path, fps: float) -> Path:
     """An animated GIF (Pillow) of ``frames`` (each (h, w, 3) uint8) at ``fps``."""
-    from PIL import Image
+    from PIL import Image  # lazy: only GIF writing needs Pillow
     if not frames:
         raise RenderError("no frames to write")
     images = [Image.fromarray(f) for f in frames]
@@ -168,7 +164,7 @@ def write_mp4(frames: Sequence[np.ndarray], path, fps: float) -> Path:
         imageio-ffmpeg is not installed (``pip install imageio-ffmpeg``).
     """
     try:
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # optional: MP4 only
     except ImportError:
         raise RenderError("MP4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); "
                           "write a GIF instead") from None
@@ -188,7 +184,7 @@ def write_mp4(frames: Sequence[np.ndarray], path, fps: float) -> Path:
 
 def contact_sheet(images: dict[str, np.ndarray], path, times: Optional[dict] = None) -> Path:
     """The key frames side by side with their names (and times, s) under them, as a PNG."""
-    from PIL import Image, ImageDraw
+    from PIL import Image, ImageDraw  # lazy: only the contact sheet needs Pillow
     if not images:
         raise RenderError("no key frames")
     first = next(iter(images.values()))

@@ -39,7 +39,11 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence
 import numpy as np
 
 from ballcup_ros.io.bag import BagError, BagReader
-from ballcup_ros.task.episode import EpisodeRecord, EpisodeResult, evaluate
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.robot.description import robot_description
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.episode import DirectRobot, EpisodeRecord, EpisodeResult, default_dmp, evaluate
+from ballcup_ros.task.reward import quaternion_z_axis
 
 __all__ = ["EpisodeInfo", "Departure", "ReplayError", "list_episodes", "listing",
            "parse_selection", "select", "episode_messages", "playback", "read_episode_record",
@@ -378,9 +382,7 @@ def read_episode_record(reader: BagReader, info: EpisodeInfo,
         joints or another number of joints than ``joint_names``; no tick has all three of
         joint state, ball and cup pose.
     """
-    from ballcup_ros.task.reward import quaternion_z_axis
     if joint_names is None:
-        from ballcup_ros.robot.description import robot_description
         joint_names = robot_description().joint_names
     joint_names = list(joint_names)
     _require(reader, POSE_TOPICS, f"episode {info.label}")
@@ -464,7 +466,6 @@ def recompute_result(record: EpisodeRecord, cup=None) -> EpisodeResult:
         Default: the shipped cup (``config/sim.yaml``).
     """
     if cup is None:
-        from ballcup_ros.robot.description import robot_description
         cup = robot_description().cup
     return evaluate(record, cup)
 
@@ -530,8 +531,6 @@ def episode_dmp(info: EpisodeInfo, dmp_file: str | None = None):
     ReplayError
         The episode has no recorded weights, or weights of another shape than the DMP's.
     """
-    from ballcup_ros.motion.dmp import DMP
-    from ballcup_ros.task.episode import default_dmp
     if info.weights is None:
         raise ReplayError(f"episode {info.label} has no recorded weights (not a learner "
                           "episode): it cannot be re-simulated")
@@ -577,8 +576,6 @@ def resimulate(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
     -------
     list of Departure
     """
-    from ballcup_ros.task.episode import DirectRobot
-    from ballcup_ros.sim.simulator import BallCupSim
     sim = BallCupSim(sim_config)
     robot = DirectRobot(sim)
     names = list(joint_names) if joint_names is not None else sim.joint_names

@@ -63,7 +63,7 @@ def summary_text(returns: Sequence[float], successes: Sequence[bool], first_catc
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # lazy: only the plots need matplotlib (slow to import)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt

@@ -45,7 +45,7 @@ RESERVED_CMA_OPTIONS = ("popsize", "popsize_factor", "seed", "randn", "CMA_stds"
 
 def _cma():
     try:
-        import cma
+        import cma  # optional: only this optimizer needs the cma package
     except ImportError as exc:                                    # pragma: no cover
         raise ImportError("the 'cmaes' optimizer needs the cma package "
                           "(pip install cma, see requirements.txt)") from exc

@@ -24,8 +24,9 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from ballcup_ros.learning.gaussian_batch import (STEP_MODES, GaussianBatchOptimizer, check_choice, check_real,
-                             load_vector, mean_variance, relative_ridge_solve, step)
+from ballcup_ros.learning.gaussian_batch import (
+    STEP_MODES, GaussianBatchOptimizer, check_choice, check_real, load_vector, mean_variance,
+    relative_ridge_solve, step)
 from ballcup_ros.learning.policy_search import RngLike, register_optimizer
 
 __all__ = ["FiniteDifferences", "fd_gradient", "PERTURBATIONS"]

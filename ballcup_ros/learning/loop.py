@@ -17,11 +17,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ballcup_ros.motion.dmp import DMP
-from ballcup_ros.task.episode import EpisodeResult, evaluate
-from ballcup_ros.learning.exploration import (DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options,
-                                             exploration_sigma, optimizer_options)
+from ballcup_ros.learning.exploration import (
+    DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma, optimizer_options)
 from ballcup_ros.learning.policy_search import EpisodicOptimizer, optimizer_class
+from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
+from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.robot.safety import TrajectoryRejected
+from ballcup_ros.task.episode import (
+    DirectRobot, EpisodeResult, default_crossing_offset, default_dmp, evaluate)
 from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
@@ -198,7 +201,6 @@ class LearningLoop:
         self.dmp = None if dmp is None else dmp.copy()
         self.on_episode, self.on_abort = on_episode, on_abort
         self.max_attempts, self.weights_only = max_attempts, weights_only
-        from ballcup_ros.task.episode import default_crossing_offset
         self.crossing_offset = (default_crossing_offset() if crossing_offset is None
                                 else float(crossing_offset))
         self.first_index = int(first_index)
@@ -214,7 +216,6 @@ class LearningLoop:
         return self.dmp.weights if self.weights_only else self.dmp
 
     def _run(self, params, index: int, kind: str) -> EpisodeLog:
-        from ballcup_ros.robot.safety import TrajectoryRejected
         policy = self._policy(params)
         t0 = time.perf_counter()
         rejected = None
@@ -327,8 +328,6 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         ``.returns``, ``.successes`` (one per episode, in order), ``.weights`` (final mean,
         (n_joints, n_basis)), ``.first_catch``, ``.regular_success``, ``.evaluation``.
     """
-    from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
-    from ballcup_ros.task.episode import DirectRobot, default_dmp
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     cls = optimizer_class(algorithm)

@@ -32,15 +32,19 @@ from typing import Any, Callable, Mapping, Optional
 
 import numpy as np
 
-from ballcup_ros.task import ballistic
-from ballcup_ros.common.params import (Param, ParameterError, in_range, load_parameter_file, non_negative, one_of,
-                     positive, validate)
-from ballcup_ros.task.metrics import CatchIndices
-from ballcup_ros.task.runner import Observation, observe, run_episode
-from ballcup_ros.task.reward import score_episode
+from ballcup_ros.common import resources
+from ballcup_ros.common.params import (
+    Param, ParameterError, in_range, json_object, load_parameter_file, non_negative, one_of, positive,
+    validate)
+from ballcup_ros.learning.loop import learn
 from ballcup_ros.learning.policy_search import Optimizer, register_optimizer
 from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
-from ballcup_ros.common.params import json_object
+from ballcup_ros.robot.kinematics import CupKinematics, CupReference
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task import ballistic
+from ballcup_ros.task.metrics import CatchIndices
+from ballcup_ros.task.reward import score_episode
+from ballcup_ros.task.runner import Observation, observe, run_episode
 
 __all__ = ["SARSA_SCHEMA", "load_sarsa_config", "Observation", "SwingUpCatch", "run_direct",
            "SarsaHistory", "SarsaSwingUp", "learn_sarsa", "make_agent", "build_episode", "observe",
@@ -138,7 +142,6 @@ def load_sarsa_config(overrides: Mapping[str, Any] | None = None) -> dict[str, A
 
 def sarsa_defaults() -> dict[str, Any]:
     """The flat shipped defaults of ``config/sarsa.yaml``."""
-    from ballcup_ros.common import resources
     return load_parameter_file(resources.config_path("sarsa.yaml"), "sarsa_learner")
 
 
@@ -185,7 +188,6 @@ class SwingUpCatch:
 
     def __init__(self, cfg: Mapping[str, Any], agent: SarsaAgent, kinematics, dt: float, cup,
                  discretiser: Optional[Discretiser] = None):
-        from ballcup_ros.robot.kinematics import CupReference
         self.cfg = dict(cfg)
         self.agent, self.kin, self.dt, self.cup = agent, kinematics, float(dt), cup
         self.disc = discretiser or make_discretiser(cfg)
@@ -603,7 +605,6 @@ class SarsaSwingUp(Optimizer):
 def build_episode(cfg, rng: np.random.Generator, robot=None, dt: float = 0.002):
     """The agent, the controller's kinematics and the episode for a robot model (default the
     shipped description: the controller's model, as the torque node has, whatever the sim)."""
-    from ballcup_ros.robot.kinematics import CupKinematics
     disc = make_discretiser(cfg)
     agent = make_agent(cfg, rng, disc)
     kin = CupKinematics(robot=robot)
@@ -644,8 +645,6 @@ def learn_sarsa(episodes: int = 300, seed: int | None = 0, *, sim=None, sim_conf
         ``.returns`` (rim reward per episode), ``.successes``, ``.first_catch``,
         ``.regular_success``, ``.agent`` (the table), ``.evaluation``.
     """
-    from ballcup_ros.learning.loop import learn
-    from ballcup_ros.sim.simulator import BallCupSim
     sim = sim if sim is not None else BallCupSim(sim_config)
     return learn(episodes, seed, "sarsa", sim=sim, evaluate_final=evaluate_final,
                  on_episode=on_episode, q_table=q_table, agent=agent, **options)

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+import yaml
 
 __all__ = [
     "DMP", "cross_validate_n_basis", "imitation_error",
@@ -808,7 +809,6 @@ class DMP:
         path = Path(path)
         data = self.to_dict()
         if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
             text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
         else:
             text = json.dumps(data, indent=1) + "\n"
@@ -830,7 +830,6 @@ class DMP:
         text = path.read_text(encoding="utf-8")
         try:
             if path.suffix.lower() in (".yaml", ".yml"):
-                import yaml
                 data = yaml.safe_load(text)
             else:
                 data = json.loads(text)

@@ -18,9 +18,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from ballcup_ros.common import resources
-from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults,
-                                       load_parameter_file, non_negative, positive, unflatten,
-                                       validate, vector)
+from ballcup_ros.common.params import (
+    Param, ParameterError, flatten, in_range, load_defaults, load_parameter_file, non_negative, positive,
+    unflatten, validate, vector)
 from ballcup_ros.robot.cup import CupGeometry
 
 __all__ = ["JointLimits", "joint_limits", "RobotDescription", "robot_description",

@@ -23,7 +23,8 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ballcup_ros.common.params import Param, ParameterError, in_range, load_defaults, one_of, positive, validate
+from ballcup_ros.common.params import (
+    Param, ParameterError, in_range, load_defaults, one_of, positive, validate)
 from ballcup_ros.robot.cup import rpy_to_matrix
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_description
 

@@ -21,7 +21,6 @@ with the cup payload), with one extra frame at the rim centre.
 """
 from __future__ import annotations
 
-
 import numpy as np
 import pinocchio as pin
 

@@ -18,6 +18,7 @@ network: then set ROS_DOMAIN_ID and friends as that robot's network needs).
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import random
 import sys
@@ -48,7 +49,6 @@ def claim_domain_id(exclude: Iterable[int] = ()) -> int:
     candidates = [d for d in _FREE_DOMAINS if d not in skip]
     random.Random(os.getpid() ^ time.time_ns()).shuffle(candidates)
     try:
-        import fcntl
         _LOCK_DIR.mkdir(exist_ok=True)
         try:
             os.chmod(_LOCK_DIR, 0o1777)   # shared between users, like /tmp

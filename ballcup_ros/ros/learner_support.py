@@ -9,9 +9,13 @@ import sys
 import time
 from pathlib import Path
 
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+
 from ballcup_ros.io.monitor import may_hold_nonfinite
-from ballcup_ros.ros.interfaces import (DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES,
-                                        message_class)
+from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
+from ballcup_ros.ros.interfaces import (
+    DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES, message_class)
 from ballcup_ros.ros.nodes._ros import message_is_finite, qos
 
 __all__ = ["episode_summary", "Recorder", "start_recording", "take_episode_tail", "drain", "publish_record",
@@ -69,7 +73,6 @@ class Recorder:
 
         def write(data: bytes):
             if may_hold_nonfinite(data):            # rare: confirm by decoding
-                from rclpy.serialization import deserialize_message
                 try:
                     ok = message_is_finite(deserialize_message(data, typ))
                 except Exception:  # noqa: BLE001 - undecodable: keep it out
@@ -94,7 +97,6 @@ def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) ->
     """Subscribe a :class:`Recorder` writing into ``writer`` to the recorded topics and wait
     (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
     warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
-    from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
     recorder = Recorder(node, writer, latest_ns)
     try:
         spin_until(recorder.matched, timeout, "the recorded topics")
@@ -120,7 +122,6 @@ def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> N
     """Publish ``data`` as JSON on /learner/episode and, when recording, write the same message
     and an MCAP metadata record ``name`` into the bag, flushed (a kill -9 loses at most the
     next episode)."""
-    from std_msgs.msg import String
     msg = String(data=json.dumps(data, allow_nan=False))
     publisher.publish(msg)
     if writer is not None:

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from ballcup_ros.common.params import (Param, ParameterError, flatten, in_range, load_defaults,
-                                       non_negative, one_of, unflatten, validate)
+from ballcup_ros.common.params import (
+    Param, ParameterError, flatten, in_range, load_defaults, non_negative, one_of, unflatten, validate)
 from ballcup_ros.robot.description import MOVED_TO_ROBOT, ROBOT_CONFIG, robot_description, robot_from_file
 
 __all__ = ["SIM_SCHEMA", "load_sim_config"]

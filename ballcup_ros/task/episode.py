@@ -21,8 +21,13 @@ from typing import Optional
 
 import numpy as np
 
+from ballcup_ros.common import resources
+from ballcup_ros.common.params import load_defaults
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.cup import CupGeometry
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
+from ballcup_ros.sim.simulator import BallCupSim
 from ballcup_ros.task.episode_record import EpisodeRecord
 from ballcup_ros.task.reward import EpisodeScore, score_episode
 from ballcup_ros.task.runner import TrajectorySource, run_episode
@@ -85,7 +90,6 @@ def evaluate(record: EpisodeRecord, cup: CupGeometry,
 
 def default_settle_time() -> float:
     """The shipped settle time (s) after a movement (``config/dmp.yaml``)."""
-    from ballcup_ros.common.params import load_defaults
     return float(load_defaults("dmp")["settle_time"])
 
 
@@ -94,13 +98,11 @@ def default_crossing_offset() -> float:
     """The shipped height (m) of the reward's crossing plane above the rim plane
     (``config/learner.yaml``: ``crossing_offset``, the ball radius: the ball passes the rim
     when its lowest point does)."""
-    from ballcup_ros.common.params import load_defaults
     return float(load_defaults("learner")["crossing_offset"])
 
 
 def default_dmp() -> DMP:
     """The shipped initial DMP (imitated from the shipped demonstration)."""
-    from ballcup_ros.common import resources
     return DMP.load(resources.data_path("initial_dmp.yaml"))
 
 
@@ -126,14 +128,10 @@ class DirectRobot:
 
     def __init__(self, sim=None, controller=None, settle_time: float | None = None,
                  limits=None):
-        from ballcup_ros.robot.dynamics import InverseDynamics
-        from ballcup_ros.sim.simulator import BallCupSim
         self.sim = sim if sim is not None else BallCupSim()
         self.controller = controller if controller is not None else InverseDynamics(self.sim.robot)
         self.settle_time = default_settle_time() if settle_time is None else float(settle_time)
         if limits is None:
-            from ballcup_ros.common.params import load_defaults
-            from ballcup_ros.robot.safety import SafetyLimits
             limits = SafetyLimits.from_urdf(self.sim.robot.urdf_path,
                                             margin=float(load_defaults("dmp")["position_margin"]))
         self.limits = limits
@@ -155,7 +153,6 @@ class DirectRobot:
             The movement would break a limit (checked on the whole rollout first; the robot
             does not move).
         """
-        from ballcup_ros.robot.safety import TrajectoryRejected, check_trajectory
         sim, ctrl = self.sim, self.controller
         if not isinstance(policy, DMP):
             return run_episode(sim, ctrl, policy, max_ticks=getattr(policy, "n_ticks", self.MAX_TICKS))
@@ -193,7 +190,6 @@ def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
     EpisodeResult
         ``.reward``, ``.success``, ``.t_c``, ``.miss_distance``, ``.ball_path``, ``.cup_path``.
     """
-    from ballcup_ros.sim.simulator import BallCupSim
     if sim is None:
         sim = (BallCupSim() if seed is None else
                BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(seed)))

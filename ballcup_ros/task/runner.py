@@ -22,6 +22,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ballcup_ros.task.episode_record import EpisodeRecord
+from ballcup_ros.task.reward import quaternion_z_axis
 
 __all__ = ["Observation", "TrajectorySource", "run_episode", "observe", "axis_of_quaternion"]
 
@@ -51,7 +52,6 @@ class Observation:
 
 def axis_of_quaternion(quat_wxyz: np.ndarray) -> np.ndarray:
     """The z axis (3,) of the rotation of a unit quaternion (w, x, y, z)."""
-    from ballcup_ros.task.reward import quaternion_z_axis
     w, x, y, z = quat_wxyz
     return quaternion_z_axis(np.array([[x, y, z, w]]))[0]
 

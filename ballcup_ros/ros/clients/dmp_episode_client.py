@@ -22,17 +22,26 @@ stretch without a complete sample, ``ballcup_ros.io.monitor.gap_summary``).
 from __future__ import annotations
 
 import json
+import math
 import time
 from typing import Callable, Optional
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import deserialize_message
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
-from ballcup_ros.task.episode import EpisodeRecord
-from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.io.monitor import SilenceDetector, gap_summary
-from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
+from ballcup_ros.ros.interfaces import weights_hash
 from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.task.episode import EpisodeRecord
+from ballcup_ros.task.reward import quaternion_z_axis
 
 __all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
 
@@ -82,11 +91,6 @@ class RosRobot:
     def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
                  confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
                  data_timeout: float = 0.5):
-        from geometry_msgs.msg import PoseStamped
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
-        from std_srvs.srv import Trigger
-        from trajectory_msgs.msg import JointTrajectory
 
         self.node, self.executor = node, executor
         self.joint_names = list(joint_names)
@@ -157,7 +161,6 @@ class RosRobot:
         return keep
 
     def _decode_raw(self) -> None:
-        from rclpy.serialization import deserialize_message
         for key, chunks in self._raw.items():
             typ, buf = self._types[key], self._buf[key]
             for data in chunks:
@@ -199,7 +202,6 @@ class RosRobot:
             if self._watching and self.js_silence.silent():
                 # this process may itself have been held up (a loaded machine): take what is
                 # queued before concluding that the robot went quiet
-                from rclpy.task import Future
                 self.executor.spin_until_future_complete(Future(), timeout_sec=0.1)
             if self._watching and self.js_silence.silent():
                 self._watching = False
@@ -296,7 +298,6 @@ class RosRobot:
     def _wait_done(self, motion_id: int, timeout: float) -> dict:
         def found():
             return any(d["motion_id"] == motion_id for d in self._done)
-        from rclpy.task import Future
         self._done_wake = Future()              # completed by _on_done
         try:
             self.spin_until(found, timeout, f"/dmp/done of motion {motion_id}", wake=self._done_wake)
@@ -308,7 +309,6 @@ class RosRobot:
 
     def send_weights(self, weights: np.ndarray) -> str:
         """Publish the weights (n_joints, n_basis); returns their hash as the dmp node computes it."""
-        from ballcup_ros.ros.interfaces import weights_hash
         w = np.ascontiguousarray(weights, dtype=np.float64)
         if w.shape != (len(self.joint_names), self.n_basis):
             raise ValueError(f"weights must have shape ({len(self.joint_names)}, {self.n_basis}), got {w.shape}")
@@ -450,7 +450,6 @@ def _refusal(message: str) -> Optional[dict]:
 
 def _finite_sample(key: str, msg, n_joints: int) -> bool:
     """A decoded pose (key "ball"/"cup") or reference ("ref") with finite numbers of the right size."""
-    import math
     if key == "ref":
         if len(msg.points) != 1:
             return False

@@ -21,13 +21,16 @@ from __future__ import annotations
 from typing import Callable, Optional
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ballcup_ros.robot.joint_map import JointStateMapper
-from ballcup_ros.task.reward import quaternion_z_axis
 from ballcup_ros.learning.swingup import SwingUpCatch
-from ballcup_ros.task.runner import Observation
-from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
+from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.task.runner import Observation
 
 __all__ = ["SarsaRosRobot"]
 
@@ -48,9 +51,6 @@ class SarsaRosRobot:
 
     def __init__(self, node, executor, joint_names, dt: float = 0.002,
                  confirm_reset: Optional[Callable[[], None]] = None):
-        from geometry_msgs.msg import PoseStamped
-        from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt, confirm_reset=confirm_reset)
         self.node, self.executor = node, executor

@@ -22,9 +22,19 @@ import threading
 import time
 from typing import Any, Callable, Sequence
 
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
 from ballcup_ros.common.params import Param, ParameterError, load_defaults, validate
-from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.robot.description import MOVED_TO_ROBOT
+from ballcup_ros.ros.dds import apply_dds_defaults
 
 __all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
            "SignalWatch", "message_is_finite"]
@@ -39,7 +49,6 @@ def qos(kind: str):
     'latched' reliable, transient local, keep last 1 - /dmp/weights
     'sensor'  best effort, keep last 10 - motion capture drivers on a real robot
     """
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
     if kind == "state":
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE)
@@ -59,7 +68,6 @@ def qos(kind: str):
 def descriptor(p: Param):
     """The rclpy ParameterDescriptor of a schema entry: its description, what is allowed in
     words, and the numeric range of an ``in_range`` check (what ``ros2 param describe`` shows)."""
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     desc = ParameterDescriptor(description=p.description, additional_constraints=p.constraints(),
                                dynamic_typing=True)
     if p.bounds is not None and p.kind is float:
@@ -78,7 +86,6 @@ def declare_and_validate(node, schema: Sequence[Param], defaults_of: str,
 
     Returns the flat validated mapping. Raises ParameterError on a bad or unknown value.
     """
-    from rclpy.exceptions import InvalidParameterValueException
     defaults = load_defaults(defaults_of) if defaults is None else defaults
     values = {}
     for p in schema:
@@ -247,7 +254,6 @@ def stamp_to_ns(stamp) -> int:
 def ns_to_stamp(ns: int, out=None):
     """Integer nanoseconds -> builtin_interfaces/Time (filled into ``out`` when given)."""
     if out is None:
-        from builtin_interfaces.msg import Time
         out = Time()
     out.sec, out.nanosec = divmod(int(ns), 1_000_000_000)
     return out
@@ -256,8 +262,6 @@ def ns_to_stamp(ns: int, out=None):
 def init_rclpy(prog: str, argv: Sequence[str]) -> None:
     """``rclpy.init`` without rclpy's signal handlers; ParameterError for arguments rcl cannot
     use (a missing or invalid ``--params-file``, a malformed ``-p``), naming them."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
     try:
         rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - RCLError and friends: bad command-line arguments
@@ -300,11 +304,6 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         print(doc)
         return 0
     apply_dds_defaults()
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.task import Future
 
     try:
         init_rclpy(prog, argv)
@@ -347,7 +346,6 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
 
 def teardown(nodes, executor, previous_handlers) -> None:
     """Destroy ``nodes``, shut the executor and rclpy down, restore the signal handlers."""
-    import rclpy
     for node in nodes:
         try:
             node.destroy_node()

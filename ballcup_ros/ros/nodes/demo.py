@@ -12,6 +12,9 @@ import argparse
 
 import numpy as np
 
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.sim.simulator import BallCupSim
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
@@ -20,8 +23,6 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < args.duration <= 60:
         parser.error(f"--duration = {args.duration} is not allowed: expected 0 < duration <= 60")
 
-    from ballcup_ros.robot.dynamics import InverseDynamics
-    from ballcup_ros.sim.simulator import BallCupSim
 
     sim, ctrl = BallCupSim(), InverseDynamics()
     q0 = sim.q

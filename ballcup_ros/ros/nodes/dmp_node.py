@@ -63,16 +63,16 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.common import resources
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
+from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
-from ballcup_ros.robot.joint_map import JointStateMapper
-from ballcup_ros.io.monitor import SilenceDetector
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
-from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.robot.dynamics import InverseDynamics
-from ballcup_ros.ros.interfaces import (DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP,
-                                        DMP_WEIGHTS, JOINT_STATES, weights_hash)
+from ballcup_ros.robot.joint_map import JointStateMapper
+from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
+from ballcup_ros.ros.interfaces import (
+    DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP, DMP_WEIGHTS, JOINT_STATES, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 

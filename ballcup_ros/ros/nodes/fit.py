@@ -37,8 +37,13 @@ import math
 import sys
 from typing import Any, Sequence
 
-from ballcup_ros.imitation.fitting import (DEFAULTS, Demonstration, DemonstrationError,
-                                          fit_bag, read_demonstration, trim)
+import yaml
+
+from ballcup_ros.common.params import ParameterError
+from ballcup_ros.imitation.fitting import (
+    DEFAULTS, Demonstration, DemonstrationError, fit_bag, read_demonstration, trim)
+from ballcup_ros.motion.dmp import METHODS
+from ballcup_ros.ros.nodes._ros import _wants_help
 
 __all__ = ["DemonstrationError", "Demonstration", "read_demonstration", "trim", "fit_bag",
            "parse_arguments", "main", "DEFAULTS"]
@@ -53,9 +58,7 @@ def parse_arguments(argv: Sequence[str]) -> dict:
     string, ``candidates:=[11, 21, 31]`` a list. Remappings (``-r``) and ``--log-level``
     are accepted and ignored. Raises ParameterError on anything else.
     """
-    import yaml
 
-    from ballcup_ros.common.params import ParameterError
     values: dict[str, Any] = {}
     args = list(argv)
     i, in_ros = 0, False
@@ -111,7 +114,6 @@ def parse_arguments(argv: Sequence[str]) -> dict:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise ParameterError(name, v, "a number >= 0")
         out[name] = float(v)
-    from ballcup_ros.motion.dmp import METHODS
     if out["method"] not in METHODS:
         raise ParameterError("method", out["method"], "one of " + ", ".join(METHODS))
     return out
@@ -119,11 +121,9 @@ def parse_arguments(argv: Sequence[str]) -> dict:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    from ballcup_ros.ros.nodes._ros import _wants_help
     if _wants_help(argv):
         print(__doc__)
         return 0
-    from ballcup_ros.common.params import ParameterError
     try:
         p = parse_arguments(argv)
     except ParameterError as exc:

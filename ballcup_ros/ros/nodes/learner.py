@@ -63,23 +63,38 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import signal
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
 
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
-from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+from ballcup_ros.common.params import (
+    Param, ParameterError, in_range, json_object, load_defaults, non_negative, one_of, positive)
+from ballcup_ros.io.bag import BagError, BagWriter
+from ballcup_ros.io.reporting import Progress, plot_episode_paths, plot_learning_curve, summary_text
+from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
+from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_class
+from ballcup_ros.learning.resume import (
+    RESUMED_RECORD, ResumeError, load_resume_point, resume_optimizer, resumed_record, state_record)
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
-from ballcup_ros.common.params import json_object
-from ballcup_ros.ros.learner_support import (confirm_on_console, episode_summary, drain, publish_record, start_recording,
-                                             take_episode_tail)
+from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
+from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
+from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.ros.interfaces import weights_hash
+from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
-from ballcup_ros.learning.policy_search import episodic_optimizers
-
-
+from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
+from ballcup_ros.ros.nodes._ros import (
+    SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, teardown)
 
 SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
@@ -139,8 +154,6 @@ class _Robot:
         self.robot, self.timeout, self.log, self.gap_limit = robot, timeout, log, gap_limit
 
     def run(self, weights):
-        from ballcup_ros.learning.loop import EpisodeAborted
-        from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout
         try:
             record = self.robot.run(weights)
         except (RobotTimeout, RobotError) as exc:
@@ -160,8 +173,6 @@ def _resume_point(params: dict):
     path = params["resume_from"]
     if not path:
         return None
-    from ballcup_ros.io.bag import BagError
-    from ballcup_ros.learning.resume import load_resume_point
     try:
         point = load_resume_point(path)
     except FileNotFoundError:
@@ -193,7 +204,6 @@ def validate_parameters(node):
     :func:`_resume_point`); ParameterError for a bad value, an unusable ``dmp_file`` (missing,
     unreadable, not one row per joint of the robot, beyond the joint limits), an unusable
     ``resume_from`` or an ``output_dir`` that cannot be written."""
-    from ballcup_ros.ros.nodes import dmp_node
     params = declare_and_validate(node, SCHEMA, "learner")
     point = _resume_point(params)
     robot = robot_from_file(params["robot_config"])
@@ -205,7 +215,6 @@ def validate_parameters(node):
 
 def _check_output_dir(path: str) -> None:
     """ParameterError unless ``path`` is (or can be made) a writable directory."""
-    import os
     p = Path(path)
     try:
         p.mkdir(parents=True, exist_ok=True)
@@ -217,8 +226,6 @@ def _check_output_dir(path: str) -> None:
 
 def _check_dmp_limits(dmp, path: str, robot) -> None:
     """ParameterError when the initial DMP itself would break the robot's safety limits."""
-    from ballcup_ros.common.params import load_defaults
-    from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
     margin = float(load_defaults("dmp")["position_margin"])
     try:
         check_dmp(dmp, SafetyLimits.from_urdf(robot.urdf_path, margin=margin))
@@ -231,22 +238,9 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
-    from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults()
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-    from std_msgs.msg import String
 
-    from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
-    from ballcup_ros.learning.policy_search import optimizer_class
-    from ballcup_ros.learning.resume import state_record
-    from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
-    from ballcup_ros.ros.nodes._ros import qos
-    from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout, RosRobot
 
-    from ballcup_ros.ros.nodes._ros import SignalWatch
 
     def on_signal(signum):
         print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
@@ -256,7 +250,6 @@ def main(argv=None) -> int:
     stop = _StopFlag(watch)
     previous: dict = {}
 
-    from ballcup_ros.ros.nodes._ros import init_rclpy
     try:
         init_rclpy("learner", argv)
     except ParameterError as exc:
@@ -302,7 +295,6 @@ def main(argv=None) -> int:
         optimizer, _ = optimizer_class(algorithm).for_learning(
             dmp=dmp, rng=np.random.default_rng(seed), **options)
         if point is not None:
-            from ballcup_ros.learning.resume import ResumeError, resume_optimizer
             try:
                 resume_optimizer(optimizer, point)
             except ResumeError as exc:
@@ -311,8 +303,6 @@ def main(argv=None) -> int:
         run_dir = make_run_dir(params["output_dir"], params["seed"])
         done = 0 if point is None else point.n_episodes
         if params["record"]:
-            from ballcup_ros.io.bag import BagWriter
-            from ballcup_ros.learning.resume import RESUMED_RECORD, resumed_record
             bag_meta = {
                 "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
                 "episodes": str(params["episodes"]), "dmp_file": dmp_path,
@@ -327,7 +317,6 @@ def main(argv=None) -> int:
                                        params["robot_timeout"], log)
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
 
-        from ballcup_ros.io.reporting import Progress
         progress = Progress(params["episodes"])
         records = {}
 
@@ -350,7 +339,6 @@ def main(argv=None) -> int:
 
         def on_abort(params_, exc, attempt):
             log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
-            from ballcup_ros.ros.interfaces import weights_hash
             w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
             data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
                     "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}
@@ -384,7 +372,6 @@ def main(argv=None) -> int:
                   f"episode: {exc}", file=sys.stderr)
             status = 1
         except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
-            import traceback
             traceback.print_exc()
             print(f"[learner] error: {type(exc).__name__}: {exc}; writing what was learned", file=sys.stderr)
             status = 1
@@ -406,7 +393,6 @@ def main(argv=None) -> int:
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
     """Close the bag, write the plots, the summary and history.json."""
-    from ballcup_ros.io.reporting import plot_episode_paths, plot_learning_curve, summary_text
     if writer is not None:
         writer.write_metadata("run", {"episodes": str(len(history.returns)),
                                       "first_catch": json.dumps(history.first_catch),

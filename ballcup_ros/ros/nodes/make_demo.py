@@ -48,19 +48,35 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ballcup_ros.common.params import flatten
+from ballcup_ros.imitation import demonstration as dm
+from ballcup_ros.imitation.demonstration import nominal_recording_config
+from ballcup_ros.io.bag import BagReader
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.ros.dds import apply_dds_defaults, claim_domain_id, release_domain_id
+from ballcup_ros.ros.nodes import sim_node, torque_node
+from ballcup_ros.ros.nodes._ros import qos
+from ballcup_ros.ros.nodes.teach_in import DEFAULT_TOPICS, BagRecorder
+from ballcup_ros.sim.config import load_sim_config
+from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.reward import quaternion_z_axis, score_episode
 
 
 def make_teacher_node(reference, **node_kwargs):
     """Node ``teacher``: answers each /joint_states with the next row of ``reference``
     (a :class:`ballcup_ros.imitation.demonstration.JointReference`) on /dmp/reference, stamped like
     the state it answers, until the reference is used up."""
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.ros.nodes._ros import qos
 
     class Teacher(Node):
         def __init__(self):
@@ -99,18 +115,7 @@ def make_teacher_node(reference, **node_kwargs):
 def record_through_graph(demo, output, seed: int, metadata: dict, log=print,
                          timeout: float = 120.0, records: dict | None = None) -> Path:
     """Stream ``demo.reference`` through sim + torque + teacher and record it to ``output``."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
-    from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-    from std_srvs.srv import Trigger
 
-    from ballcup_ros.imitation.demonstration import nominal_recording_config
-    from ballcup_ros.common.params import flatten
-    from ballcup_ros.ros.dds import apply_dds_defaults, claim_domain_id, release_domain_id
-    from ballcup_ros.ros.nodes import sim_node, torque_node
-    from ballcup_ros.ros.nodes.teach_in import DEFAULT_TOPICS, BagRecorder
 
     apply_dds_defaults(announce=False)
     domain = claim_domain_id()
@@ -173,10 +178,6 @@ def record_through_graph(demo, output, seed: int, metadata: dict, log=print,
 
 def score_bag(path) -> dict:
     """Rim crossing and catch of the ball in a recorded bag (from /ball/pose, /cup/pose)."""
-    from ballcup_ros.io.bag import BagReader
-    from ballcup_ros.task.reward import quaternion_z_axis, score_episode
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.robot.cup import CupGeometry
     r = BagReader(path)
     poses: dict = {"/ball/pose": {}, "/cup/pose": {}}
     for topic, _t, _log, msg in r.messages(list(poses)):
@@ -211,9 +212,6 @@ def main(argv=None) -> int:
         argv = argv[: argv.index("--ros-args")]
     args = parser.parse_args(argv)
 
-    from ballcup_ros.imitation import demonstration as dm
-    from ballcup_ros.sim.simulator import BallCupSim
-    from ballcup_ros.sim.config import load_sim_config
 
     command = "ros2 run ballcup_ros make_demo " + " ".join(argv)
     t0 = time.perf_counter()

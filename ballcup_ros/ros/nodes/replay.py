@@ -45,19 +45,29 @@ usage: ros2 run ballcup_ros replay --ros-args -p bag:=runs/.../episodes.mcap [-p
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 import time
 
-from ballcup_ros.common.params import Param, ParameterError, in_range, one_of
-from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
-from ballcup_ros.common.params import json_object
+import rclpy
+from rclpy.duration import Duration
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from ballcup_ros.common.params import Param
+from ballcup_ros.common.params import ParameterError
+from ballcup_ros.common.params import ParameterError as PE
+from ballcup_ros.common.params import in_range, json_object, one_of
+from ballcup_ros.io import render, replay
+from ballcup_ros.io.bag import BagError, BagReader
+from ballcup_ros.io.replay import parse_selection
+from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import message_class
+from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, ns_to_stamp, qos, teardown
 
 
 def _selection(text: str):
-    from ballcup_ros.io.replay import parse_selection
     try:
         parse_selection(text)
     except ValueError as exc:
@@ -111,11 +121,7 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
-    os.environ.setdefault("MUJOCO_GL", "egl")      # before anything imports mujoco (video)
-    from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults()
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
 
     stop = {"flag": False}
 
@@ -138,8 +144,6 @@ def main(argv=None) -> int:
 
 
 def _main(node, params: dict, stop: dict) -> int:
-    from ballcup_ros.io.bag import BagError, BagReader
-    from ballcup_ros.io import replay
     path = params["bag"]
     try:
         # every chunk checked at open (a corrupt one ends the readable part there) - except
@@ -173,8 +177,6 @@ def _main(node, params: dict, stop: dict) -> int:
 
 
 def _resimulate(reader, chosen, params, stop) -> int:
-    from ballcup_ros.io import replay
-    from ballcup_ros.common.params import ParameterError as PE
     overrides = json.loads(params["sim_overrides"])
     print(f"[replay] re-simulating {len(chosen)} episode(s) of {reader.path} on the simulated "
           f"arm{' with ' + json.dumps(overrides) if overrides else ''}", flush=True)
@@ -195,7 +197,6 @@ def _resimulate(reader, chosen, params, stop) -> int:
 
 
 def _video(reader, chosen, params, stop) -> int:
-    from ballcup_ros.io import render, replay
     try:
         backend = render.check_offscreen()
     except render.RenderError as exc:
@@ -222,10 +223,7 @@ def _video(reader, chosen, params, stop) -> int:
 
 
 def _play(node, reader, chosen, params, stop) -> int:
-    from rosgraph_msgs.msg import Clock
 
-    from ballcup_ros.io import replay
-    from ballcup_ros.ros.nodes._ros import ns_to_stamp, qos
     have = reader.topics()
     topics = _split(params["topics"]) or sorted(have)
     missing = [t for t in topics if t not in have]
@@ -233,7 +231,6 @@ def _play(node, reader, chosen, params, stop) -> int:
         raise replay.ReplayError(f"{reader.path}: parameter 'topics': topic(s) "
                                  f"{', '.join(missing)} not in the bag; it has "
                                  f"{', '.join(sorted(have))}")
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     # keep all (reliable): a slow subscriber makes publish() wait instead of losing messages
     lossless = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {}
@@ -281,7 +278,6 @@ def _play(node, reader, chosen, params, stop) -> int:
         print(f"[replay] played {count} messages", flush=True)
         if not params["loop"]:
             break
-    from rclpy.duration import Duration
     deadline = time.monotonic() + 20.0          # delivered before exit (a slow subscriber)
     for pub in [*pubs.values(), *([clock_pub] if clock_pub else [])]:
         while not stop["flag"] and time.monotonic() < deadline:

@@ -52,11 +52,28 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
 
-from ballcup_ros.common.params import ParameterError
-from ballcup_ros.learning.swingup import SARSA_SCHEMA, TASK_KEYS, load_sarsa_config, sarsa_defaults
-from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, teardown
+from ballcup_ros.common.params import ParameterError, flatten
+from ballcup_ros.io.bag import BagWriter
+from ballcup_ros.io.reporting import Progress, plot_episode_paths, plot_learning_curve, summary_text
+from ballcup_ros.learning.loop import LearningLoop
+from ballcup_ros.learning.swingup import (
+    SARSA_SCHEMA, TASK_KEYS, SarsaSwingUp, build_episode, load_sarsa_config, sarsa_defaults)
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
+from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
+from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
+from ballcup_ros.ros.learner_support import run_dir as make_run_dir
+from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.nodes import sim_node, torque_node
+from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, qos, teardown
+from ballcup_ros.sim.config import load_sim_config
 
 SCHEMA = SARSA_SCHEMA
 
@@ -73,7 +90,6 @@ class _RetryingRobot:
         self.robot, self.log, self.timeout = robot, log, timeout
 
     def run(self, episode):
-        from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout
         for attempt in range(1, self.TRIES + 1):
             try:
                 record = self.robot.run(episode)
@@ -91,10 +107,7 @@ class _RetryingRobot:
 
 def _sim_parameters(overrides: dict):
     """rclpy Parameters for the embedded sim from the JSON overrides (validated as sim.yaml)."""
-    from rclpy.parameter import Parameter
 
-    from ballcup_ros.common.params import flatten
-    from ballcup_ros.sim.config import load_sim_config
     try:
         load_sim_config(overrides)
     except ParameterError as exc:
@@ -107,23 +120,8 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
-    from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults()
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-    from std_msgs.msg import String
 
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.learning.loop import LearningLoop
-    from ballcup_ros.learning.swingup import SarsaSwingUp, build_episode
-    from ballcup_ros.ros.nodes import sim_node, torque_node
-    from ballcup_ros.ros.nodes._ros import qos
-    from ballcup_ros.ros.learner_support import (confirm_on_console, episode_summary, drain, publish_record, start_recording,
-                                                 take_episode_tail)
-    from ballcup_ros.ros.learner_support import run_dir as make_run_dir
-    from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
-    from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
 
     stop = {"flag": False}
 
@@ -178,7 +176,6 @@ def main(argv=None) -> int:
         q_out = Path(params["q_table_out"]) if params["q_table_out"] else run_dir / "q_table.npz"
         options = {k: params[k] for k in TASK_KEYS}
         if params["record"]:
-            from ballcup_ros.io.bag import BagWriter
             writer = BagWriter(run_dir / "episodes.mcap", metadata={
                 "seed": str(seed), "algorithm": "sarsa", "options": json.dumps(options),
                 "episodes": str(params["episodes"]), "use_sim": str(params["use_sim"]),
@@ -188,7 +185,6 @@ def main(argv=None) -> int:
                                        params["robot_timeout"], log)
         episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
 
-        from ballcup_ros.io.reporting import Progress
         progress = Progress(params["episodes"])
         best = {}
 
@@ -237,7 +233,6 @@ def main(argv=None) -> int:
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer, q_out: Path) -> None:
     """Close the bag, write the plots, the summary and history.json."""
-    from ballcup_ros.io.reporting import plot_episode_paths, plot_learning_curve, summary_text
     if writer is not None:
         writer.write_metadata("run", {"episodes": str(len(history.returns)),
                                       "first_catch": json.dumps(history.first_catch),

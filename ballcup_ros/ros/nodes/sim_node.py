@@ -37,6 +37,7 @@ import math
 import time
 from collections import deque
 
+import mujoco
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -45,14 +46,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
-from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
 from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, SIM_RESET
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
+from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
+from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
 
 
 def _quat_xyzw(rot: np.ndarray) -> tuple[float, float, float, float]:
-    import mujoco
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).ravel())
     return float(q[1]), float(q[2]), float(q[3]), float(q[0])

@@ -41,10 +41,19 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative
-from ballcup_ros.ros.nodes._ros import qos
+import rclpy
+from rcl_interfaces.msg import Parameter, ParameterDescriptor, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
+
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, validate
+from ballcup_ros.io.bag import BagWriter
 from ballcup_ros.robot.description import robot_description
+from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import message_class
+from ballcup_ros.ros.nodes._ros import _wants_help, qos
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
 #: message types of the topics recorded by default
@@ -126,7 +135,6 @@ class BagRecorder:
 
     def start(self, path, metadata: Mapping[str, str]) -> None:
         """Open ``<path>.partial`` and record from now on."""
-        from ballcup_ros.io.bag import BagWriter
         self._final = Path(path)
         self._path = self._final.with_name(self._final.name + ".partial")
         if self._final.parent and not self._final.parent.exists():
@@ -171,8 +179,6 @@ class BagRecorder:
 def set_mode(node, executor, torque_node: str, mode: str, timeout: float) -> None:
     """Set ``mode`` of ``torque_node`` through its ``set_parameters`` service; TeachInError
     if the service is absent or the node refuses."""
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
     name = f"/{torque_node.strip('/')}/set_parameters"
     client = node.create_client(SetParameters, name)
     try:
@@ -204,7 +210,6 @@ class LockstepKick:
     every state, so the sim runs."""
 
     def __init__(self, node):
-        from std_srvs.srv import Trigger
         self._trigger = Trigger
         self.client = node.create_client(Trigger, "/sim/reset")
         self.node = node
@@ -226,9 +231,7 @@ class LockstepKick:
 
 
 def _read_parameters(node) -> dict:
-    from rcl_interfaces.msg import ParameterDescriptor
 
-    from ballcup_ros.common.params import validate
     values = {}
     for p in SCHEMA:
         desc = ParameterDescriptor(description=p.description, dynamic_typing=True)
@@ -349,15 +352,10 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    from ballcup_ros.ros.nodes._ros import _wants_help
     if _wants_help(argv):
         print(__doc__)
         return 0
-    from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults()
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=["teach_in", *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = {"flag": False}
