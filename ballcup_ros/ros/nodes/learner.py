@@ -88,7 +88,7 @@ from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.interfaces import weights_hash
+from ballcup_ros.ros.interfaces import LEARNER_EPISODE, weights_hash
 from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
@@ -233,6 +233,165 @@ def _check_dmp_limits(dmp, path: str, robot) -> None:
         raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
 
+def embedded_robot(params: dict, dmp_path: str) -> list:
+    """The simulated robot's nodes (sim, torque, dmp) for ``use_sim:=true``, on the shipped
+    parameters (the command line's -p are the learner's) and the learner's robot and DMP files;
+    for other robot parameters run control_graph and use_sim:=false. [] without use_sim."""
+    if not params["use_sim"]:
+        return []
+    own = {"use_global_arguments": False}
+    robot_config = [Parameter("robot_config", value=params["robot_config"])]
+    return [sim_node.make_node(**own, parameter_overrides=robot_config),
+            torque_node.make_node(**own, parameter_overrides=robot_config),
+            dmp_node.make_node(**own, parameter_overrides=[*robot_config, Parameter("dmp_file", value=dmp_path)])]
+
+
+class LearnerRun:
+    """One learning run of the ``learner`` executable on the live graph: the episode client,
+    the optimizer (new or resumed), the bag, progress lines, the learning loop and the outputs.
+
+    Parameters
+    ----------
+    node, executor :
+        The learner's rclpy node and the executor that spins it (and the embedded robot).
+    params : dict
+        The validated parameters; ``point`` the run to continue (or None), ``dmp`` and
+        ``dmp_path`` the initial policy (:func:`validate_parameters`).
+    argv : list of str
+        Recorded in the bag.
+    stop : mapping
+        ``stop["flag"]`` is True once SIGINT/SIGTERM arrived.
+    """
+
+    def __init__(self, node, executor, params: dict, point, dmp, dmp_path: str, argv, stop):
+        self.node, self.executor, self.params, self.point = node, executor, params, point
+        self.dmp, self.dmp_path, self.argv, self.stop = dmp, dmp_path, argv, stop
+        self.log = node.get_logger()
+        self.seed, self.algorithm = params["seed"], params["algorithm"]
+        self.options = optimizer_options(params)
+        self.done = 0 if point is None else point.n_episodes
+        self.robot_model = robot_from_file(params["robot_config"])
+        self.client = RosRobot(node, executor, self.robot_model.joint_names, dmp.n_basis, dmp.dt,
+                               confirm_reset=confirm_on_console, data_timeout=params["data_timeout"])
+        self.client.should_stop = lambda: stop["flag"]
+        self.writer, self.records, self.loop = None, {}, None
+        self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
+
+    # -- the run ----------------------------------------------------------------------------
+    def run(self) -> int:
+        """Wait for the robot, learn, write the outputs; the exit status (0, 1, 2)."""
+        try:
+            self.client.wait_for_robot(self.params["robot_timeout"])
+        except RobotTimeout as exc:
+            print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
+                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 1
+        optimizer, _ = optimizer_class(self.algorithm).for_learning(
+            dmp=self.dmp, rng=np.random.default_rng(self.seed), **self.options)
+        if self.point is not None:
+            try:
+                resume_optimizer(optimizer, self.point)
+            except ResumeError as exc:
+                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
+                return 2
+        self.run_dir = make_run_dir(self.params["output_dir"], self.seed)
+        if self.params["record"]:
+            self._open_bag()
+        self.progress = Progress(self.params["episodes"])
+        self.loop = LearningLoop(_Robot(self.client, self.params["robot_timeout"], self.log.error,
+                                        self.params["gap_limit"]),
+                                 self.dmp, optimizer, self.robot_model.cup,
+                                 on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
+                                 crossing_offset=self.params["crossing_offset"], first_index=self.done)
+        t0 = time.monotonic()
+        print(f"[learner] {self.params['episodes']} episodes of {self.algorithm} {self.options}, seed "
+              f"{self.seed}; output {self.run_dir}" + (f"; resumed from {self.point.bag} after episode "
+                                                      f"{self.done}" if self.point is not None else ""),
+              flush=True)
+        status, evaluation = self._learn(optimizer)
+        history = self.loop.history(evaluation, self.seed, self.algorithm, self.options)
+        if self.point is not None:
+            history = self.point.merged(history)
+        drain(self.executor)
+        writer, self.writer = self.writer, None
+        _write_outputs(self.run_dir, history, self.records.get("best"), time.monotonic() - t0, writer)
+        return status
+
+    def _learn(self, optimizer) -> tuple[int, object]:
+        """The episodes (and the final evaluation); a fault ends them with status 1, keeping
+        what was learned."""
+        evaluation = None
+        try:
+            for _ in range(self.params["episodes"] - self.done):
+                if self.stop["flag"]:
+                    break
+                ep = self.loop.step()
+                if self.writer is not None:                  # the optimizer's state after tell
+                    self.writer.write_metadata("state", state_record(ep, optimizer))
+            if self.params["evaluate_final"] and not self.stop["flag"]:
+                evaluation = self.loop.evaluate_mean()
+        except Interrupted:
+            pass
+        except RobotTimeout as exc:
+            print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            return 1, evaluation
+        except EpisodeAborted as exc:
+            print(f"[learner] error: giving up after {self.loop.max_attempts} aborted tries of one "
+                  f"episode: {exc}", file=sys.stderr)
+            return 1, evaluation
+        except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
+            traceback.print_exc()
+            print(f"[learner] error: {type(exc).__name__}: {exc}; writing what was learned", file=sys.stderr)
+            return 1, evaluation
+        return 0, evaluation
+
+    def _open_bag(self) -> None:
+        point = self.point
+        meta = {"seed": str(self.seed), "algorithm": self.algorithm, "options": json.dumps(self.options),
+                "episodes": str(self.params["episodes"]), "dmp_file": self.dmp_path,
+                "crossing_offset": str(self.params["crossing_offset"]), "use_sim": str(self.params["use_sim"]),
+                "argv": json.dumps(self.argv), "started": _dt.datetime.now().isoformat(timespec="seconds")}
+        if point is not None:
+            meta.update(parent=str(point.bag), resumed_at=str(self.done))
+        self.writer = BagWriter(self.run_dir / "episodes.mcap", metadata=meta)
+        if point is not None:
+            self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
+        self.recorder = start_recording(self.node, self.writer, lambda: self.client.latest_js_ns,
+                                        self.client.spin_until, self.params["robot_timeout"], self.log)
+
+    def close(self) -> None:
+        """Close the bag if the run did not get to write its outputs."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+    # -- per episode ------------------------------------------------------------------------
+    def _on_episode(self, ep, record) -> None:
+        take_episode_tail(self.executor)
+        publish_record(self.episode_pub, self.writer, "episode",
+                       episode_summary(ep, record, self.seed, self.algorithm), self.client.latest_js_ns or 0)
+        if ep.kind != "explore":
+            if ep.rejected:
+                self.log.error(f"the final mean policy was rejected: {ep.rejected}")
+            return
+        line = self.progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
+        if ep.rejected:
+            line += "  REJECTED (limits: not run)"
+        elif record.info.get("max_gap", 0) > 2 * self.client.dt_ns * 1e-9:
+            line += f"  (data gaps: longest {record.info['max_gap'] * 1e3:.0f} ms)"
+        print(line, flush=True)
+        best = self.records.get("best")
+        if record is not None and (best is None or ep.reward > best[0].reward):
+            self.records["best"] = (ep, record)
+
+    def _on_abort(self, params_, exc, attempt) -> None:
+        self.log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
+        w = np.asarray(params_, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
+        data = {"index": len(self.loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
+                "weights_hash": weights_hash(w), "seed": self.seed, "algorithm": self.algorithm}
+        publish_record(self.episode_pub, self.writer, "aborted", data, self.client.latest_js_ns or 0)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if _wants_help(argv):
@@ -240,155 +399,39 @@ def main(argv=None) -> int:
         return 0
     apply_dds_defaults()
 
-
-
     def on_signal(signum):
         print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)
     # the bag is flushed after every episode, so a hung shutdown loses nothing: after 20 s
     # (plots included) the watch ends the process; a second signal after 10 s ends it at once
     watch = SignalWatch("learner", grace=20.0, status=0, on_stop=on_signal).__enter__()
-    stop = _StopFlag(watch)
-    previous: dict = {}
-
     try:
         init_rclpy("learner", argv)
     except ParameterError as exc:
         watch.__exit__(None, None, None)
         print(f"[learner] error: {exc}", file=sys.stderr)
         return 2
-    nodes, executor, writer = [], None, None
-    status = 0
+    nodes, executor, run = [], None, None
     try:
         node = rclpy.create_node("learner")
         nodes.append(node)
         try:
             params, point, dmp, dmp_path = validate_parameters(node)
-            if params["use_sim"]:
-                # the embedded robot runs on the shipped parameters (the command line's -p are
-                # the learner's); for other robot parameters run control_graph and use_sim:=false
-                own = {"use_global_arguments": False}
-                robot_config = [Parameter("robot_config", value=params["robot_config"])]
-                nodes += [sim_node.make_node(**own, parameter_overrides=robot_config),
-                          torque_node.make_node(**own, parameter_overrides=robot_config),
-                          dmp_node.make_node(**own, parameter_overrides=[
-                              *robot_config, Parameter("dmp_file", value=dmp_path)])]
+            nodes += embedded_robot(params, dmp_path)
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
             return 2
-        log = node.get_logger()
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        robot_model = robot_from_file(params["robot_config"])
-        ros_robot = RosRobot(node, executor, robot_model.joint_names, dmp.n_basis, dmp.dt,
-                             confirm_reset=confirm_on_console, data_timeout=params["data_timeout"])
-        ros_robot.should_stop = lambda: stop["flag"]
-        try:
-            ros_robot.wait_for_robot(params["robot_timeout"])
-        except RobotTimeout as exc:
-            print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
-                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
-            return 1
-
-        seed, algorithm = params["seed"], params["algorithm"]
-        options = optimizer_options(params)
-        optimizer, _ = optimizer_class(algorithm).for_learning(
-            dmp=dmp, rng=np.random.default_rng(seed), **options)
-        if point is not None:
-            try:
-                resume_optimizer(optimizer, point)
-            except ResumeError as exc:
-                print(f"[learner] error: parameter 'resume_from': {exc}", file=sys.stderr)
-                return 2
-        run_dir = make_run_dir(params["output_dir"], params["seed"])
-        done = 0 if point is None else point.n_episodes
-        if params["record"]:
-            bag_meta = {
-                "seed": str(seed), "algorithm": algorithm, "options": json.dumps(options),
-                "episodes": str(params["episodes"]), "dmp_file": dmp_path,
-                "crossing_offset": str(params["crossing_offset"]), "use_sim": str(params["use_sim"]),
-                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")}
-            if point is not None:
-                bag_meta.update(parent=str(point.bag), resumed_at=str(done))
-            writer = BagWriter(run_dir / "episodes.mcap", metadata=bag_meta)
-            if point is not None:
-                writer.write_metadata(RESUMED_RECORD, resumed_record(point))
-            recorder = start_recording(node, writer, lambda: ros_robot.latest_js_ns, ros_robot.spin_until,
-                                       params["robot_timeout"], log)
-        episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
-
-        progress = Progress(params["episodes"])
-        records = {}
-
-        def on_episode(ep, record):
-            take_episode_tail(executor)
-            publish_record(episode_pub, writer, "episode", episode_summary(ep, record, seed, algorithm),
-                           ros_robot.latest_js_ns or 0)
-            if ep.kind == "explore":
-                line = progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
-                if ep.rejected:
-                    line += "  REJECTED (limits: not run)"
-                elif record.info.get("max_gap", 0) > 2 * ros_robot.dt_ns * 1e-9:
-                    line += f"  (data gaps: longest {record.info['max_gap'] * 1e3:.0f} ms)"
-                print(line, flush=True)
-                best = records.get("best")
-                if record is not None and (best is None or ep.reward > best[0].reward):
-                    records["best"] = (ep, record)
-            elif ep.rejected:
-                log.error(f"the final mean policy was rejected: {ep.rejected}")
-
-        def on_abort(params_, exc, attempt):
-            log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
-            w = np.asarray(params_, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
-            data = {"index": len(loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
-                    "weights_hash": weights_hash(w), "seed": seed, "algorithm": algorithm}
-            publish_record(episode_pub, writer, "aborted", data, ros_robot.latest_js_ns or 0)
-
-        robot = _Robot(ros_robot, params["robot_timeout"], log.error, params["gap_limit"])
-        loop = LearningLoop(robot, dmp, optimizer, robot_model.cup,
-                            on_episode=on_episode, on_abort=on_abort, weights_only=True,
-                            crossing_offset=params["crossing_offset"], first_index=done)
-        t0 = time.monotonic()
-        print(f"[learner] {params['episodes']} episodes of {algorithm} {options}, seed {seed}; "
-              f"output {run_dir}" + (f"; resumed from {point.bag} after episode {done}"
-                                     if point is not None else ""), flush=True)
-        evaluation = None
-        try:
-            for _ in range(params["episodes"] - done):
-                if stop["flag"]:
-                    break
-                ep = loop.step()
-                if writer is not None:                  # the optimizer's state after tell
-                    writer.write_metadata("state", state_record(ep, optimizer))
-            if params["evaluate_final"] and not stop["flag"]:
-                evaluation = loop.evaluate_mean()
-        except Interrupted:
-            pass
-        except RobotTimeout as exc:
-            print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
-            status = 1
-        except EpisodeAborted as exc:
-            print(f"[learner] error: giving up after {loop.max_attempts} aborted tries of one "
-                  f"episode: {exc}", file=sys.stderr)
-            status = 1
-        except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
-            traceback.print_exc()
-            print(f"[learner] error: {type(exc).__name__}: {exc}; writing what was learned", file=sys.stderr)
-            status = 1
-        history = loop.history(evaluation, seed, algorithm, options)
-        if point is not None:
-            history = point.merged(history)
-        drain(executor)
-        _write_outputs(run_dir, history, records.get("best"), time.monotonic() - t0, writer)
-        writer = None
+        run = LearnerRun(node, executor, params, point, dmp, dmp_path, argv, _StopFlag(watch))
+        return run.run()
     finally:
         try:
-            if writer is not None:
-                writer.close()
-            teardown(nodes, executor, previous)
+            if run is not None:
+                run.close()
+            teardown(nodes, executor, {})
         finally:
             watch.__exit__(None, None, None)
-    return status
 
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
