@@ -68,6 +68,7 @@ from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
 from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.ros.interfaces import LEARNER_EPISODE
 from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
@@ -115,14 +116,123 @@ def _sim_parameters(overrides: dict):
     return [Parameter(k, value=v) for k, v in flatten(overrides).items()]
 
 
+def parameters_and_episode(node) -> tuple[dict, list, object, object]:
+    """The validated parameters, the embedded robot's nodes (``use_sim``), the SARSA episode
+    (with its table, loaded from ``q_table_in`` when given) and the cup; ParameterError naming
+    a bad value."""
+    params = declare_and_validate(node, SCHEMA, "sarsa", defaults=sarsa_defaults(),
+                                  extra_checks=lambda flat: load_sarsa_config(flat))
+    nodes = []
+    if params["use_sim"]:
+        own = {"use_global_arguments": False}
+        sim_overrides = json.loads(params["sim_overrides"])
+        nodes = [sim_node.make_node(**own, parameter_overrides=_sim_parameters(sim_overrides)),
+                 torque_node.make_node(**own)]
+    episode, cup = build_episode(params, np.random.default_rng(params["seed"]))
+    if params["q_table_in"]:
+        try:
+            episode.agent.load(params["q_table_in"], episode.disc)
+        except ValueError as exc:
+            raise ParameterError("q_table_in", params["q_table_in"],
+                                 f"a Q-table of these bins and actions ({exc})") from None
+    return params, nodes, episode, cup
+
+
+class SarsaLearnerRun:
+    """One SARSA run of the ``sarsa_learner`` executable on the live graph: the episode client,
+    the bag, progress lines, the learning loop, the saved table and the outputs."""
+
+    def __init__(self, node, executor, params: dict, episode, cup, argv, stop):
+        self.node, self.executor, self.params, self.episode, self.cup = node, executor, params, episode, cup
+        self.argv, self.stop, self.seed = argv, stop, params["seed"]
+        self.log = node.get_logger()
+        self.client = SarsaRosRobot(node, executor, robot_description().joint_names,
+                                    load_sim_config()["control_period"], confirm_reset=confirm_on_console)
+        self.client.should_stop = lambda: stop["flag"]
+        self.options = {k: params[k] for k in TASK_KEYS}
+        self.writer, self.best = None, {}
+        self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
+
+    def run(self) -> int:
+        """Wait for the robot, learn, save the table, write the outputs; the exit status."""
+        params = self.params
+        try:
+            self.client.wait_for_robot(params["robot_timeout"])
+        except RobotTimeout as exc:
+            print(f"[sarsa_learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
+                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 1
+        run_dir = make_run_dir(params["output_dir"], self.seed)
+        q_out = Path(params["q_table_out"]) if params["q_table_out"] else run_dir / "q_table.npz"
+        if params["record"]:
+            self._open_bag(run_dir)
+        self.progress = Progress(params["episodes"])
+        loop = LearningLoop(_RetryingRobot(self.client, self.log, params["robot_timeout"]), None,
+                            SarsaSwingUp(params, self.episode), self.cup, on_episode=self._on_episode,
+                            max_attempts=1)
+        t0 = time.monotonic()
+        print(f"[sarsa_learner] {params['episodes']} episodes of sarsa (alpha {params['alpha']}, gamma "
+              f"{params['gamma']}, epsilon {params['epsilon']}, lambda {params['lam']}, "
+              f"{self.episode.disc.n_states} states x 5 actions), seed {self.seed}; output {run_dir}", flush=True)
+        status, evaluation = self._learn(loop)
+        history = loop.history(evaluation, self.seed, "sarsa", self.options)
+        self.episode.agent.save(q_out, self.episode.disc, extra={
+            "seed": self.seed, "episodes": len(history.returns),
+            "sim_overrides": json.loads(params["sim_overrides"]), "q_table_in": params["q_table_in"]})
+        drain(self.executor)
+        writer, self.writer = self.writer, None
+        _write_outputs(run_dir, history, self.best, time.monotonic() - t0, writer, q_out)
+        return status
+
+    def _learn(self, loop) -> tuple[int, object]:
+        evaluation = None
+        try:
+            for _ in range(self.params["episodes"]):
+                if self.stop["flag"]:
+                    break
+                loop.step()
+            if self.params["evaluate_final"] and not self.stop["flag"]:
+                evaluation = loop.evaluate_mean()
+        except Interrupted:
+            pass
+        except RobotTimeout as exc:
+            print(f"[sarsa_learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            return 1, evaluation
+        return 0, evaluation
+
+    def _open_bag(self, run_dir: Path) -> None:
+        p = self.params
+        self.writer = BagWriter(run_dir / "episodes.mcap", metadata={
+            "seed": str(self.seed), "algorithm": "sarsa", "options": json.dumps(self.options),
+            "episodes": str(p["episodes"]), "use_sim": str(p["use_sim"]),
+            "sim_overrides": p["sim_overrides"], "q_table_in": p["q_table_in"],
+            "argv": json.dumps(self.argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
+        self.recorder = start_recording(self.node, self.writer, lambda: self.client.latest_js_ns,
+                                        self.client.robot.spin_until, p["robot_timeout"], self.log)
+
+    def _on_episode(self, ep, record) -> None:
+        take_episode_tail(self.executor)
+        publish_record(self.episode_pub, self.writer, "episode", episode_summary(ep, record, self.seed, "sarsa"),
+                       self.client.latest_js_ns or 0)
+        if ep.kind == "explore":
+            print(self.progress.line(ep.index, ep.reward, ep.success, ep.miss_distance)
+                  + f"  {ep.details['outcome']}", flush=True)
+            if "ep" not in self.best or ep.reward > self.best["ep"].reward:
+                self.best.update(ep=ep, record=record)
+
+    def close(self) -> None:
+        """Close the bag if the run did not get to write its outputs."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if _wants_help(argv):
         print(__doc__)
         return 0
     apply_dds_defaults()
-
-
     stop = {"flag": False}
 
     def on_signal(signum, _frame):
@@ -133,102 +243,25 @@ def main(argv=None) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
     rclpy.init(args=["sarsa_learner", *argv], signal_handler_options=SignalHandlerOptions.NO)
-    nodes, executor, writer = [], None, None
-    status = 0
+    nodes, executor, run = [], None, None
     try:
         node = rclpy.create_node("sarsa_learner")
         nodes.append(node)
         try:
-            params = declare_and_validate(node, SCHEMA, "sarsa", defaults=sarsa_defaults(),
-                                          extra_checks=lambda flat: load_sarsa_config(flat))
-            sim_overrides = json.loads(params["sim_overrides"])
-            if params["use_sim"]:
-                own = {"use_global_arguments": False}
-                nodes += [sim_node.make_node(**own, parameter_overrides=_sim_parameters(sim_overrides)),
-                          torque_node.make_node(**own)]
-            seed = params["seed"]
-            episode, cup = build_episode(params, np.random.default_rng(seed))
-            if params["q_table_in"]:
-                try:
-                    episode.agent.load(params["q_table_in"], episode.disc)
-                except ValueError as exc:
-                    raise ParameterError("q_table_in", params["q_table_in"],
-                                         f"a Q-table of these bins and actions ({exc})") from None
+            params, robot_nodes, episode, cup = parameters_and_episode(node)
         except ParameterError as exc:
             print(f"[sarsa_learner] error: {exc}", file=sys.stderr)
             return 2
-        log = node.get_logger()
+        nodes += robot_nodes
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        cfg = load_sim_config()
-        robot = SarsaRosRobot(node, executor, robot_description().joint_names, cfg["control_period"],
-                              confirm_reset=confirm_on_console)
-        robot.should_stop = lambda: stop["flag"]
-        try:
-            robot.wait_for_robot(params["robot_timeout"])
-        except RobotTimeout as exc:
-            print(f"[sarsa_learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
-                  f"this ROS_DOMAIN_ID?)", file=sys.stderr)
-            return 1
-
-        run_dir = make_run_dir(params["output_dir"], seed)
-        q_out = Path(params["q_table_out"]) if params["q_table_out"] else run_dir / "q_table.npz"
-        options = {k: params[k] for k in TASK_KEYS}
-        if params["record"]:
-            writer = BagWriter(run_dir / "episodes.mcap", metadata={
-                "seed": str(seed), "algorithm": "sarsa", "options": json.dumps(options),
-                "episodes": str(params["episodes"]), "use_sim": str(params["use_sim"]),
-                "sim_overrides": params["sim_overrides"], "q_table_in": params["q_table_in"],
-                "argv": json.dumps(argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
-            recorder = start_recording(node, writer, lambda: robot.latest_js_ns, robot.robot.spin_until,
-                                       params["robot_timeout"], log)
-        episode_pub = node.create_publisher(String, "/learner/episode", qos("state"))
-
-        progress = Progress(params["episodes"])
-        best = {}
-
-        def on_episode(ep, record):
-            take_episode_tail(executor)
-            publish_record(episode_pub, writer, "episode", episode_summary(ep, record, seed, "sarsa"),
-                           robot.latest_js_ns or 0)
-            if ep.kind == "explore":
-                print(progress.line(ep.index, ep.reward, ep.success, ep.miss_distance)
-                      + f"  {ep.details['outcome']}", flush=True)
-                if "ep" not in best or ep.reward > best["ep"].reward:
-                    best.update(ep=ep, record=record)
-
-        loop = LearningLoop(_RetryingRobot(robot, log, params["robot_timeout"]), None,
-                            SarsaSwingUp(params, episode), cup, on_episode=on_episode, max_attempts=1)
-        t0 = time.monotonic()
-        print(f"[sarsa_learner] {params['episodes']} episodes of sarsa (alpha {params['alpha']}, gamma "
-              f"{params['gamma']}, epsilon {params['epsilon']}, lambda {params['lam']}, "
-              f"{episode.disc.n_states} states x 5 actions), seed {seed}; output {run_dir}", flush=True)
-        evaluation = None
-        try:
-            for _ in range(params["episodes"]):
-                if stop["flag"]:
-                    break
-                loop.step()
-            if params["evaluate_final"] and not stop["flag"]:
-                evaluation = loop.evaluate_mean()
-        except Interrupted:
-            pass
-        except RobotTimeout as exc:
-            print(f"[sarsa_learner] error: the robot did not come back: {exc}", file=sys.stderr)
-            status = 1
-        history = loop.history(evaluation, seed, "sarsa", options)
-        episode.agent.save(q_out, episode.disc, extra={"seed": seed, "episodes": len(history.returns),
-                                                        "sim_overrides": sim_overrides,
-                                                        "q_table_in": params["q_table_in"]})
-        drain(executor)
-        _write_outputs(run_dir, history, best, time.monotonic() - t0, writer, q_out)
-        writer = None
+        run = SarsaLearnerRun(node, executor, params, episode, cup, argv, stop)
+        return run.run()
     finally:
-        if writer is not None:
-            writer.close()
+        if run is not None:
+            run.close()
         teardown(nodes, executor, previous)
-    return status
 
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer, q_out: Path) -> None:
