@@ -194,7 +194,7 @@ def score_bag(path) -> dict:
             "reward": sc.reward, "success": sc.success}
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="make_demo", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[1:]))
@@ -207,70 +207,65 @@ def main(argv=None) -> int:
     parser.add_argument("--restarts", type=int, default=8)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--noise-amplitude", type=float, default=None)
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--ros-args" in argv:
-        argv = argv[: argv.index("--ros-args")]
-    args = parser.parse_args(argv)
+    return parser
 
 
-    command = "ros2 run ballcup_ros make_demo " + " ".join(argv)
-    t0 = time.perf_counter()
+def _plan(args, argv) -> tuple | None:
+    """The plan (loaded from ``--plan`` or optimised) and what it was made with:
+    ``(plan, seed, believed string length, noise amplitude, optimiser info)``; None when no plan
+    of the seed catches on the planner's model."""
     noise = dm.NOISE_AMPLITUDE if args.noise_amplitude is None else args.noise_amplitude
     if args.plan:
         saved = json.loads(Path(args.plan).read_text(encoding="utf-8"))
-        plan = dm.CupPlan.from_dict(saved["plan"])
         believed = saved["believed_string_length"] if args.believed_string_length is None \
             else args.believed_string_length
         seed = saved["seed"] if "--seed" not in argv else args.seed
         noise = saved.get("noise_amplitude", noise) if args.noise_amplitude is None else noise
-        opt_info = saved.get("optimiser", {})
         print(f"[make_demo] plan from {args.plan} (seed {seed}, believed string {believed} m)")
-    else:
-        seed = args.seed
-        believed = dm.BELIEVED_STRING_LENGTH if args.believed_string_length is None \
-            else args.believed_string_length
-        print(f"[make_demo] planning a catch on the planner's toy (string {believed} m), seed {seed}, "
-              f"budget {args.restarts} x {args.max_evals} evaluations ...", flush=True)
-        gen = [0]
+        return dm.CupPlan.from_dict(saved["plan"]), seed, believed, noise, saved.get("optimiser", {})
+    seed = args.seed
+    believed = dm.BELIEVED_STRING_LENGTH if args.believed_string_length is None else args.believed_string_length
+    print(f"[make_demo] planning a catch on the planner's toy (string {believed} m), seed {seed}, "
+          f"budget {args.restarts} x {args.max_evals} evaluations ...", flush=True)
+    gen = [0]
 
-        def log(line):
-            gen[0] += 1
-            if line.startswith("restart") or gen[0] % 25 == 0:
-                print("  " + line, flush=True)
-        plan, opt_info = dm.optimise_plan(seed, {"string": {"length": believed}},
-                                          max_evals=args.max_evals, restarts=args.restarts,
-                                          threads=args.threads, log=log)
-        print(f"[make_demo] plan found: cost {opt_info['cost']:+.4f} after {opt_info['evaluations']} "
-              f"evaluations, {opt_info['seconds']:.0f} s")
-        if not opt_info["accepted"]:
-            print("[make_demo] error: no plan of this seed catches the ball on the planner's model "
-                  "(toy and arm); try more --restarts or another --seed. Nothing written.",
-                  file=sys.stderr)
-            return 1
-    beliefs = {"string": {"length": float(believed)}}
-    demo = dm.demonstration_from_plan(plan, seed, beliefs, noise_amplitude=noise,
-                                      info={"optimiser": opt_info})
-    nominal = float(load_sim_config()["string"]["length"])
-    # checks on the planner's model: the toy, and the arm with the believed string
+    def log(line):
+        gen[0] += 1
+        if line.startswith("restart") or gen[0] % 25 == 0:
+            print("  " + line, flush=True)
+    plan, opt_info = dm.optimise_plan(seed, {"string": {"length": believed}}, max_evals=args.max_evals,
+                                      restarts=args.restarts, threads=args.threads, log=log)
+    print(f"[make_demo] plan found: cost {opt_info['cost']:+.4f} after {opt_info['evaluations']} "
+          f"evaluations, {opt_info['seconds']:.0f} s")
+    if not opt_info["accepted"]:
+        print("[make_demo] error: no plan of this seed catches the ball on the planner's model "
+              "(toy and arm); try more --restarts or another --seed. Nothing written.", file=sys.stderr)
+        return None
+    return plan, seed, believed, noise, opt_info
+
+
+def _outcome_text(o) -> str:
+    miss = "no crossing" if o.miss_distance is None else f"miss {o.miss_distance * 100:.1f} cm"
+    return f"{miss}, {'CATCH' if o.success else 'no catch'}"
+
+
+def _checks(plan, demo, seed: int, beliefs: dict, believed: float, nominal: float) -> dict:
+    """The plan on the planner's toy, on the arm with the believed string (no variability) and
+    the demonstration on the nominal arm and toy, printed and returned as text."""
     toy = dm.PlannerToy(beliefs).simulate(plan)
     clean = dm.demonstration_from_plan(plan, seed, beliefs, noise_amplitude=0.0)
     arm_belief = dm.track_direct(clean.reference, sim=BallCupSim(beliefs)).outcome
     arm_nominal = dm.track_direct(demo.reference, sim=BallCupSim(dm.nominal_recording_config(seed))).outcome
+    checks = {"planner_toy": _outcome_text(toy), "planner_arm": _outcome_text(arm_belief),
+              "nominal_arm_direct": _outcome_text(arm_nominal)}
+    print(f"[make_demo] planner's toy ({believed} m): {checks['planner_toy']}; planner's arm + toy, no "
+          f"variability: {checks['planner_arm']}; nominal arm + toy ({nominal} m) with variability: "
+          f"{checks['nominal_arm_direct']}")
+    return checks
 
-    def fmt(o):
-        miss = "no crossing" if o.miss_distance is None else f"miss {o.miss_distance * 100:.1f} cm"
-        return f"{miss}, {'CATCH' if o.success else 'no catch'}"
-    print(f"[make_demo] planner's toy ({believed} m): {fmt(toy)}; planner's arm + toy, no variability: "
-          f"{fmt(arm_belief)}; nominal arm + toy ({nominal} m) with variability: {fmt(arm_nominal)}")
-    checks = {"planner_toy": fmt(toy), "planner_arm": fmt(arm_belief), "nominal_arm_direct": fmt(arm_nominal)}
-    if args.save_plan:
-        Path(args.save_plan).write_text(json.dumps({
-            "seed": seed, "believed_string_length": believed, "nominal_string_length": nominal,
-            "noise_amplitude": noise, "plan": plan.to_dict(), "optimiser":
-            {k: v for k, v in opt_info.items() if k != "x"} | {"x": opt_info.get("x")},
-            "checks": checks, "command": command}, indent=1) + "\n", encoding="utf-8")
-        print(f"[make_demo] wrote {args.save_plan}")
-    metadata = {
+
+def _bag_metadata(command: str, seed: int, believed: float, nominal: float, noise: float) -> dict:
+    return {
         "tool": "make_demo", "synthetic": "true", "command": command, "seed": str(seed),
         "believed_string_length": repr(float(believed)), "nominal_string_length": repr(nominal),
         "mismatch": f"the plan was made for a {believed} m string; the toy's string is {nominal} m",
@@ -278,10 +273,35 @@ def main(argv=None) -> int:
         "sensor_noise": "config/sim.yaml perturbation.joint_position_noise_std / joint_velocity_noise_std",
         "generator": "ballcup_ros.imitation.demonstration", "joint_names": ",".join(robot_description().joint_names),
     }
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in argv:
+        argv = argv[: argv.index("--ros-args")]
+    args = _parser().parse_args(argv)
+    command = "ros2 run ballcup_ros make_demo " + " ".join(argv)
+    t0 = time.perf_counter()
+    planned = _plan(args, argv)
+    if planned is None:
+        return 1
+    plan, seed, believed, noise, opt_info = planned
+    beliefs = {"string": {"length": float(believed)}}
+    demo = dm.demonstration_from_plan(plan, seed, beliefs, noise_amplitude=noise, info={"optimiser": opt_info})
+    nominal = float(load_sim_config()["string"]["length"])
+    checks = _checks(plan, demo, seed, beliefs, believed, nominal)
+    if args.save_plan:
+        Path(args.save_plan).write_text(json.dumps({
+            "seed": seed, "believed_string_length": believed, "nominal_string_length": nominal,
+            "noise_amplitude": noise, "plan": plan.to_dict(), "optimiser":
+            {k: v for k, v in opt_info.items() if k != "x"} | {"x": opt_info.get("x")},
+            "checks": checks, "command": command}, indent=1) + "\n", encoding="utf-8")
+        print(f"[make_demo] wrote {args.save_plan}")
     demo_meta = {"plan": json.dumps(plan.to_dict()), "checks": json.dumps(checks),
                  "optimiser": json.dumps({k: v for k, v in opt_info.items() if k != "x"}, default=str),
                  "rest_before": repr(dm.REST_BEFORE), "rest_after": repr(dm.REST_AFTER)}
-    path = record_through_graph(demo, args.output, seed, metadata, records={"demonstration": demo_meta})
+    path = record_through_graph(demo, args.output, seed, _bag_metadata(command, seed, believed, nominal, noise),
+                                records={"demonstration": demo_meta})
     rec = score_bag(path)
     miss = "no crossing" if rec["miss_distance"] is None else f"miss {rec['miss_distance'] * 100:.1f} cm"
     print(f"[make_demo] recorded demonstration on the nominal toy: {miss}, "

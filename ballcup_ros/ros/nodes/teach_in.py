@@ -52,7 +52,7 @@ from ballcup_ros.common.params import Param, ParameterError, in_range, non_negat
 from ballcup_ros.io.bag import BagWriter
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.interfaces import message_class
+from ballcup_ros.ros.interfaces import JOINT_STATES, message_class
 from ballcup_ros.ros.nodes._ros import _wants_help, qos
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
@@ -262,6 +262,51 @@ class _Console:
         self.closed = True
 
 
+def _wait_for_states(node, executor, got: dict, timeout: float, stop) -> None:
+    """Spin until the first /joint_states (kicking a lockstep sim); TeachInError after timeout."""
+    kick = LockstepKick(node)
+    deadline = time.monotonic() + timeout
+    try:
+        while got["js"] == 0:
+            if time.monotonic() > deadline:
+                raise TeachInError(f"no /joint_states within {timeout:.1f} s: is the robot (or the "
+                                   "sim node) running on this ROS domain?")
+            if stop():
+                raise KeyboardInterrupt
+            kick()
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        kick.close()
+
+
+def _wait_for_start(executor, stop, out):
+    """With a console: wait for the first Enter and return the console; None without one."""
+    console = _Console()
+    print("[teach_in] press Enter to START recording (Ctrl-C to abort)", file=out, flush=True)
+    while console.presses < 1:
+        if console.closed:
+            raise TeachInError("the console closed before the start (use -p duration:=S "
+                               "for unattended recording)")
+        if stop():
+            raise KeyboardInterrupt
+        executor.spin_once(timeout_sec=0.05)
+    return console
+
+
+def _record_until_done(node, executor, console, duration: float, stop) -> None:
+    """Spin while recording: until the second Enter (console) or for ``duration`` s."""
+    t0 = node.get_clock().now().nanoseconds
+    while True:
+        if stop():
+            raise KeyboardInterrupt
+        executor.spin_once(timeout_sec=0.02)
+        if console is not None:
+            if console.presses >= 2 or console.closed:
+                return
+        elif node.get_clock().now().nanoseconds - t0 >= duration * 1e9:
+            return
+
+
 def record(node, executor, params: dict, stop: Callable[[], bool],
            out=sys.stdout) -> Path:
     """The teach-in proper on an existing node and executor; returns the bag's path.
@@ -270,68 +315,34 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
     """
     recorder = BagRecorder(node, params["topics"])
     got = {"js": 0}
-    js_topic = "/joint_states"
-    if js_topic not in recorder.types:
+    if JOINT_STATES not in recorder.types:
         raise ParameterError("topics", params["topics"], "a list that includes /joint_states")
 
     def count_js(_data):
         got["js"] += 1
-    node.create_subscription(message_class(KNOWN_TYPES[js_topic]), js_topic, count_js,
+    node.create_subscription(message_class(KNOWN_TYPES[JOINT_STATES]), JOINT_STATES, count_js,
                              qos("stream"), raw=True)
     torque, timeout = params["torque_node"], params["timeout"]
-    switched = False
-    path = None
+    switched, path = False, None
     try:
         if torque:
             set_mode(node, executor, torque, "gravity_comp", timeout)
             switched = True
             print(f"[teach_in] {torque}: mode = gravity_comp - the arm can be moved by hand", file=out)
-        kick = LockstepKick(node)
-        deadline = time.monotonic() + timeout
-        try:
-            while got["js"] == 0:
-                if time.monotonic() > deadline:
-                    raise TeachInError(f"no /joint_states within {timeout:.1f} s: is the robot (or the "
-                                       "sim node) running on this ROS domain?")
-                if stop():
-                    raise KeyboardInterrupt
-                kick()
-                executor.spin_once(timeout_sec=0.05)
-        finally:
-            kick.close()
-        console = None
-        if params["duration"] <= 0:
-            console = _Console()
-            print("[teach_in] press Enter to START recording (Ctrl-C to abort)", file=out, flush=True)
-            while console.presses < 1:
-                if console.closed:
-                    raise TeachInError("the console closed before the start (use -p duration:=S "
-                                       "for unattended recording)")
-                if stop():
-                    raise KeyboardInterrupt
-                executor.spin_once(timeout_sec=0.05)
+        _wait_for_states(node, executor, got, timeout, stop)
+        console = _wait_for_start(executor, stop, out) if params["duration"] <= 0 else None
         meta = {"tool": "teach_in", "output": str(params["output"]),
                 "topics": ",".join(params["topics"]), "duration": repr(params["duration"]),
                 "torque_node": torque, "joint_names": ",".join(robot_description().joint_names),
                 "command": " ".join(sys.argv)}
         recorder.start(params["output"], meta)
         t0 = node.get_clock().now().nanoseconds
-        if console is not None:
-            print("[teach_in] RECORDING - move the arm; press Enter to STOP", file=out, flush=True)
-        else:
-            print(f"[teach_in] RECORDING for {params['duration']:.2f} s", file=out, flush=True)
-        while True:
-            if stop():
-                raise KeyboardInterrupt
-            executor.spin_once(timeout_sec=0.02)
-            if console is not None:
-                if console.presses >= 2 or console.closed:
-                    break
-            elif node.get_clock().now().nanoseconds - t0 >= params["duration"] * 1e9:
-                break
+        print("[teach_in] RECORDING - move the arm; press Enter to STOP" if console is not None else
+              f"[teach_in] RECORDING for {params['duration']:.2f} s", file=out, flush=True)
+        _record_until_done(node, executor, console, params["duration"], stop)
         t1 = node.get_clock().now().nanoseconds
         counts = dict(recorder.counts)
-        if counts.get(js_topic, 0) == 0:
+        if counts.get(JOINT_STATES, 0) == 0:
             raise TeachInError("no /joint_states were received while recording: nothing written")
         path = recorder.stop({"start_ns": str(t0), "stop_ns": str(t1),
                               **{f"messages{t}": str(n) for t, n in counts.items()}})
