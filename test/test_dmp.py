@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballcup_ros.motion.dmp import (ALPHA_X, ALPHA_Z, BETA_Z, DEFAULT_METHOD, DMP, METHODS,
-                             cross_validate_n_basis, imitation_error)
+from ballcup_ros.motion.cross_validation import cross_validate_n_basis, imitation_error
+from ballcup_ros.motion.dmp import ALPHA_X, ALPHA_Z, BETA_Z, DEFAULT_METHOD, DMP, METHODS
 from ballcup_ros.motion.min_jerk import min_jerk_profile
 
 DT = 0.002
@@ -105,7 +105,8 @@ def test_import_without_rclpy():
         import sys
         sys.modules['rclpy'] = None          # any 'import rclpy' now raises ImportError
         import ballcup_ros.motion.dmp
-        from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
+        from ballcup_ros.motion.dmp import DMP
+        from ballcup_ros.motion.cross_validation import cross_validate_n_basis
         t, q, qd, qdd = DMP(n_joints=2, n_basis=5).rollout()
         assert q.shape == (1501, 2)
         print('ok')

@@ -57,7 +57,8 @@ from ballcup_ros.common import resources
 from ballcup_ros.common.params import flatten
 from ballcup_ros.imitation.fitting import fit_bag, read_demonstration, trim
 from ballcup_ros.learning.cmaes import GeneratorRandn
-from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis
+from ballcup_ros.motion.cross_validation import cross_validate_n_basis
+from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.motion.min_jerk import min_jerk_profile
 from ballcup_ros.robot.cup import restitution_to_dampratio
 from ballcup_ros.robot.description import joint_limits

@@ -22,7 +22,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from ballcup_ros.io.bag import BagError, BagReader
-from ballcup_ros.motion.dmp import DMP, cross_validate_n_basis, imitation_error
+from ballcup_ros.motion.cross_validation import cross_validate_n_basis, imitation_error
+from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.sim.config import load_sim_config
 
