@@ -2,9 +2,10 @@
 
 * :func:`run` - the ``main`` of every node executable: DDS defaults (loopback), ``--help``,
   rclpy start-up without rclpy's own signal handlers, parameter validation (a bad value
-  exits with status 2 before anything runs), an EventsExecutor (the fastest here, see
-  shared/facts/stack.md) driven in slices of 0.1 s (``spin_until_future_complete`` with a
-  timeout; not ``spin()``, which misbehaved here), SIGINT/SIGTERM handled explicitly so
+  exits with status 2 before anything runs), an EventsExecutor (5-8x faster than the
+  single-threaded one in the lockstep loop, docs/speed_graph.md) driven in slices of 0.1 s
+  (``spin_until_future_complete`` with a timeout; its ``spin()`` fired no timers and once
+  ignored SIGTERM at 100 % CPU), SIGINT/SIGTERM handled explicitly so
   every node exits within a few seconds, clean destruction.
 * :func:`declare_and_validate` - declares a node's parameters from its schema with the
   shipped YAML values as defaults, rejects unknown overrides, validates.
