@@ -253,7 +253,6 @@ class PlannerToy:
 
     def __init__(self, beliefs: Mapping[str, Any] | None = None, q0=None):
 
-
         self.beliefs = dict(beliefs or {})
         cfg = load_sim_config(self.beliefs)
         self.config = cfg
@@ -824,7 +823,6 @@ class CupIK:
 
     def __init__(self, robot=None, posture=None):
 
-
         self._pin = pin
         idyn = InverseDynamics(robot)
         model = idyn.model
@@ -1128,7 +1126,6 @@ def make_figures(out_dir, bag=None, dmp_file=None) -> dict:
     import matplotlib  # lazy: only the figures need matplotlib (slow to import)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -40,8 +40,6 @@ DEFAULTS: dict[str, Any] = {
 
 class DemonstrationError(ValueError):
     """A demonstration bag that cannot be imitated; the message names the problem."""
-
-
 @dataclass
 class Demonstration:
     """Joint states read from a bag.

@@ -675,8 +675,6 @@ class _Damage(Exception):
 
 class _Cut(Exception):
     """Internal: a read would run past the end of the readable range."""
-
-
 class _Bounded:
     """A read-only view of ``[pos, end)`` of an open binary file for mcap's readers.
 

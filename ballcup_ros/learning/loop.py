@@ -63,8 +63,6 @@ def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
 
 class EpisodeAborted(RuntimeError):
     """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
-
-
 def _rejected_result(exc) -> EpisodeResult:
     """The score of a movement the robot refused to run (a limit): return 0, no catch."""
     return EpisodeResult(reward=0.0, success=False, t_c=None, miss_distance=None,

@@ -49,8 +49,6 @@ RESUMED_RECORD = "resumed"
 
 class ResumeError(BagError):
     """A bag cannot be resumed from: no ``state`` records, gaps, another algorithm."""
-
-
 def state_record(log, optimizer) -> dict[str, str]:
     """The ``state`` metadata record after ``optimizer.tell`` of the episode ``log``
     (an :class:`ballcup_ros.learning.loop.EpisodeLog`)."""

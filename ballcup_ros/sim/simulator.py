@@ -30,8 +30,6 @@ __all__ = ["BallCupSim", "SimulationDiverged"]
 
 class SimulationDiverged(RuntimeError):
     """MuJoCo reported a bad acceleration (the state blew up) during a step."""
-
-
 class BallCupSim:
     """The arm of the robot description with the cup at its flange and the ball on a 0.40 m string.
 

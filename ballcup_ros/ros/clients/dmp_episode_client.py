@@ -48,24 +48,16 @@ __all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
 
 class RobotTimeout(RuntimeError):
     """The robot did not answer within the timeout (no joint states, no service, no done)."""
-
-
 class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
-
-
 #: a movement's first state may be this much (stamp time, ns) after the reset's in realtime
 STALE_START_NS = 1_000_000_000
 
 
 class RobotLost(RobotError):
     """No /joint_states for ``data_timeout`` s during an episode: the robot (sim or driver) is gone."""
-
-
 class Interrupted(Exception):
     """``should_stop()`` became true while waiting (SIGINT/SIGTERM in the learner)."""
-
-
 class RosRobot:
     """Run episodes over topics.
 

@@ -23,7 +23,6 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < args.duration <= 60:
         parser.error(f"--duration = {args.duration} is not allowed: expected 0 < duration <= 60")
 
-
     sim, ctrl = BallCupSim(), InverseDynamics()
     q0 = sim.q
     amp = np.array([0.0, 0.25, 0.0, -0.35, 0.0, 0.3, 0.0])   # rad, a shoulder/elbow/wrist swing

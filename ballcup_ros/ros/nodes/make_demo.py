@@ -64,6 +64,7 @@ from ballcup_ros.imitation.demonstration import nominal_recording_config
 from ballcup_ros.io.bag import BagReader
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults, claim_domain_id, release_domain_id
+from ballcup_ros.ros.interfaces import DMP_REFERENCE, JOINT_STATES
 from ballcup_ros.ros.nodes import sim_node, torque_node
 from ballcup_ros.ros.nodes._ros import qos
 from ballcup_ros.ros.nodes.teach_in import DEFAULT_TOPICS, BagRecorder
@@ -72,51 +73,50 @@ from ballcup_ros.sim.simulator import BallCupSim
 from ballcup_ros.task.reward import quaternion_z_axis, score_episode
 
 
-def make_teacher_node(reference, **node_kwargs):
+class TeacherNode(Node):
     """Node ``teacher``: answers each /joint_states with the next row of ``reference``
     (a :class:`ballcup_ros.imitation.demonstration.JointReference`) on /dmp/reference, stamped like
-    the state it answers, until the reference is used up."""
+    the state it answers, until the reference is used up (``active`` starts it)."""
+
+    def __init__(self, reference, **node_kwargs):
+        super().__init__("teacher", **node_kwargs)
+        self.ref = reference
+        self.k = 0
+        self.active = False
+        self.pub = self.create_publisher(JointTrajectory, DMP_REFERENCE, qos("stream"))
+        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos("state"))
+        self._msg = JointTrajectory(joint_names=robot_description().joint_names)
+        self._pt = JointTrajectoryPoint()
+        self._msg.points = [self._pt]
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.ref) - 1
+
+    def _on_state(self, msg):
+        if not self.active or self.done:
+            return
+        k = self.k
+        pt = self._pt
+        pt.positions = self.ref.q[k].tolist()
+        pt.velocities = self.ref.qd[k].tolist()
+        pt.accelerations = self.ref.qdd[k].tolist()
+        elapsed = k * 0.002
+        pt.time_from_start.sec = int(elapsed)
+        pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))
+        self._msg.header.stamp = msg.header.stamp
+        self.pub.publish(self._msg)
+        self.k = k + 1
 
 
-    class Teacher(Node):
-        def __init__(self):
-            super().__init__("teacher", **node_kwargs)
-            self.ref = reference
-            self.k = 0
-            self.active = False
-            self.pub = self.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
-            self.create_subscription(JointState, "/joint_states", self._on_state, qos("state"))
-            self._msg = JointTrajectory(joint_names=robot_description().joint_names)
-            self._pt = JointTrajectoryPoint()
-            self._msg.points = [self._pt]
-
-        @property
-        def done(self) -> bool:
-            return self.k >= len(self.ref) - 1
-
-        def _on_state(self, msg):
-            if not self.active or self.done:
-                return
-            k = self.k
-            pt = self._pt
-            pt.positions = self.ref.q[k].tolist()
-            pt.velocities = self.ref.qd[k].tolist()
-            pt.accelerations = self.ref.qdd[k].tolist()
-            elapsed = k * 0.002
-            pt.time_from_start.sec = int(elapsed)
-            pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))
-            self._msg.header.stamp = msg.header.stamp
-            self.pub.publish(self._msg)
-            self.k = k + 1
-
-    return Teacher()
+def make_teacher_node(reference, **node_kwargs) -> TeacherNode:
+    """Create the teacher node (rclpy must be initialised)."""
+    return TeacherNode(reference, **node_kwargs)
 
 
 def record_through_graph(demo, output, seed: int, metadata: dict, log=print,
                          timeout: float = 120.0, records: dict | None = None) -> Path:
     """Stream ``demo.reference`` through sim + torque + teacher and record it to ``output``."""
-
-
     apply_dds_defaults(announce=False)
     domain = claim_domain_id()
     ctx = Context()

@@ -76,8 +76,6 @@ DEFAULTS = {"output": "demonstration.mcap", "duration": 0.0, "topics": DEFAULT_T
 
 class TeachInError(RuntimeError):
     """The teach-in cannot go on (no joint states, no parameter service, mode refused)."""
-
-
 class BagRecorder:
     """Records topics of a node's graph into an MCAP bag, as CDR bytes (raw subscriptions).
 
