@@ -72,3 +72,28 @@ def test_the_join_drops_references_whose_state_never_comes():
     assert [d for _, d in results] == [0, 0, 1, 1] and join.dropped == 2
     assert join.add_state(10, "late") is None             # its reference was dropped
     assert join.add_state(13, "s13") == "r13"
+
+
+def test_the_sim_clock_goes_on_across_resets_and_idle_ticks():
+    from ballcup_ros.ros.logic.sim_bookkeeping import SimClock
+    clock = SimClock(0.002)
+    assert clock.now_ns(0) == 0 and clock.now_ns(10) == 20_000_000
+    start = clock.reset(10)                       # after 10 steps: one period later
+    assert start == 22_000_000 and clock.now_ns(0) == start
+    clock.idle()
+    assert clock.now_ns(0) == start + 2_000_000
+    assert clock.reset(0) > start                 # never backwards, even without a step
+
+
+def test_the_command_hold_brakes_until_a_valid_command_then_keeps_the_last_valid_one():
+    from ballcup_ros.ros.logic.sim_bookkeeping import CommandHold
+    hold = CommandHold(3)
+    assert hold.receive([1.0, 2.0]) == (None, "expected 3 torques, got 2")     # braked
+    assert hold.tick() == (None, False)
+    tau, fault = hold.receive([1.0, 2.0, 3.0])
+    assert fault is None and tau.tolist() == [1.0, 2.0, 3.0]
+    tau, fault = hold.receive([float("nan"), 0.0, 0.0])
+    assert fault.startswith("non-finite") and tau.tolist() == [1.0, 2.0, 3.0]   # the last valid one
+    assert hold.tick()[1] is False and hold.tick()[1] is True                  # fresh, then late
+    hold.reset()
+    assert hold.tick() == (None, False)

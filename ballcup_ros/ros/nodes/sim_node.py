@@ -33,7 +33,6 @@ usage: ros2 run ballcup_ros sim [--ros-args ...]   |   python -m ballcup_ros sim
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import deque
 
@@ -47,6 +46,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, SIM_RESET
+from ballcup_ros.ros.logic.sim_bookkeeping import CommandHold, SimClock
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
 from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
 from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
@@ -67,14 +67,12 @@ class SimNode(Node):
                                       extra_checks=lambda flat: load_sim_config(flat))
         self.sim = BallCupSim(params, rng=np.random.default_rng(params["seed"]))
         self.mode = params["mode"]
-        self.dt_ns = int(round(self.sim.dt * 1e9))
-        self.offset_ns = 0
+        self.clock = SimClock(self.sim.dt)      # the stamps: never backwards across resets
+        self.hold = CommandHold(self.sim.n_joints)   # braked until a valid command, then the last one
         self.stats = dict(steps=0, commands=0, rejected=0, resets=0, late_ticks=0,
                           diverged=0, ticks=0)
         self._periods: deque[int] = deque(maxlen=5000)  # realtime tick periods, ns
         self._last_tick_ns = None
-        self._command = None            # last valid command since the last reset
-        self._fresh = False             # a command arrived since the last realtime tick
         self._warn = Throttle(1.0)
 
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, qos("stream"))
@@ -104,35 +102,20 @@ class SimNode(Node):
     # -- time ----------------------------------------------------------------------
     @property
     def now_ns(self) -> int:
-        return self.offset_ns + self.sim.steps * self.dt_ns
+        return self.clock.now_ns(self.sim.steps)
 
     # -- commands ------------------------------------------------------------------
     def _on_command(self, msg):
         self.stats["commands"] += 1
-        tau = self._validate(msg.data)
-        if tau is None:
-            if self._command is None:
-                return                              # braked until a valid command
-            tau = self._command
-        self._command, self._fresh = tau, True
-        if self.mode == "lockstep":
+        tau, fault = self.hold.receive(msg.data)
+        if fault is not None:
+            self.stats["rejected"] += 1
+            if self._warn(fault):
+                self.get_logger().error(
+                    f"/effort_controller/commands rejected: {fault} "
+                    f"({self.stats['rejected']} rejected so far); keeping the last valid command")
+        if tau is not None and self.mode == "lockstep":
             self._step(tau)
-
-    def _validate(self, data):
-        arr = np.asarray(data, dtype=float)
-        fault = None
-        if arr.shape != (self.sim.n_joints,):
-            fault = f"expected {self.sim.n_joints} torques, got {arr.size}"
-        elif not math.isfinite(arr.sum()):
-            fault = f"non-finite torque {arr.tolist()}"
-        if fault is None:
-            return arr
-        self.stats["rejected"] += 1
-        if self._warn(fault):
-            self.get_logger().error(
-                f"/effort_controller/commands rejected: {fault} "
-                f"({self.stats['rejected']} rejected so far); keeping the last valid command")
-        return None
 
     def _on_tick(self):
         now = time.monotonic_ns()
@@ -140,14 +123,13 @@ class SimNode(Node):
             self._periods.append(now - self._last_tick_ns)
         self._last_tick_ns = now
         self.stats["ticks"] += 1
-        if self._command is None:
-            self.offset_ns += self.dt_ns               # braked: time goes on
+        tau, late = self.hold.tick()
+        if tau is None:
+            self.clock.idle()                           # braked: time goes on
             self._publish_state()
             return
-        if not self._fresh:
-            self.stats["late_ticks"] += 1
-        self._fresh = False
-        self._step(self._command)
+        self.stats["late_ticks"] += late
+        self._step(tau)
 
     def _step(self, tau):
         try:
@@ -162,12 +144,12 @@ class SimNode(Node):
 
     # -- services ------------------------------------------------------------------
     def _reset(self) -> int:
-        self.offset_ns = self.now_ns + self.dt_ns       # the clock never runs backwards
+        start = self.clock.reset(self.sim.steps)
         self.sim.reset()
-        self._command, self._fresh = None, False
+        self.hold.reset()
         self.stats["resets"] += 1
         self._publish_state()
-        return self.offset_ns
+        return start
 
     def _on_reset(self, _request, response):
         start = self._reset()
