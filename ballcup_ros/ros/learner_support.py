@@ -9,16 +9,13 @@ import sys
 import time
 from pathlib import Path
 
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from ballcup_ros.io.monitor import may_hold_nonfinite
 from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
-from ballcup_ros.ros.interfaces import (
-    DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES, message_class)
-from ballcup_ros.ros.nodes._ros import message_is_finite, qos
+from ballcup_ros.ros.interfaces import DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES
+from ballcup_ros.ros.recording import TopicRecorder
 
-__all__ = ["episode_summary", "Recorder", "start_recording", "take_episode_tail", "drain", "publish_record",
+__all__ = ["episode_summary", "start_recording", "take_episode_tail", "drain", "publish_record",
            "confirm_on_console", "run_dir"]
 
 
@@ -49,42 +46,6 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
     return out
 
 
-class Recorder:
-    """Raw subscriptions on the recorded topics, written as CDR bytes into the bag. Log time is
-    the sim clock as the recorder saw it: the stamp of the latest /joint_states received."""
-
-    def __init__(self, node, writer, clock):
-        self.writer, self.clock = writer, clock
-        self.dropped: dict[str, int] = {}           # non-finite messages kept out of the bag
-        self.subscriptions = []
-        for topic in RECORDED:
-            profile = qos("latched") if topic == DMP_WEIGHTS else qos("stream")
-            self.subscriptions.append(node.create_subscription(
-                message_class(TOPIC_TYPES[topic]), topic, self._writer_for(topic, TOPIC_TYPES[topic]),
-                profile, raw=True))
-
-    def matched(self) -> bool:
-        """True when every streamed topic's publisher is matched (nothing of episode 1 is lost)."""
-        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
-                   if sub.topic_name in STREAMED)
-
-    def _writer_for(self, topic, type_name):
-        typ = message_class(type_name)
-
-        def write(data: bytes):
-            if may_hold_nonfinite(data):            # rare: confirm by decoding
-                try:
-                    ok = message_is_finite(deserialize_message(data, typ))
-                except Exception:  # noqa: BLE001 - undecodable: keep it out
-                    ok = False
-                if not ok:
-                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
-                    return
-            now = self.clock() or 0
-            self.writer.write(topic, type_name, data, now)
-        return write
-
-
 def confirm_on_console():
     """Ask the operator on the console to settle the ball (no console: assume it hangs still)."""
     if sys.stdin is None or not sys.stdin.isatty():
@@ -93,13 +54,14 @@ def confirm_on_console():
     input("[learner] untangle the string, let the ball hang still, then press Enter ")
 
 
-def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> "Recorder":
-    """Subscribe a :class:`Recorder` writing into ``writer`` to the recorded topics and wait
-    (``spin_until``, up to ``timeout`` s) until it has matched their publishers; on a timeout it
-    warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
-    recorder = Recorder(node, writer, latest_ns)
+def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> TopicRecorder:
+    """Subscribe a :class:`~ballcup_ros.ros.recording.TopicRecorder` writing into ``writer`` to
+    the recorded topics and wait (``spin_until``, up to ``timeout`` s) until it has matched their
+    publishers; on a timeout it warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
+    recorder = TopicRecorder(node, {t: TOPIC_TYPES[t] for t in RECORDED}, latest_ns, writer,
+                             latched=(DMP_WEIGHTS,))
     try:
-        spin_until(recorder.matched, timeout, "the recorded topics")
+        spin_until(lambda: recorder.matched(STREAMED), timeout, "the recorded topics")
     except RobotTimeout as exc:
         log.warn(f"recording may miss the start: {exc}")
     return recorder

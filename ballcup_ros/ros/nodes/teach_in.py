@@ -54,6 +54,7 @@ from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import JOINT_STATES, message_class
 from ballcup_ros.ros.nodes._ros import _wants_help, qos
+from ballcup_ros.ros.recording import TopicRecorder
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
 #: message types of the topics recorded by default
@@ -76,8 +77,10 @@ DEFAULTS = {"output": "demonstration.mcap", "duration": 0.0, "topics": DEFAULT_T
 
 class TeachInError(RuntimeError):
     """The teach-in cannot go on (no joint states, no parameter service, mode refused)."""
-class BagRecorder:
-    """Records topics of a node's graph into an MCAP bag, as CDR bytes (raw subscriptions).
+class BagRecorder(TopicRecorder):
+    """Records topics of a node's graph into an MCAP bag file, as CDR bytes: the project's
+    :class:`~ballcup_ros.ros.recording.TopicRecorder` with a bag file of its own, opened by
+    :meth:`start` under a temporary name and renamed when :meth:`stop` keeps it.
 
     Used by ``teach_in`` and by ``make_demo`` (which streams a synthetic demonstration
     through the same recorder), so both write the same bag.
@@ -97,39 +100,23 @@ class BagRecorder:
     def __init__(self, node, topics: Iterable[str] = DEFAULT_TOPICS,
                  types: Mapping[str, str] | None = None,
                  stamp_log_time: Callable[[], int] | None = None):
-        self.node = node
-        self.types = {}
-        self.counts: dict[str, int] = {}
-        self.writer = None
-        self.recording = False
-        self._path: Path | None = None
-        self._final: Path | None = None
-        self._now = stamp_log_time or (lambda: node.get_clock().now().nanoseconds)
-        self._lock = threading.Lock()
         known = dict(KNOWN_TYPES, **dict(types or {}))
+        topics = list(topics)
         for topic in topics:
             if topic not in known:
-                raise ParameterError("topics", list(topics),
+                raise ParameterError("topics", topics,
                                      f"topics of known types ({', '.join(sorted(known))}), "
                                      f"{topic!r} is not one")
-            msg_type = known[topic]
-            self.types[topic] = msg_type
-            self.counts[topic] = 0
-            node.create_subscription(message_class(msg_type), topic, self._keeper(topic),
-                                     qos("stream"), raw=True)
+        # the demonstration as the robot published it: a non-finite sample is the fit's to name
+        super().__init__(node, {topic: known[topic] for topic in topics},
+                         stamp_log_time or (lambda: node.get_clock().now().nanoseconds),
+                         screen_nonfinite=False)
+        self._path: Path | None = None
+        self._final: Path | None = None
 
-    def _keeper(self, topic: str):
-        msg_type = self.types[topic]
-
-        def keep(data: bytes):
-            if not self.recording:
-                return
-            with self._lock:
-                if self.writer is None:
-                    return
-                self.writer.write(topic, msg_type, data, self._now())
-                self.counts[topic] += 1
-        return keep
+    @property
+    def recording(self) -> bool:
+        return self.writer is not None
 
     def start(self, path, metadata: Mapping[str, str]) -> None:
         """Open ``<path>.partial`` and record from now on."""
@@ -140,14 +127,12 @@ class BagRecorder:
         for topic in self.counts:
             self.counts[topic] = 0
         self.writer = BagWriter(self._path, compression="zstd", metadata=dict(metadata))
-        self.recording = True
 
     def stop(self, metadata: Mapping[str, str] | None = None, *, keep: bool = True,
              records: Mapping[str, Mapping[str, str]] | None = None) -> Path | None:
         """Stop recording; with ``keep`` close the bag and rename it to its final name
         (after writing ``records`` ``{name: {key: value}}`` and ``metadata`` as a
         ``"teach_in"`` record), else delete it."""
-        self.recording = False
         with self._lock:
             writer, self.writer = self.writer, None
         if writer is None:
