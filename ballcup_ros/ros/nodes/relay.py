@@ -27,7 +27,6 @@ usage: ros2 run ballcup_ros relay --ros-args -p input_topic:=... -p output_topic
 """
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from collections import deque
@@ -37,14 +36,11 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of
+from ballcup_ros.ros.interfaces import TOPIC_TYPES, message_class
 from ballcup_ros.ros.nodes._ros import declare_and_validate, qos, run
 
-TYPES = {
-    "sensor_msgs/msg/JointState": "sensor_msgs.msg:JointState",
-    "std_msgs/msg/Float64MultiArray": "std_msgs.msg:Float64MultiArray",
-    "trajectory_msgs/msg/JointTrajectory": "trajectory_msgs.msg:JointTrajectory",
-    "geometry_msgs/msg/PoseStamped": "geometry_msgs.msg:PoseStamped",
-}
+#: the message types a relay can carry: those of the graph's topics
+TYPES = sorted(set(TOPIC_TYPES.values()) - {"std_msgs/msg/String"})
 
 
 def _topic_name(value: str):
@@ -70,8 +66,7 @@ class Relay(Node):
         p = declare_and_validate(self, SCHEMA, "relay")
         if p["input_topic"] == p["output_topic"]:
             raise ParameterError("output_topic", p["output_topic"], "a topic other than input_topic")
-        module, name = TYPES[p["message_type"]].split(":")
-        typ = getattr(importlib.import_module(module), name)
+        typ = message_class(p["message_type"])
         self.drop, self.delay = p["drop"], p["delay"]
         self.rng = np.random.default_rng(p["seed"])
         self.stats = dict(received=0, forwarded=0, dropped=0)
