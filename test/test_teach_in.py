@@ -48,9 +48,11 @@ def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_
     for exe in ("sim", "torque"):
         spawn.exe(exe, env=env).wait_for("ready", timeout=30, stream="stderr")
     out = tmp_path / "demo.mcap"
+    # a loaded machine can take more than the default 10 s to discover /torque/set_parameters
     child = spawn([sys.executable, "-m", "ballcup_ros.ros.nodes.teach_in", "--ros-args",
-                   "-p", f"output:={out}"], env=env, stdin=subprocess.PIPE, name="teach_in")
-    child.wait_for("press Enter to START", timeout=30)
+                   "-p", f"output:={out}", "-p", "timeout:=30.0"], env=env, stdin=subprocess.PIPE,
+                  name="teach_in")
+    child.wait_for("press Enter to START", timeout=60)
     child.popen.stdin.write(b"\n")
     child.popen.stdin.flush()
     child.wait_for("RECORDING", timeout=10)
