@@ -7,4 +7,6 @@ dmp:
     goto_velocity_fraction: 0.3  # goto_start peak joint speed as a fraction of the URDF velocity limit
     goto_min_duration: 1.0       # s, shortest goto_start motion
     position_margin: 0.05        # rad kept free of the URDF position limits: a movement reaching closer is refused
-    state_timeout: 1.0           # s without /joint_states during a motion -> the motion is aborted (never resumed)
+    velocity_margin: 0.9         # a movement whose reference exceeds this fraction of a joint's URDF velocity limit is refused
+                                 # (tracking overshoots on a real arm must stay below the torque node's safety stop)
+    state_timeout: 1.0           # s without /joint_states during a motion, or a stamp step that long -> the motion is aborted

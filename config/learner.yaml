@@ -23,5 +23,15 @@ learner:
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     data_timeout: 0.5           # s without /joint_states during an episode -> the episode is aborted (robot lost)
     gap_limit: 0.1              # s: an episode whose longest data gap is longer is aborted; shorter gaps are flagged
+    max_sample_age:             # s: a pose further (in stamp time) from a tick than this is counted stale in the record
+      ball: 0.05
+      cup: 0.05
+    qos:                        # subscription reliability: reliable | best_effort | auto (the publishers' found at start-up)
+      joint_states: auto
+      ball: auto                # motion capture drivers (vrpn_mocap, mocap4ros2) often publish best effort
+      cup: auto
+    cup_source: auto            # mocap (/cup/pose) | kinematics (from the measured joints) | auto (mocap if /cup/pose is published)
+    unattended: false           # real arm: true = no operator; wait unattended_wait s after goto_start instead of asking on stdin
+    unattended_wait: 10.0       # s to let the ball settle by itself in an unattended run
     record: true                # MCAP bag of every episode in the run folder
     resume_from: ""             # bag of an earlier run: continue it (its seed, algorithm, options) up to `episodes` in total

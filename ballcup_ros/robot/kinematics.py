@@ -69,6 +69,19 @@ class CupKinematics:
         oMf = self.data.oMf[self.frame]
         return oMf.translation.copy(), oMf.rotation.copy()
 
+    def rim_path(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Rim centres (n, 3) m and cup axes (n, 3) (unit, out of the opening) along joint
+        positions ``q`` (n, n_joints) rad: the cup of a recorded episode where no motion
+        capture tracks it."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ValueError(f"q: expected shape (n, {self.n_joints}), got {q.shape}")
+        pos, axis = np.empty((len(q), 3)), np.empty((len(q), 3))
+        for k, row in enumerate(q):
+            p, rot = self.pose(row)
+            pos[k], axis[k] = p, rot[:, 2]
+        return pos, axis
+
     def anchor(self, q) -> np.ndarray:
         """String anchor (cup's outer bottom centre) (3,) m, world."""
         pin.framesForwardKinematics(self.model, self.data, _vec(q, "q", self.n_joints))

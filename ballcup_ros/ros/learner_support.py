@@ -5,18 +5,18 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import sys
 import time
 from pathlib import Path
 
 from std_msgs.msg import String
 
-from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout
+from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout
 from ballcup_ros.ros.interfaces import DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES
+from ballcup_ros.ros.logic.operator import OperatorConfirmation
 from ballcup_ros.ros.recording import TopicRecorder
 
 __all__ = ["episode_summary", "start_recording", "take_episode_tail", "drain", "publish_record",
-           "confirm_on_console", "run_dir"]
+           "operator_confirmation", "run_dir"]
 
 
 def episode_summary(log, record, seed: int, algorithm: str) -> dict:
@@ -46,22 +46,32 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
     return out
 
 
-def confirm_on_console():
-    """Ask the operator on the console to settle the ball (no console: assume it hangs still)."""
-    if sys.stdin is None or not sys.stdin.isatty():
-        print("[learner] no console: assuming the ball hangs still", file=sys.stderr)
-        return
-    input("[learner] untangle the string, let the ball hang still, then press Enter ")
+def operator_confirmation(unattended: bool = False, wait: float = 10.0, should_stop=None):
+    """The reset confirmation of a real arm (:class:`~ballcup_ros.ros.logic.operator.OperatorConfirmation`
+    on stdin) as the episode client calls it: a stop request while waiting becomes
+    :class:`~ballcup_ros.ros.clients.dmp_episode_client.Interrupted`."""
+    confirmation = OperatorConfirmation(unattended=unattended, wait=wait, should_stop=should_stop)
+
+    def confirm() -> None:
+        try:
+            confirmation()
+        except KeyboardInterrupt as exc:
+            raise Interrupted(str(exc)) from None
+    confirm.confirmation = confirmation
+    return confirm
 
 
-def start_recording(node, writer, latest_ns, spin_until, timeout: float, log) -> TopicRecorder:
+def start_recording(node, writer, latest_ns, spin_until, timeout: float, log, qos_of=None,
+                    wait_for=STREAMED) -> TopicRecorder:
     """Subscribe a :class:`~ballcup_ros.ros.recording.TopicRecorder` writing into ``writer`` to
-    the recorded topics and wait (``spin_until``, up to ``timeout`` s) until it has matched their
-    publishers; on a timeout it warns and records what comes. ``latest_ns()`` gives the log time (latest /joint_states)."""
+    the recorded topics and wait (``spin_until``, up to ``timeout`` s) until it has matched the
+    publishers of ``wait_for``; on a timeout it warns and records what comes. ``latest_ns()``
+    gives the log time (latest /joint_states); ``qos_of`` ({topic: QoSProfile}) the profiles of
+    the sensor topics, as the episode client subscribes them (a best-effort mocap stream)."""
     recorder = TopicRecorder(node, {t: TOPIC_TYPES[t] for t in RECORDED}, latest_ns, writer,
-                             latched=(DMP_WEIGHTS,))
+                             latched=(DMP_WEIGHTS,), qos_of=qos_of)
     try:
-        spin_until(lambda: recorder.matched(STREAMED), timeout, "the recorded topics")
+        spin_until(lambda: recorder.matched(wait_for), timeout, "the recorded topics")
     except RobotTimeout as exc:
         log.warn(f"recording may miss the start: {exc}")
     return recorder

@@ -37,10 +37,14 @@ class TopicRecorder:
         Topics subscribed with the latched QoS (reliable, transient local); the rest as streams.
     screen_nonfinite : bool
         Keep messages holding NaN or inf out of the bag (counted in :attr:`dropped`).
+    qos_of : mapping, optional
+        ``{topic: QoSProfile}`` for topics subscribed otherwise (a best-effort sensor stream).
+
+    Messages are written under the topic names given, whatever they are remapped to.
     """
 
     def __init__(self, node, topics: Mapping[str, str], log_time: Callable[[], Optional[int]],
-                 writer=None, latched=(), screen_nonfinite: bool = True):
+                 writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None):
         self.types = dict(topics)
         self.writer = writer
         self.log_time = log_time
@@ -48,14 +52,16 @@ class TopicRecorder:
         self.counts = {topic: 0 for topic in self.types}
         self.dropped: dict[str, int] = {}
         self._lock = threading.Lock()
-        self.subscriptions = [
-            node.create_subscription(message_class(type_name), topic, self._keeper(topic, type_name),
-                                     qos("latched") if topic in latched else qos("stream"), raw=True)
-            for topic, type_name in self.types.items()]
+        qos_of = dict(qos_of or {})
+        self.subscriptions = {
+            topic: node.create_subscription(
+                message_class(type_name), topic, self._keeper(topic, type_name),
+                qos_of.get(topic) or (qos("latched") if topic in latched else qos("stream")), raw=True)
+            for topic, type_name in self.types.items()}
 
     def matched(self, topics) -> bool:
         """True when each of ``topics`` has a publisher matched (nothing sent is missed)."""
-        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions if sub.topic_name in topics)
+        return all(sub.get_publisher_count() > 0 for topic, sub in self.subscriptions.items() if topic in topics)
 
     def _keeper(self, topic: str, type_name: str):
         typ = message_class(type_name)

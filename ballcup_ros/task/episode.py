@@ -119,8 +119,8 @@ class DirectRobot:
         s of holding the final posture after the movement (default ``config/dmp.yaml``).
     limits : SafetyLimits, optional
         A movement breaking them is not run (:class:`ballcup_ros.robot.safety.TrajectoryRejected`),
-        as the ``dmp`` node refuses it; default the URDF's with the ``position_margin`` of
-        ``config/dmp.yaml``. The feed-forward torques are checked with ``controller``.
+        as the ``dmp`` node refuses it; default the URDF's with the ``position_margin`` and
+        ``velocity_margin`` of ``config/dmp.yaml``. The feed-forward torques are checked with ``controller``.
     """
 
     #: most control ticks of a reference source that does not say how many it needs (200 s)
@@ -132,8 +132,10 @@ class DirectRobot:
         self.controller = controller if controller is not None else InverseDynamics(self.sim.robot)
         self.settle_time = default_settle_time() if settle_time is None else float(settle_time)
         if limits is None:
+            dmp_defaults = load_defaults("dmp")
             limits = SafetyLimits.from_urdf(self.sim.robot.urdf_path,
-                                            margin=float(load_defaults("dmp")["position_margin"]))
+                                            margin=float(dmp_defaults["position_margin"]),
+                                            velocity_fraction=float(dmp_defaults["velocity_margin"]))
         self.limits = limits
         if self.settle_time < 0:
             raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")

@@ -35,11 +35,13 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from ballcup_ros.io.monitor import SilenceDetector, gap_summary
+from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
-from ballcup_ros.ros.interfaces import weights_hash
-from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, DMP_REFERENCE, JOINT_STATES, weights_hash
+from ballcup_ros.ros.logic.episode_timeline import (
+    Stream, StreamFault, check_monotonic, hold_previous, resample, stream_gaps)
+from ballcup_ros.ros.nodes._ros import qos, resolve_sensor_qos, stamp_to_ns
 from ballcup_ros.task.episode import EpisodeRecord
 from ballcup_ros.task.reward import quaternion_z_axis
 
@@ -82,7 +84,9 @@ class RosRobot:
 
     def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
                  confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
-                 data_timeout: float = 0.5):
+                 data_timeout: float = 0.5, qos_choice: Optional[dict] = None,
+                 max_sample_age: Optional[dict] = None, cup_source: str = "mocap",
+                 cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None):
 
         self.node, self.executor = node, executor
         self.joint_names = list(joint_names)
@@ -92,7 +96,17 @@ class RosRobot:
         self.on_message = on_message            # called as on_message(topic, msg) for recording
         self.should_stop: Optional[Callable[[], bool]] = None   # checked while waiting
         self._mapper = JointStateMapper(self.joint_names)
-        self._buf: dict[str, dict[int, object]] = {k: {} for k in ("js", "ball", "cup", "ref")}
+        self.max_age_ns = {k: int(round(v * 1e9)) for k, v in
+                           {"ball": 0.05, "cup": 0.05, **(max_sample_age or {})}.items()}
+        if cup_source not in ("auto", "mocap", "kinematics"):
+            raise ValueError(f"cup_source must be auto, mocap or kinematics, got {cup_source!r}")
+        if cup_source != "mocap" and cup_from_q is None:
+            raise ValueError(f"cup_source {cup_source!r} needs cup_from_q (the cup's forward kinematics)")
+        self.cup_source, self.cup_from_q = cup_source, cup_from_q
+        self._js: list[tuple[int, JointState]] = []      # (stamp ns, message) in arrival order
+        self._decoded: dict[str, list] = {"ball": [], "cup": [], "ref": []}
+        self.newest_js_ns = -1                  # the largest /joint_states stamp since the reset
+        self.last_rejection: Optional[str] = None
         self._done: list[dict] = []
         self._done_wake = None                  # Future completed by the next /dmp/done
         self.latest_js_ns: Optional[int] = None
@@ -103,15 +117,22 @@ class RosRobot:
                            bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
-        node.create_subscription(JointState, "/joint_states", self._keeper("/joint_states", "js"),
-                                 qos("stream"))
+        choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
+        #: the QoS each sensor topic is subscribed with: {topic: (profile, why)}
+        self.sensor_qos = resolve_sensor_qos(node, choice)
+        node.create_subscription(JointState, JOINT_STATES, self._keeper(JOINT_STATES),
+                                 self.sensor_qos[JOINT_STATES][0])
         # poses and references are kept as CDR bytes during the episode (no Python message
         # objects in the control loop) and decoded afterwards
         self._raw: dict[str, list] = {"ball": [], "cup": [], "ref": []}
         self._types = {"ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
-        for topic, key in (("/ball/pose", "ball"), ("/cup/pose", "cup"), ("/dmp/reference", "ref")):
+        for topic, key in ((BALL_POSE, "ball"), (CUP_POSE, "cup"), (DMP_REFERENCE, "ref")):
+            profile = self.sensor_qos[topic][0] if topic in self.sensor_qos else qos("stream")
             node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
-                                     qos("stream"), raw=True)
+                                     profile, raw=True)
+        if self.cup_source == "auto":
+            self.cup_source = "mocap" if node.get_publishers_info_by_topic(
+                node.resolve_topic_name(CUP_POSE)) else "kinematics"
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
         self._weights_msg = Float64MultiArray()
@@ -124,8 +145,8 @@ class RosRobot:
         self.stop_client = node.create_client(Trigger, "/dmp/stop")
 
     # -- plumbing ------------------------------------------------------------------------
-    def _keeper(self, topic, key):
-        buf = self._buf[key]
+    def _keeper(self, topic):
+        arrived = self._js
 
         mapper = JointStateMapper(self.joint_names)
 
@@ -134,12 +155,15 @@ class RosRobot:
                 self.on_message(topic, msg)
             try:
                 mapper(msg.name, msg.position, msg.velocity)
-            except ValueError:
+            except ValueError as exc:
                 self.faults["rejected_joint_states"] += 1
+                self.last_rejection = str(exc)
                 return
             ns = stamp_to_ns(msg.header.stamp)
-            buf[ns] = msg
+            arrived.append((ns, msg))
             self.latest_js_ns = ns
+            if ns > self.newest_js_ns:
+                self.newest_js_ns = ns
             self.js_silence.note()
         return keep
 
@@ -154,7 +178,7 @@ class RosRobot:
 
     def _decode_raw(self) -> None:
         for key, chunks in self._raw.items():
-            typ, buf = self._types[key], self._buf[key]
+            typ, out = self._types[key], self._decoded[key]
             for data in chunks:
                 try:
                     msg = deserialize_message(data, typ)
@@ -163,8 +187,15 @@ class RosRobot:
                 if msg is None or not _finite_sample(key, msg, len(self.joint_names)):
                     self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
                     continue
-                buf[stamp_to_ns(msg.header.stamp)] = msg
+                out.append((stamp_to_ns(msg.header.stamp), msg))
             chunks.clear()
+
+    def _clear(self) -> None:
+        """Forget the samples of the previous episode."""
+        self._js.clear()
+        for buf in (*self._raw.values(), *self._decoded.values()):
+            buf.clear()
+        self.newest_js_ns = -1
 
     def _on_done(self, msg):
         try:
@@ -200,7 +231,7 @@ class RosRobot:
                 self.faults["robot_lost"] += 1
                 raise RobotLost(f"no /joint_states for {self.js_silence.silence():.2f} s "
                                 f"(data_timeout {self.js_silence.timeout} s) while waiting for {what}; "
-                                f"last stamp {self.latest_js_ns} ns, {len(self._buf['js'])} states this episode")
+                                f"last stamp {self.latest_js_ns} ns, {len(self._js)} states this episode")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
             if wake is not None and not wake.done():
@@ -253,10 +284,7 @@ class RosRobot:
     def reset(self, timeout: float = 30.0, call_timeout: float = 5.0) -> dict:
         """Bring the robot to the start: /sim/reset where it exists, else goto_start and the
         operator's confirmation. Returns the reset's facts (JSON of the sim's reply)."""
-        for buf in self._buf.values():
-            buf.clear()
-        for chunks in self._raw.values():
-            chunks.clear()
+        self._clear()
         self._faults_at_reset = dict(self.faults)
         if self.has_sim_reset or self._wait_service(self.reset_client, 30.0 if self._sim_robot else 0.2):
             reply = self.call(self.reset_client, call_timeout)
@@ -267,9 +295,7 @@ class RosRobot:
             start = info["episode_start_ns"]
             # any state at or after the reset's stamp (the reset state itself may be lost on
             # a lossy link; the buffer was cleared above, and stamps never run backwards)
-            js = self._buf["js"]
-            self.spin_until(lambda: start in js or any(s >= start for s in js), timeout,
-                            "the state after /sim/reset")
+            self.spin_until(lambda: self.newest_js_ns >= start, timeout, "the state after /sim/reset")
             return info
         reply = self.call(self.goto_client)
         if not reply.success:
@@ -345,9 +371,10 @@ class RosRobot:
             done = self._wait_done(start_info["motion_id"], timeout)
             if "aborted" in done:
                 raise RobotError(f"the dmp node aborted the movement: {done['aborted']}")
-            last = done["last_stamp_ns"] + self.dt_ns
-            self.spin_until(lambda: last in self._buf["js"] or (self.latest_js_ns or 0) >= last,
-                            5.0, "the final state of the episode")
+            # the state the last command produced: the first one stamped after the last answered
+            done_last = done["last_stamp_ns"]
+            self.spin_until(lambda: self.newest_js_ns > done_last, 5.0, "the final state of the episode")
+            last = min(ns for ns, _ in self._js if ns > done_last)
         except RobotError:
             self._watching = False
             self.stop_motion()
@@ -355,7 +382,10 @@ class RosRobot:
         finally:
             self._watching = False
         self._decode_raw()
-        return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+        try:
+            return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+        except StreamFault as exc:
+            raise RobotError(f"episode data unusable: {exc}") from None
 
     def stop_motion(self, timeout: float = 1.0) -> bool:
         """Abort the dmp node's active motion (/dmp/stop), best effort; True when one was stopped."""
@@ -396,39 +426,96 @@ class RosRobot:
                 raise RobotError(f"/dmp/start runs weights {info['weights_hash']}, not {digest}")
 
     def _record(self, first_ns: int, last_ns: int, info: dict) -> EpisodeRecord:
-        stamps = list(range(first_ns, last_ns + 1, self.dt_ns))
-        js, ball, cup, ref = (self._buf[k] for k in ("js", "ball", "cup", "ref"))
-        gaps = {k: sum(1 for s in stamps if s not in b) for k, b in (("joint_states", js), ("ball", ball), ("cup", cup))}
-        keep = [s for s in stamps if s in js and s in ball and s in cup]
-        if not keep:
-            raise RobotError("no complete samples were received for the episode")
-        info.update(max_gap=gap_summary(keep, first_ns, last_ns, self.dt_ns).max_gap,
+        """The episode from ``first_ns`` to ``last_ns`` (stamps of its first and last joint
+        states) assembled by time (:mod:`ballcup_ros.ros.logic.episode_timeline`): the joint
+        states' stamps are the time line, ball, cup and reference are resampled onto it.
+
+        Raises StreamFault for stamps running backwards or a stream without samples."""
+        js_all = Stream("joint_states", [ns for ns, _ in self._js], np.arange(len(self._js))[:, None])
+        check_monotonic(js_all, first_ns)
+        js = js_all.window(first_ns, last_ns)
+        if js.stamps.size == 0:
+            raise StreamFault("no /joint_states samples in the episode")
+        ticks = js.stamps
+        msgs = [self._js[int(i)][1] for i in js.values[:, 0]]
+        q, qd, eff = self._joint_arrays(msgs)
+        streams = {"ball": self._pose_stream("ball", with_axis=False),
+                   "cup": self._pose_stream("cup", with_axis=True)}
+        info.update(transport="ros", first_stamp_ns=first_ns, last_stamp_ns=last_ns, cup_source=self.cup_source)
+        gaps, longest, rates, stale, oldest = {}, {}, {}, {}, {}
+        m, g, r = stream_gaps(ticks, first_ns, last_ns, self.dt_ns)
+        gaps["joint_states"], longest["joint_states"], rates["joint_states"] = m, g, r
+        resampled = {}
+        for key, stream in streams.items():
+            if key == "cup" and self.cup_source == "kinematics":
+                continue
+            check_monotonic(stream, first_ns)
+            age = self.max_age_ns[key]
+            window = stream.window(first_ns - age, last_ns + age)
+            inside = window.stamps[(window.stamps >= first_ns) & (window.stamps <= last_ns)]
+            m, g, r = stream_gaps(inside, first_ns, last_ns, self.dt_ns if rates["joint_states"] and
+                                  _same_stamps(inside, ticks) else None)
+            gaps[key], longest[key], rates[key] = m, g, r
+            if window.stamps.size == 0:
+                raise StreamFault(f"no {key} pose samples in the episode (is the motion capture publishing on "
+                                  f"{self.node.resolve_topic_name(BALL_POSE if key == 'ball' else CUP_POSE)}, "
+                                  f"with a QoS this subscription matches: {self.sensor_qos_names()}?)")
+            resampled[key] = resample(window, ticks, normalize=_unit_axis if key == "cup" else None)
+            stale[key] = int(np.count_nonzero(resampled[key].age_ns > age))
+            oldest[key] = float(resampled[key].age_ns.max()) * 1e-9
+        ball_pos = resampled["ball"].values
+        if self.cup_source == "kinematics":
+            cup_pos, cup_axis = self.cup_from_q(q)
+        else:
+            cup_pos, cup_axis = resampled["cup"].values[:, :3], resampled["cup"].values[:, 3:]
+        refs = self._decoded["ref"]
+        q_ref = hold_previous(Stream("ref", [ns for ns, _ in refs],
+                                     [m.points[0].positions for _, m in refs] if refs else
+                                     np.empty((0, len(self.joint_names)))).window(first_ns - 10**18, last_ns), ticks)
+        info.update(gaps=gaps, longest_gap=longest, rates_hz=rates, stale_samples=stale,
+                    max_sample_age=oldest, max_gap=max(longest.values()),
                     rejected_samples={k: v - self._faults_at_reset.get(k, 0) for k, v in self.faults.items()
                                       if k.startswith("rejected_")})
+        return EpisodeRecord(t=(ticks - first_ns) * 1e-9, q=q, qd=qd, effort=eff, q_ref=q_ref,
+                             ball_pos=ball_pos, cup_pos=cup_pos, cup_axis=cup_axis, info=info)
+
+    def sensor_qos_names(self) -> dict:
+        """``{topic: why}`` of the QoS each sensor topic is subscribed with."""
+        return {t: why for t, (_, why) in self.sensor_qos.items()}
+
+    def _joint_arrays(self, msgs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q, qd, eff = [], [], []
-        for s in keep:
-            m = js[s]
+        n = len(self.joint_names)
+        for m in msgs:
             a, b = self._mapper(m.name, m.position, m.velocity)
             q.append(a)
             qd.append(b)
             e = np.asarray(m.effort, dtype=float)
-            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(len(self.joint_names), np.nan))
-        ball_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
-                             for p in (ball[s] for s in keep)])
-        cups = [cup[s] for s in keep]
-        cup_pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in cups])
-        quats = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
-                           p.pose.orientation.w] for p in cups])
-        q_ref = []
-        last_ref = None
-        for s in keep:
-            if s in ref:
-                last_ref = np.asarray(ref[s].points[0].positions, dtype=float)
-            q_ref.append(last_ref if last_ref is not None else np.full(len(self.joint_names), np.nan))
-        info.update(gaps=gaps, transport="ros", first_stamp_ns=first_ns)
-        return EpisodeRecord(t=(np.array(keep) - first_ns) * 1e-9, q=np.array(q), qd=np.array(qd),
-                             effort=np.array(eff), q_ref=np.array(q_ref), ball_pos=ball_pos,
-                             cup_pos=cup_pos, cup_axis=quaternion_z_axis(quats), info=info)
+            eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(n, np.nan))
+        return np.array(q), np.array(qd), np.array(eff)
+
+    def _pose_stream(self, key: str, with_axis: bool) -> Stream:
+        """The decoded poses of ``key`` in arrival order: rows of position (3) [+ cup axis (3)]."""
+        msgs = self._decoded[key]
+        pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in msgs]).reshape(-1, 3)
+        if with_axis:
+            quats = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+                               m.pose.orientation.w] for _, m in msgs]).reshape(-1, 4)
+            pos = np.hstack([pos, quaternion_z_axis(quats) if len(msgs) else np.empty((0, 3))])
+        return Stream(key, [ns for ns, _ in msgs], pos)
+
+
+def _same_stamps(stamps: np.ndarray, ticks: np.ndarray) -> bool:
+    """Whether a stream is stamped like the joint states (the lockstep sim): its nominal period
+    is then the control period."""
+    return stamps.size > 0 and bool(np.isin(stamps, ticks).all())
+
+
+def _unit_axis(rows: np.ndarray) -> np.ndarray:
+    """Interpolated cup rows (position, axis): the axis back to unit length."""
+    out = rows.copy()
+    out[:, 3:] /= np.linalg.norm(out[:, 3:], axis=1, keepdims=True)
+    return out
 
 
 def _refusal(message: str) -> Optional[dict]:
@@ -448,4 +535,5 @@ def _finite_sample(key: str, msg, n_joints: int) -> bool:
         p = msg.points[0]
         return len(p.positions) == n_joints and math.isfinite(sum(p.positions))
     pos, o = msg.pose.position, msg.pose.orientation
-    return math.isfinite(pos.x + pos.y + pos.z + o.x + o.y + o.z + o.w)
+    norm = o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w
+    return math.isfinite(pos.x + pos.y + pos.z + norm) and (key == "ball" or norm > 1e-12)

@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ballcup_ros.learning.swingup import SwingUpCatch
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
+from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES
 from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
 from ballcup_ros.task.reward import quaternion_z_axis
 from ballcup_ros.task.runner import Observation
@@ -52,7 +53,9 @@ class SarsaRosRobot:
     def __init__(self, node, executor, joint_names, dt: float = 0.002,
                  confirm_reset: Optional[Callable[[], None]] = None):
 
-        self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt, confirm_reset=confirm_reset)
+        # lockstep only (it answers every state itself): every sample, reliably
+        self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt, confirm_reset=confirm_reset,
+                              qos_choice={t: "reliable" for t in (JOINT_STATES, BALL_POSE, CUP_POSE)})
         self.node, self.executor = node, executor
         self.joint_names = list(joint_names)
         self._mapper = JointStateMapper(self.joint_names)
@@ -149,7 +152,7 @@ class SarsaRosRobot:
         self._answer(start)
         robot.spin_until(lambda: self.done_ns is not None, timeout, "the end of the SARSA episode")
         last = self.done_ns
-        robot.spin_until(lambda: last in robot._buf["js"], 5.0, "the final state of the episode")
+        robot.spin_until(lambda: robot.newest_js_ns >= last, 5.0, "the final state of the episode")
         for _ in range(5):                  # the recording subscriptions take the last poses
             self.executor.spin_once(timeout_sec=0.002)
         self.episode = None

@@ -130,6 +130,12 @@ class MotionPlayer:
         return (self.motion is not None and self.motion.first is not None
                 and previous_ns is not None and stamp_ns < previous_ns)
 
+    def jumped(self, stamp_ns: int, previous_ns: Optional[int], limit_ns: int) -> bool:
+        """True when an answered motion sees a stamp more than ``limit_ns`` after the previous
+        state's (a clock jump, or states lost for that long)."""
+        return (self.motion is not None and self.motion.first is not None
+                and previous_ns is not None and stamp_ns - previous_ns > limit_ns)
+
     def abort(self, reason: str) -> dict:
         """End the active motion; returns its ``/dmp/done`` record with ``aborted``."""
         m, self.motion = self.motion, None

@@ -37,7 +37,8 @@ from ballcup_ros.common.params import Param, ParameterError, load_defaults, vali
 from ballcup_ros.robot.description import MOVED_TO_ROBOT
 from ballcup_ros.ros.dds import apply_dds_defaults
 
-__all__ = ["run", "teardown", "declare_and_validate", "qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
+__all__ = ["run", "teardown", "declare_and_validate", "qos", "QOS_CHOICES", "sensor_profile",
+           "publishers_reliability", "resolve_sensor_qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
            "SignalWatch", "message_is_finite"]
 
 
@@ -64,6 +65,54 @@ def qos(kind: str):
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.BEST_EFFORT)
     raise ValueError(f"unknown QoS kind {kind!r}")
+
+
+QOS_CHOICES = ("reliable", "best_effort", "auto")
+
+
+def sensor_profile(reliability: str):
+    """The subscription profile of a sensor stream: keep last 1000 (2 s at 500 Hz), reliable or
+    best effort (a best-effort subscription matches publishers of either kind)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                      else ReliabilityPolicy.RELIABLE)
+
+
+def publishers_reliability(node, topic: str) -> list[str]:
+    """The reliability ("reliable" or "best_effort") each publisher of ``topic`` (remaps
+    applied) offers, as discovered so far."""
+    infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+    return ["best_effort" if i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT else "reliable"
+            for i in infos]
+
+
+def resolve_sensor_qos(node, choice: dict, wait: float = 2.0) -> dict:
+    """The profile to subscribe each topic with: ``{topic: (QoSProfile, why)}``.
+
+    ``choice[topic]`` is ``reliable``, ``best_effort`` or ``auto``: the publishers found within
+    ``wait`` s decide (best effort if any of them offers only best effort, else reliable:
+    lockstep needs every sample); with none found, reliable (what ros2_control's broadcaster
+    and the project's sim offer) and ``why`` says so. Other values raise ValueError."""
+    for topic, c in choice.items():
+        if c not in QOS_CHOICES:
+            raise ValueError(f"QoS of {topic} must be one of {', '.join(QOS_CHOICES)}, got {c!r}")
+    auto = [t for t, c in choice.items() if c == "auto"]
+    found = {t: publishers_reliability(node, t) for t in auto}
+    deadline = time.monotonic() + wait
+    while any(not v for v in found.values()) and time.monotonic() < deadline:
+        time.sleep(0.05)                        # discovery runs in the middleware's threads
+        found = {t: v or publishers_reliability(node, t) for t, v in found.items()}
+    out = {}
+    for topic, c in choice.items():
+        if c != "auto":
+            out[topic] = (sensor_profile(c), f"{c} (set)")
+        elif not found[topic]:
+            out[topic] = (sensor_profile("reliable"), "reliable (auto: no publisher found at start-up)")
+        else:
+            kind = "best_effort" if "best_effort" in found[topic] else "reliable"
+            out[topic] = (sensor_profile(kind), f"{kind} (auto: {len(found[topic])} publisher(s) offer "
+                                                f"{', '.join(sorted(set(found[topic])))})")
+    return out
 
 
 def descriptor(p: Param):

@@ -20,7 +20,8 @@ Services
                                                 "start", "goal", "duration", "n_basis", "dmp_file",
                                                 "first_stamp_ns" (the state it answered first)}.
                                                 A movement that would break a limit (position limits
-                                                less position_margin, velocity limits, feed-forward
+                                                less position_margin, velocity_margin of the velocity
+                                                limits, feed-forward
                                                 torque limits; the whole rollout is checked first)
                                                 is not run: success false, message = JSON
                                                 {"rejected": true, "reason", "violations": [...],
@@ -32,8 +33,10 @@ Services
                                                 "aborted": reason); success false when none is active
 Parameters (config/dmp.yaml)
   dmp_file, robot_config (robot description file, '' = the shipped arm), settle_time, goto_velocity_fraction, goto_min_duration,
-  position_margin (rad kept free of the URDF position limits), state_timeout (s without
-  /joint_states during a motion -> the motion is aborted, never resumed)
+  position_margin (rad kept free of the URDF position limits), velocity_margin (fraction of
+  the URDF velocity limits a movement's reference may reach: room for tracking errors below
+  the torque node's safety stop), state_timeout (s without /joint_states during a motion, or
+  a stamp step that long -> the motion is aborted, never resumed)
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
@@ -83,8 +86,10 @@ SCHEMA = [
     Param("goto_velocity_fraction", float, "fraction of the velocity limits", in_range(0.01, 1.0)),
     Param("goto_min_duration", float, "s", in_range(0.1, 60.0)),
     Param("position_margin", float, "rad kept free of the URDF position limits", in_range(0.0, 0.5)),
-    Param("state_timeout", float, "s without /joint_states before an active motion is aborted",
-          positive),
+    Param("velocity_margin", float, "fraction of the URDF velocity limits a movement's reference may reach",
+          in_range(0.1, 1.0)),
+    Param("state_timeout", float, "s without /joint_states (wall clock), or a stamp step this long, "
+          "before an active motion is aborted", positive),
 ]
 
 
@@ -134,7 +139,9 @@ class DmpNode(Node):
         self.v_goto = limits.velocity * p["goto_velocity_fraction"]
         self.goto_min = p["goto_min_duration"]
         self.mapper = JointStateMapper(self.joint_names)
-        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"])
+        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"],
+                                             velocity_fraction=p["velocity_margin"])
+        self.jump_ns = int(p["state_timeout"] * 1e9)
         t, q, qd, _ = self.dmp.rollout()
         unsafe = check_trajectory(t, q, qd, self.limits)
         if unsafe:
@@ -199,7 +206,11 @@ class DmpNode(Node):
         previous = None if self.latest is None else self.latest[0]
         if self.player.ran_backwards(stamp_ns, previous):
             self._abort(f"/joint_states stamps ran backwards ({previous} -> {stamp_ns} ns): "
-                        "the robot restarted")
+                        "the robot restarted or its clock jumped")
+        elif self.player.jumped(stamp_ns, previous, self.jump_ns):
+            # the reference is sampled by stamp: a jump would skip to a later posture at once
+            self._abort(f"/joint_states stamps jumped forward by {(stamp_ns - previous) * 1e-9:.3f} s "
+                        f"(state_timeout {self.jump_ns * 1e-9} s): a clock jump or lost states")
         self.latest = (stamp_ns, msg.header.stamp, q.copy())
         if self.player.active:
             self._answer()

@@ -36,8 +36,23 @@ Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
   options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
-  /joint_states during an episode -> aborted), gap_limit (s: longest data gap an episode may
-  have and still count), record, resume_from (a bag of an earlier run: continue it; see below)
+  /joint_states during an episode -> aborted), gap_limit (s: longest data gap of any stream an
+  episode may have and still count), max_sample_age.ball / .cup (s: a pose further than this
+  from a tick is counted stale in the record), qos.joint_states / .ball / .cup (reliable,
+  best_effort or auto: the publishers' QoS found at start-up), cup_source (mocap, kinematics:
+  the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
+  and unattended_wait (a real arm without an operator), record, resume_from (a bag of an
+  earlier run: continue it; see below)
+
+Time: an episode is assembled by stamps (ballcup_ros.ros.logic.episode_timeline): the joint
+states' stamps are its time line, whatever clock the driver uses; ball and cup poses, at
+their own rate, are interpolated onto it. Stamps running backwards within a stream, a stream
+stopping for longer than gap_limit and a clock jump abort the episode (retried).
+
+Real arm (no /sim/reset): after /dmp/goto_start the operator confirms on stdin (a terminal
+or a pipe) that the ball hangs still; with stdin closed or at its end the learner stops
+(exit 1) unless unattended:=true. Every explored trajectory is checked against the limits
+(position_margin, velocity_margin, torques of config/dmp.yaml) before /dmp/start.
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
@@ -85,16 +100,19 @@ from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_cl
 from ballcup_ros.learning.resume import (
     RESUMED_RECORD, ResumeError, load_resume_point, resume_optimizer, resumed_record, state_record)
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
+from ballcup_ros.robot.dynamics import InverseDynamics
+from ballcup_ros.robot.kinematics import CupKinematics
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.interfaces import LEARNER_EPISODE, weights_hash
-from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
+from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, weights_hash
+from ballcup_ros.ros.logic.operator import OperatorAbsent
+from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.ros.nodes._ros import (
-    SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, teardown)
+    QOS_CHOICES, SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, teardown)
 
 SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
@@ -119,6 +137,19 @@ SCHEMA = [
     Param("data_timeout", float, "s without /joint_states during an episode -> aborted", positive),
     Param("gap_limit", float, "s: an episode whose longest data gap is longer is aborted",
           positive),
+    Param("max_sample_age.ball", float, "s: a ball pose further than this from a tick is counted stale",
+          in_range(0.001, 1.0)),
+    Param("max_sample_age.cup", float, "s: a cup pose further than this from a tick is counted stale",
+          in_range(0.001, 1.0)),
+    Param("qos.joint_states", str, "subscription reliability of /joint_states", one_of(*QOS_CHOICES)),
+    Param("qos.ball", str, "subscription reliability of /ball/pose", one_of(*QOS_CHOICES)),
+    Param("qos.cup", str, "subscription reliability of /cup/pose", one_of(*QOS_CHOICES)),
+    Param("cup_source", str, "mocap (/cup/pose), kinematics (forward kinematics of the measured joints) "
+          "or auto (mocap when /cup/pose has a publisher at start-up)", one_of("auto", "mocap", "kinematics")),
+    Param("unattended", bool, "real arm, no operator: wait unattended_wait s after goto_start instead "
+          "of asking on stdin"),
+    Param("unattended_wait", float, "s to let the ball settle by itself in an unattended run",
+          in_range(0.0, 600.0)),
     Param("record", bool, "write the MCAP bag"),
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
 ]
@@ -147,24 +178,58 @@ class _StopFlag:
 
 
 class _Robot:
-    """RosRobot as the learning loop needs it: gaps and lost robots become EpisodeAborted after
-    waiting for the robot to come back (RobotTimeout, fatal, when it does not)."""
+    """RosRobot as the learning loop needs it: every explored trajectory checked against the
+    limits before ``/dmp/start`` (``check(weights)`` raises TrajectoryRejected); gaps and lost
+    robots become EpisodeAborted after waiting for the robot to come back (RobotTimeout, fatal,
+    when it does not)."""
 
-    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf")):
-        self.robot, self.timeout, self.log, self.gap_limit = robot, timeout, log, gap_limit
+    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf"), check=None):
+        self.robot, self.timeout, self.log, self.gap_limit, self.check = robot, timeout, log, gap_limit, check
 
     def run(self, weights):
+        if self.check is not None:
+            self.check(weights)
         try:
             record = self.robot.run(weights)
         except (RobotTimeout, RobotError) as exc:
             self.log(f"episode aborted: {exc}; waiting up to {self.timeout:.0f} s for the robot")
             self.robot.wait_for_robot(self.timeout)
             raise EpisodeAborted(str(exc)) from None
-        max_gap = record.info.get("max_gap") or 0.0
-        if max_gap > self.gap_limit:
-            raise EpisodeAborted(f"data gap of {max_gap:.3f} s > gap_limit {self.gap_limit} s "
-                                 f"(missing ticks {record.info.get('gaps')})")
+        longest = record.info.get("longest_gap") or {}
+        over = {k: round(v, 4) for k, v in longest.items() if v > self.gap_limit}
+        if over:
+            raise EpisodeAborted(f"data gap of {max(over.values()):.3f} s > gap_limit {self.gap_limit} s "
+                                 f"(longest gap per stream, s: {over}; missing samples "
+                                 f"{record.info.get('gaps')})")
         return record
+
+
+class LimitCheck:
+    """The robot's limits applied to explored weights before they are sent: the DMP's rollout
+    against the position limits less ``position_margin``, ``velocity_margin`` of the velocity
+    limits and the torque limits of its feed-forward torques - what the ``dmp`` node checks
+    with the shipped config/dmp.yaml, here before anything moves.
+
+    Parameters
+    ----------
+    dmp : DMP
+        The policy's DMP (a copy is rolled out).
+    robot : RobotDescription
+    """
+
+    def __init__(self, dmp, robot):
+        defaults = load_defaults("dmp")
+        self.dmp = dmp.copy()
+        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=float(defaults["position_margin"]),
+                                             velocity_fraction=float(defaults["velocity_margin"]))
+        self.dynamics = InverseDynamics(robot, kp=np.ones(robot.n_joints), kd=np.ones(robot.n_joints))
+        self.checked = 0
+
+    def __call__(self, weights) -> None:
+        w = np.asarray(weights, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
+        self.dmp.weights = w
+        self.checked += 1
+        check_dmp(self.dmp, self.limits, dynamics=self.dynamics)
 
 
 def _resume_point(params: dict):
@@ -226,9 +291,10 @@ def _check_output_dir(path: str) -> None:
 
 def _check_dmp_limits(dmp, path: str, robot) -> None:
     """ParameterError when the initial DMP itself would break the robot's safety limits."""
-    margin = float(load_defaults("dmp")["position_margin"])
+    defaults = load_defaults("dmp")
     try:
-        check_dmp(dmp, SafetyLimits.from_urdf(robot.urdf_path, margin=margin))
+        check_dmp(dmp, SafetyLimits.from_urdf(robot.urdf_path, margin=float(defaults["position_margin"]),
+                                              velocity_fraction=float(defaults["velocity_margin"])))
     except TrajectoryRejected as exc:
         raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
@@ -271,9 +337,20 @@ class LearnerRun:
         self.options = optimizer_options(params)
         self.done = 0 if point is None else point.n_episodes
         self.robot_model = robot_from_file(params["robot_config"])
-        self.client = RosRobot(node, executor, self.robot_model.joint_names, dmp.n_basis, dmp.dt,
-                               confirm_reset=confirm_on_console, data_timeout=params["data_timeout"])
+        self.confirm = operator_confirmation(params["unattended"], params["unattended_wait"],
+                                             should_stop=lambda: stop["flag"])
+        kinematics = CupKinematics(robot=self.robot_model)
+        self.client = RosRobot(
+            node, executor, self.robot_model.joint_names, dmp.n_basis, dmp.dt, confirm_reset=self.confirm,
+            data_timeout=params["data_timeout"],
+            qos_choice={JOINT_STATES: params["qos.joint_states"], BALL_POSE: params["qos.ball"],
+                        CUP_POSE: params["qos.cup"]},
+            max_sample_age={"ball": params["max_sample_age.ball"], "cup": params["max_sample_age.cup"]},
+            cup_source=params["cup_source"], cup_from_q=kinematics.rim_path)
         self.client.should_stop = lambda: stop["flag"]
+        for topic, why in self.client.sensor_qos_names().items():
+            self.log.info(f"{node.resolve_topic_name(topic)}: {why}")
+        self.log.info(f"cup pose from {self.client.cup_source}")
         self.writer, self.records, self.loop = None, {}, None
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
 
@@ -299,7 +376,7 @@ class LearnerRun:
             self._open_bag()
         self.progress = Progress(self.params["episodes"])
         self.loop = LearningLoop(_Robot(self.client, self.params["robot_timeout"], self.log.error,
-                                        self.params["gap_limit"]),
+                                        self.params["gap_limit"], check=LimitCheck(self.dmp, self.robot_model)),
                                  self.dmp, optimizer, self.robot_model.cup,
                                  on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
                                  crossing_offset=self.params["crossing_offset"], first_index=self.done)
@@ -332,6 +409,9 @@ class LearnerRun:
                 evaluation = self.loop.evaluate_mean()
         except Interrupted:
             pass
+        except OperatorAbsent as exc:
+            print(f"[learner] error: {exc}", file=sys.stderr)
+            return 1, evaluation
         except RobotTimeout as exc:
             print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
             return 1, evaluation
@@ -356,8 +436,11 @@ class LearnerRun:
         self.writer = BagWriter(self.run_dir / "episodes.mcap", metadata=meta)
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
+        qos_of = {t: profile for t, (profile, _) in self.client.sensor_qos.items()}
+        wait_for = [t for t in STREAMED if not (t == CUP_POSE and self.client.cup_source == "kinematics")]
         self.recorder = start_recording(self.node, self.writer, lambda: self.client.latest_js_ns,
-                                        self.client.spin_until, self.params["robot_timeout"], self.log)
+                                        self.client.spin_until, self.params["robot_timeout"], self.log,
+                                        qos_of=qos_of, wait_for=wait_for)
 
     def close(self) -> None:
         """Close the bag if the run did not get to write its outputs."""

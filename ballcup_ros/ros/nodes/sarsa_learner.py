@@ -69,7 +69,7 @@ from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, 
 from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import LEARNER_EPISODE
-from ballcup_ros.ros.learner_support import confirm_on_console, drain, episode_summary, publish_record
+from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
 from ballcup_ros.ros.nodes import sim_node, torque_node
@@ -147,7 +147,7 @@ class SarsaLearnerRun:
         self.argv, self.stop, self.seed = argv, stop, params["seed"]
         self.log = node.get_logger()
         self.client = SarsaRosRobot(node, executor, robot_description().joint_names,
-                                    load_sim_config()["control_period"], confirm_reset=confirm_on_console)
+                                    load_sim_config()["control_period"], confirm_reset=operator_confirmation())
         self.client.should_stop = lambda: stop["flag"]
         self.options = {k: params[k] for k in TASK_KEYS}
         self.writer, self.best = None, {}

@@ -1,0 +1,192 @@
+"""An episode assembled by time from streams that each keep their own rate and stamps (no rclpy).
+
+A real arm's driver stamps ``/joint_states`` with its own clock, with jitter; motion capture
+publishes ``/ball/pose`` and ``/cup/pose`` at its own rate, a few ms late, and loses samples. The
+episode's time line is the joint states' stamps; every other stream is resampled onto it:
+
+* where a stream has a sample of exactly a tick's stamp, that sample is used as it is (so the
+  lockstep simulator, which stamps every stream alike, gives bit-identical records);
+* between two samples, the value is interpolated linearly in stamp time;
+* before the first or after the last sample the nearest one is held.
+
+The *age* of a resampled value is the stamp distance to the nearer sample it came from; a
+value older than the stream's ``max_sample_age`` is counted (``stale``), never silently used.
+Gaps are measured in time per stream: mocap at 120 Hz is not a gap, 100 ms without a sample is.
+Stamps that run backwards within a stream (in arrival order, from the episode's first tick on)
+raise :class:`StreamFault`: the episode cannot be trusted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+__all__ = ["Stream", "StreamFault", "Resampled", "check_monotonic", "resample", "stream_gaps",
+           "hold_previous"]
+
+
+class StreamFault(ValueError):
+    """A stream whose data cannot make an episode (stamps backwards, no samples at all)."""
+
+
+@dataclass
+class Stream:
+    """The samples of one topic in arrival order.
+
+    Attributes
+    ----------
+    name : str
+        The stream's name in the record's ``info`` (``joint_states``, ``ball``, ``cup``).
+    stamps : ndarray, (m,) int64
+        Header stamps, ns, in arrival order.
+    values : ndarray, (m, k)
+        One row per sample.
+    """
+
+    name: str
+    stamps: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self):
+        self.stamps = np.asarray(self.stamps, dtype=np.int64).reshape(-1)
+        self.values = np.asarray(self.values, dtype=float)
+        if self.values.ndim != 2 or self.values.shape[0] != self.stamps.size:
+            raise ValueError(f"stream {self.name}: values must be (m, k) with m = {self.stamps.size} "
+                             f"stamps, got shape {self.values.shape}")
+
+    def window(self, lo_ns: int, hi_ns: int) -> "Stream":
+        """The samples with ``lo_ns <= stamp <= hi_ns``, sorted by stamp (equal stamps: the
+        last arrival kept)."""
+        keep = (self.stamps >= lo_ns) & (self.stamps <= hi_ns)
+        stamps, values = self.stamps[keep], self.values[keep]
+        # a stable sort, then the last of each run of equal stamps
+        order = np.argsort(stamps, kind="stable")
+        stamps, values = stamps[order], values[order]
+        if stamps.size:
+            last = np.append(stamps[1:] != stamps[:-1], True)
+            stamps, values = stamps[last], values[last]
+        return Stream(self.name, stamps, values)
+
+
+def check_monotonic(stream: Stream, first_ns: int) -> None:
+    """StreamFault when the stream's stamps run backwards in arrival order from the first
+    sample at or after ``first_ns`` on (samples before it - late ones from before the episode -
+    are ignored). Equal stamps (a repeated sample) are not a fault."""
+    s = stream.stamps
+    start = np.flatnonzero(s >= first_ns)
+    if start.size == 0:
+        return
+    tail = s[start[0]:]
+    back = np.flatnonzero(np.diff(tail) < 0)
+    if back.size:
+        i = back[0]
+        raise StreamFault(f"{stream.name} stamps ran backwards ({int(tail[i])} -> {int(tail[i + 1])} ns, "
+                          f"{(int(tail[i]) - int(tail[i + 1])) * 1e-9:.3f} s): a clock jump or a "
+                          "restarted driver")
+
+
+@dataclass
+class Resampled:
+    """A stream resampled onto the episode's ticks.
+
+    Attributes
+    ----------
+    values : ndarray, (n, k)
+    age_ns : ndarray, (n,) int64
+        Stamp distance to the nearer sample each value came from (0 where a sample has the tick's stamp).
+    exact : ndarray, (n,) bool
+        Ticks with a sample of exactly their stamp.
+    """
+
+    values: np.ndarray
+    age_ns: np.ndarray
+    exact: np.ndarray = field(repr=False)
+
+
+def resample(stream: Stream, ticks_ns: np.ndarray,
+             normalize: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> Resampled:
+    """``stream`` at the stamps ``ticks_ns`` (n,): exact samples as they are, linear
+    interpolation between samples, the nearest sample held outside them.
+
+    Parameters
+    ----------
+    stream : Stream
+        Sorted by stamp, no repeated stamps (:meth:`Stream.window`), at least one sample.
+    ticks_ns : ndarray, (n,) int
+        Sorted tick stamps, ns.
+    normalize : callable, optional
+        Applied to the interpolated rows only (e.g. unit vectors back to length 1).
+    """
+    ticks = np.asarray(ticks_ns, dtype=np.int64)
+    s, v = stream.stamps, stream.values
+    if s.size == 0:
+        raise StreamFault(f"no {stream.name} samples in the episode")
+    hi = np.searchsorted(s, ticks, side="left")          # first sample >= tick
+    exact = (hi < s.size) & (s[np.minimum(hi, s.size - 1)] == ticks)
+    out = np.empty((ticks.size, v.shape[1]))
+    age = np.zeros(ticks.size, dtype=np.int64)
+    out[exact] = v[hi[exact]]
+    before = ~exact & (hi == 0)                           # ahead of the first sample
+    after = ~exact & (hi == s.size)                       # past the last one
+    between = ~exact & ~before & ~after
+    out[before], age[before] = v[0], s[0] - ticks[before]
+    out[after], age[after] = v[-1], ticks[after] - s[-1]
+    if between.any():
+        j = hi[between]
+        t0, t1 = s[j - 1], s[j]
+        w = ((ticks[between] - t0) / (t1 - t0))[:, None]
+        rows = v[j - 1] + w * (v[j] - v[j - 1])
+        out[between] = rows if normalize is None else normalize(rows)
+        age[between] = np.minimum(ticks[between] - t0, t1 - ticks[between])
+    return Resampled(out, age, exact)
+
+
+def hold_previous(stream: Stream, ticks_ns: np.ndarray) -> np.ndarray:
+    """The latest sample with stamp <= each tick (n, k); NaN before the first (a zero-order
+    hold, as the torque node holds a reference)."""
+    ticks = np.asarray(ticks_ns, dtype=np.int64)
+    idx = np.searchsorted(stream.stamps, ticks, side="right") - 1
+    out = np.full((ticks.size, stream.values.shape[1]), np.nan)
+    ok = idx >= 0
+    out[ok] = stream.values[idx[ok]]
+    return out
+
+
+def stream_gaps(stamps_ns: np.ndarray, first_ns: int, last_ns: int,
+                period_ns: Optional[int] = None) -> tuple[int, float, float]:
+    """Gaps of a stream over the episode ``[first_ns, last_ns]``.
+
+    Parameters
+    ----------
+    stamps_ns : ndarray, (m,) int
+        The stream's sorted stamps in the episode.
+    first_ns, last_ns : int
+        The episode's first and last tick.
+    period_ns : int, optional
+        The stream's nominal sample period; default its median sample interval.
+
+    Returns
+    -------
+    missing : int
+        Samples missing at the nominal period (an interval of ``k`` periods misses ``k - 1``).
+    longest : float
+        s, the longest stretch without a sample, the episode's ends counted as samples.
+    rate : float
+        Hz, the stream's mean rate over the episode (0 for fewer than 2 samples).
+    """
+    s = np.asarray(stamps_ns, dtype=np.int64)
+    span = max(int(last_ns) - int(first_ns), 0)
+    if s.size == 0:
+        return (0 if period_ns is None else span // int(period_ns) + 1), span * 1e-9, 0.0
+    edges = np.concatenate(([first_ns], s, [last_ns]))
+    intervals = np.diff(edges)
+    inner = np.diff(s)
+    if period_ns is None:
+        period_ns = int(np.median(inner)) if inner.size else max(span, 1)
+    period_ns = max(int(period_ns), 1)
+    missing = int(np.sum(np.maximum(np.rint(inner / period_ns).astype(np.int64) - 1, 0)))
+    # the ends: a stream starting or stopping late misses the periods up to the edge
+    missing += int(max((s[0] - first_ns) // period_ns, 0) + max((last_ns - s[-1]) // period_ns, 0))
+    rate = (s.size - 1) / ((s[-1] - s[0]) * 1e-9) if s.size > 1 and s[-1] > s[0] else 0.0
+    return missing, float(intervals.max()) * 1e-9, float(rate)
