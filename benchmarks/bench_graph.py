@@ -368,7 +368,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from ballcup_ros.ros.dds import apply_dds_defaults
-    apply_dds_defaults()                        # before rclpy: loopback only, a domain of our own
+    apply_dds_defaults(private_domain=True)                        # before rclpy: loopback only, a domain of our own
     env = dict(os.environ)
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_graph-"))

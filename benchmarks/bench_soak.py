@@ -99,7 +99,7 @@ def soak_topics(n: int, seed: int = 0, domain_id: int | None = None) -> dict:
     from ballcup_ros.ros.dds import apply_dds_defaults
     from ballcup_ros.sim.config import load_sim_config
     from ballcup_ros.robot.cup import CupGeometry
-    apply_dds_defaults()
+    apply_dds_defaults(private_domain=True)
     ctx = Context()
     rclpy.init(args=["soak"], context=ctx, domain_id=domain_id,
                signal_handler_options=SignalHandlerOptions.NO)

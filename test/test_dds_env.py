@@ -32,7 +32,38 @@ def test_defaults_in_an_empty_environment():
     assert changed == env
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert env["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp"
-    assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 100
+    # a node started by hand: ROS's default domain, so that nodes in other terminals meet it
+    assert "ROS_DOMAIN_ID" not in env
+
+
+def test_only_self_contained_runs_claim_a_private_domain():
+    env: dict[str, str] = {}
+    changed = apply_dds_defaults(env, private_domain=True, announce=False)
+    assert changed == env and 1 <= int(env["ROS_DOMAIN_ID"]) <= 100
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    mine = {"ROS_DOMAIN_ID": "0"}                   # the user's choice wins, also when self-contained
+    apply_dds_defaults(mine, private_domain=True, announce=False)
+    assert mine["ROS_DOMAIN_ID"] == "0"
+
+
+@pytest.mark.parametrize("argv, expected", [
+    ([], True),
+    (["--ros-args", "-p", "use_sim:=false"], False),
+    (["--ros-args", "-p", "episodes:=3", "--param", "use_sim:=False"], False),
+    (["--ros-args", "-p", "learner:use_sim:=false", "-p", "use_sim:=true"], True),   # the last wins
+    (["use_sim:=false"], True),                     # not a ROS argument
+])
+def test_the_use_sim_parameter_is_read_from_the_command_line_before_rclpy(argv, expected):
+    from ballcup_ros.ros.dds import argv_parameter
+    assert argv_parameter(argv, "use_sim", True) is expected
+
+
+def test_the_use_sim_parameter_is_read_from_a_params_file(tmp_path):
+    from ballcup_ros.ros.dds import argv_parameter
+    f = tmp_path / "p.yaml"
+    f.write_text("learner:\n  ros__parameters:\n    use_sim: false\n")
+    assert argv_parameter(["--ros-args", "--params-file", str(f)], "use_sim", True) is False
+    assert argv_parameter(["--ros-args", "--params-file", str(tmp_path / "missing.yaml")], "use_sim", True) is True
 
 
 def test_profile_variables_point_at_the_shipped_profile():
@@ -73,7 +104,7 @@ def test_only_the_missing_profile_variable_is_filled():
 
 def test_an_empty_value_counts_as_unset():
     env = {"ROS_DOMAIN_ID": "", "ROS_AUTOMATIC_DISCOVERY_RANGE": ""}
-    apply_dds_defaults(env, announce=False)
+    apply_dds_defaults(env, private_domain=True, announce=False)
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 100
 
@@ -94,19 +125,21 @@ def test_other_switch_values_keep_the_defaults(value):
 
 def test_picked_domain_is_announced_on_stderr(capsys):
     env: dict[str, str] = {}
-    apply_dds_defaults(env)
+    apply_dds_defaults(env, private_domain=True)
     out, err = capsys.readouterr()
     assert out == ""
     assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}" in err and NETWORK_SWITCH in err
-    apply_dds_defaults({"ROS_DOMAIN_ID": "3"})
-    apply_dds_defaults({}, announce=False)
+    assert "self-contained" in err
+    apply_dds_defaults({"ROS_DOMAIN_ID": "3"}, private_domain=True)
+    apply_dds_defaults({}, private_domain=True, announce=False)
+    apply_dds_defaults({})                          # nothing claimed, nothing to say
     assert capsys.readouterr() == ("", "")
 
 
 def test_default_environ_is_os_environ(monkeypatch):
     for var in (*ALL_VARS, NETWORK_SWITCH):
         monkeypatch.delenv(var, raising=False)
-    changed = apply_dds_defaults(announce=False)
+    changed = apply_dds_defaults(private_domain=True, announce=False)
     assert set(changed) == set(ALL_VARS)
     assert all(os.environ[k] == v for k, v in changed.items())
 

@@ -7,11 +7,14 @@ It sets, only where they are not already set:
 * ``FASTRTPS_DEFAULT_PROFILES_FILE`` (and ``FASTDDS_DEFAULT_PROFILES_FILE``) - the
   shipped Fast DDS profile ``config/fastdds_loopback.xml``: UDP on 127.0.0.1 and shared
   memory only, builtin transports off, unicast discovery to 127.0.0.1;
-* ``ROS_DOMAIN_ID`` - a domain unique to this run (1-100), announced on stderr, so that
-  a run never meets another one: it is claimed with a lock file per id in
-  ``$TMPDIR/ballcup_ros-domain-locks/`` (held until the process ends), which test sessions
-  and other entry points respect. Child processes inherit the variable, so one graph
-  agrees; to join processes started in other terminals, export the announced value there.
+* ``ROS_DOMAIN_ID`` - only for *self-contained* runs (``private_domain=True``: the learner
+  with ``use_sim:=true``, tests, benchmarks): a domain unique to this run (1-100), announced
+  on stderr, so that such a run never meets another one. It is claimed with a lock file per
+  id in ``$TMPDIR/ballcup_ros-domain-locks/`` (held until the process ends), which test
+  sessions and other entry points respect; child processes inherit it. Nodes started by hand
+  (``sim``, ``torque``, ``dmp``, the learner with ``use_sim:=false``, ...) use the
+  environment's ``ROS_DOMAIN_ID`` - ROS's default (0) when unset - so that nodes in separate
+  terminals meet, as ROS users expect; discovery stays on localhost either way.
 
 Set ``BALLCUP_ROS_NETWORK=robot`` to leave all of these to you (a real robot on a
 network: then set ROS_DOMAIN_ID and friends as that robot's network needs).
@@ -25,12 +28,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterable, MutableMapping
+from typing import Any, Iterable, MutableMapping, Sequence
 
 from ballcup_ros.common import resources
 
 __all__ = ["NETWORK_SWITCH", "apply_dds_defaults", "pick_domain_id", "claim_domain_id",
-           "release_domain_id"]
+           "release_domain_id", "argv_parameter"]
 
 NETWORK_SWITCH = "BALLCUP_ROS_NETWORK"
 _FREE_DOMAINS = range(1, 101)   # safe for Fast DDS's port mapping with many participants
@@ -85,15 +88,18 @@ def pick_domain_id() -> int:
 
 
 def apply_dds_defaults(environ: MutableMapping[str, str] | None = None, *,
-                       announce: bool = True) -> dict[str, str]:
+                       private_domain: bool = False, announce: bool = True) -> dict[str, str]:
     """Set the loopback-only DDS defaults in ``environ`` where unset.
 
     Parameters
     ----------
     environ : mutable mapping, optional
         Default ``os.environ``.
+    private_domain : bool
+        A self-contained run: claim a ROS domain of its own when ``ROS_DOMAIN_ID`` is unset.
+        Otherwise ``ROS_DOMAIN_ID`` is left as it is (unset = ROS's default domain 0).
     announce : bool
-        Print the chosen domain id on stderr when one was picked.
+        Print the claimed domain id on stderr.
 
     Returns
     -------
@@ -111,11 +117,43 @@ def apply_dds_defaults(environ: MutableMapping[str, str] | None = None, *,
         "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
     }
     changed = {k: v for k, v in wanted.items() if not env.get(k)}
-    if not env.get("ROS_DOMAIN_ID"):
+    if private_domain and not env.get("ROS_DOMAIN_ID"):
         changed["ROS_DOMAIN_ID"] = str(pick_domain_id())
         if announce:
-            print(f"[ballcup_ros] ROS_DOMAIN_ID was unset: this run uses ROS_DOMAIN_ID="
-                  f"{changed['ROS_DOMAIN_ID']} on loopback only (export it to join other "
-                  f"processes; {NETWORK_SWITCH}=robot disables these defaults)", file=sys.stderr)
+            print(f"[ballcup_ros] self-contained run: it claimed the private ROS_DOMAIN_ID="
+                  f"{changed['ROS_DOMAIN_ID']} on loopback only (export it to watch from another "
+                  f"terminal; {NETWORK_SWITCH}=robot disables these defaults)", file=sys.stderr)
     env.update(changed)
     return changed
+
+
+def argv_parameter(argv: Sequence[str], name: str, default: Any = None) -> Any:
+    """The value a ROS command line gives parameter ``name`` (``-p name:=v``, ``--param``, a
+    node-qualified ``node:name:=v``, or ``ros__parameters`` of a ``--params-file``; the last one
+    wins, as in rcl), parsed as YAML; ``default`` when none does. Read before rclpy starts (a
+    run's domain depends on it); unreadable files are left to rcl to report."""
+    import yaml
+
+    args = list(argv)
+    if "--ros-args" not in args:
+        return default
+    args = args[args.index("--ros-args") + 1:]
+    value = default
+    for flag, arg in zip(args, args[1:]):
+        if flag in ("-p", "--param") and ":=" in arg:
+            key, raw = arg.split(":=", 1)
+            if key.split(":")[-1] == name:
+                try:
+                    value = yaml.safe_load(raw)
+                except yaml.YAMLError:
+                    pass
+        elif flag == "--params-file":
+            try:
+                data = yaml.safe_load(Path(arg).read_text()) or {}
+            except (OSError, yaml.YAMLError):
+                continue
+            for node in data.values() if isinstance(data, dict) else ():
+                params = node.get("ros__parameters", {}) if isinstance(node, dict) else {}
+                if isinstance(params, dict) and name in params:
+                    value = params[name]
+    return value

@@ -104,7 +104,7 @@ from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.kinematics import CupKinematics
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
-from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, weights_hash
 from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
@@ -480,7 +480,8 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
-    apply_dds_defaults()
+    # with the embedded sim the run is self-contained: a domain of its own; else the graph's
+    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", load_defaults("learner")["use_sim"])))
 
     def on_signal(signum):
         print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)

@@ -67,7 +67,7 @@ from ballcup_ros.learning.swingup import (
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
 from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
-from ballcup_ros.ros.dds import apply_dds_defaults
+from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import LEARNER_EPISODE
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
@@ -232,7 +232,8 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
-    apply_dds_defaults()
+    # with the embedded sim the run is self-contained: a domain of its own; else the graph's
+    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", load_defaults("sarsa")["use_sim"])))
     stop = {"flag": False}
 
     def on_signal(signum, _frame):
