@@ -1,11 +1,19 @@
 # The simulated world (node `sim`, and ballcup_ros.sim.simulator.BallCupSim): the ball, the string,
-# contacts, time steps and perturbations. The arm and its cup are config/robot.yaml's.
+# contacts, time steps and perturbations; and the timing of the node's hardware mode (hardware.*).
+# The arm and its cup are config/robot.yaml's.
 # Units: SI (m, kg, s, rad, N, N m). Validated at start-up by ballcup_ros.sim.config.
 sim:
   ros__parameters:
-    mode: lockstep              # lockstep | realtime (node only)
+    mode: lockstep              # lockstep | realtime | hardware (node only)
+    #   lockstep: one control period per command received, every message of a step stamped with
+    #             the sim's exact clock, /ball/pose and /cup/pose at every step (deterministic)
+    #   realtime: a 500 Hz wall-clock timer, zero-order hold of the last command, stamps as lockstep
+    #   hardware: realtime's timer and hold, timed like a real arm driver plus motion capture
+    #             (hardware.* below): /joint_states stamped with the node's ROS clock plus jitter;
+    #             /ball/pose and /cup/pose (QoS best effort) from a timer of their own, late, some
+    #             lost; /clock stays the physics' simulated time
     robot_config: ""            # robot description file (config/robot.yaml layout); "" = the shipped arm
-    seed: 0                     # seeds the perturbations below (when enabled)
+    seed: 0                     # seeds the perturbations below (when enabled) and, apart, hardware.* draws
     control_period: 0.002       # s, one command per period (500 Hz)
     physics_timestep: 0.001     # s, control_period must be a whole multiple (2 ms is unstable with the stiff string)
     start_posture: [0.0, 0.5876, 0.0, 1.36, 0.0, -0.3207, -1.57]   # rad
@@ -28,3 +36,9 @@ sim:
       joint_position_noise_std: 0.0005   # rad, white noise on measured joint positions
       joint_velocity_noise_std: 0.005    # rad/s, white noise on measured joint velocities
       command_delay_max: 1      # control periods; each episode draws a delay in 0..max
+    hardware:                   # mode hardware only; jitter and loss drawn from generators seeded by seed
+      stamp_jitter: 0.0002      # s, std of the Gaussian jitter on every /joint_states and mocap stamp
+      mocap_rate: 200.0         # Hz, motion capture samples (real systems: 100-360 Hz)
+      mocap_latency: 0.003      # s from a capture to its publication (sent at the next tick after that)
+      mocap_loss: 0.01          # fraction of mocap samples lost, per body, in [0, 0.5]
+      state_loss: 0.0           # fraction of /joint_states lost, in [0, 0.5]

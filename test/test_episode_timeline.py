@@ -1,4 +1,4 @@
-"""Episodes assembled by time (ballcup_ros.ros.logic.episode_timeline) and the operator's reset
+"""Episodes assembled by time (ballcup_ros.task.timeline) and the operator's reset
 confirmation (ballcup_ros.ros.logic.operator): no ROS, analytic answers."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from ballcup_ros.ros.logic.episode_timeline import (
+from ballcup_ros.task.timeline import (
     Stream, StreamFault, check_monotonic, hold_previous, resample, stream_gaps)
 from ballcup_ros.ros.logic.operator import OperatorAbsent, OperatorConfirmation
 from ballcup_ros.task.reward import rim_reward

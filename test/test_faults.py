@@ -203,7 +203,7 @@ def test_bad_input_on_every_subscribed_topic(graph, dmp_file, capfd, figures):
     graph.spin(0.3)
     robot._decode_raw()
     assert robot.faults["rejected_poses"] - before == 2
-    assert all(math.isfinite(m.pose.position.x + m.pose.orientation.w) for m in robot._buf["ball"].values())
+    assert all(math.isfinite(m.pose.position.x + m.pose.orientation.w) for _, m in robot._decoded["ball"])
     # the graph is unchanged: an episode equals the direct path's bit for bit
     dmp = DMP.load(dmp_file)
     rec = robot.run(dmp.weights)

@@ -89,7 +89,7 @@ def test_realtime_mode_tracks_and_the_watchdog_holds(spawn, ros_env, free_domain
         assert rms < 0.03, rms                     # zero-order hold of late references
         # after the movement nothing streams references: the watchdog holds the posture
         client.spin(1.0)
-        q_now = client.robot._buf["js"][client.robot.latest_js_ns]
+        q_now = client.robot.latest_state()
         held = np.asarray(q_now.position)
         assert np.max(np.abs(held - rec.q[-1])) < 0.02
         torque = client.status("/torque/status")

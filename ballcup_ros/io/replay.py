@@ -43,7 +43,7 @@ from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.sim.simulator import BallCupSim
 from ballcup_ros.task.episode import DirectRobot, EpisodeRecord, EpisodeResult, default_dmp, evaluate
-from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, pose_rows
 
 __all__ = ["EpisodeInfo", "Departure", "ReplayError", "list_episodes", "listing",
            "parse_selection", "select", "episode_messages", "playback", "read_episode_record",
@@ -344,8 +344,8 @@ def _stamp(header) -> int:
 
 
 def _check_joints(names: list, joint_names: list, where: str) -> np.ndarray:
-    if len(names) != len(joint_names) or set(names) != set(joint_names):
-        missing = [n for n in joint_names if n not in names]
+    missing = [n for n in joint_names if n not in names]
+    if missing:
         extra = [n for n in names if n not in joint_names]
         raise ReplayError(
             f"{where}: the bag is of another robot: its /joint_states has {len(names)} joints "
@@ -385,14 +385,15 @@ def read_episode_record(reader: BagReader, info: EpisodeInfo,
     if joint_names is None:
         joint_names = robot_description().joint_names
     joint_names = list(joint_names)
-    _require(reader, POSE_TOPICS, f"episode {info.label}")
-    js: dict[int, Any] = {}
-    ball: dict[int, Any] = {}
-    cup: dict[int, Any] = {}
-    ref: dict[int, Any] = {}
+    where = f"{reader.path} episode {info.label}"
+    cup_tracked = CUP_POSE in reader.topics()
+    _require(reader, {k: v for k, v in POSE_TOPICS.items() if k != CUP_POSE or cup_tracked}, f"episode {info.label}")
+    js: list = []
+    poses: dict[str, list] = {BALL_POSE: [], CUP_POSE: []}
+    refs: list = []
     index = None
     names_seen = None
-    topics = [JOINT_STATES, BALL_POSE, CUP_POSE]
+    topics = [JOINT_STATES, BALL_POSE] + ([CUP_POSE] if cup_tracked else [])
     if REFERENCE in reader.topics():
         topics.append(REFERENCE)
     for _, topic, _, _, msg in episode_messages(reader, [info], topics=topics, decode=True):
@@ -400,51 +401,60 @@ def read_episode_record(reader: BagReader, info: EpisodeInfo,
         if topic == JOINT_STATES:
             names = list(msg.name)
             if names != names_seen:
-                index = _check_joints(names, joint_names, f"{reader.path} episode {info.label}")
+                index = _check_joints(names, joint_names, where)
                 names_seen = names
-            js[s] = msg
-        elif topic == BALL_POSE:
-            ball[s] = msg.pose
-        elif topic == CUP_POSE:
-            cup[s] = msg.pose
-        elif msg.points:
-            ref[s] = msg.points[0].positions
-    stamps = sorted(s for s in js if s in ball and s in cup)
-    if info.first_stamp_ns is not None and info.last_stamp_ns is not None and len(stamps) > 1:
-        dt = int(np.median(np.diff(stamps)))
-        lo, hi = info.first_stamp_ns, info.last_stamp_ns + dt
-        stamps = [s for s in stamps if lo <= s <= hi]
-    if not stamps:
-        raise ReplayError(f"{reader.path} episode {info.label}: no tick has a joint state, a "
-                          f"ball pose and a cup pose (counts: {len(js)}, {len(ball)}, {len(cup)})")
-    n = len(stamps)
+            js.append((s, msg, index))
+        elif topic in poses:
+            poses[topic].append((s, msg.pose))
+        elif msg.points and len(msg.points[0].positions) == len(joint_names):
+            refs.append((s, msg.points[0].positions))
+    if not js or not poses[BALL_POSE] or (cup_tracked and not poses[CUP_POSE]):
+        raise ReplayError(f"{where}: no tick has a joint state, a ball pose and a cup pose (counts: "
+                          f"{len(js)}, {len(poses[BALL_POSE])}, {len(poses[CUP_POSE])})")
+    stamps = np.array([s for s, _, _ in js], dtype=np.int64)
+    period = int(np.median(np.diff(np.unique(stamps)))) if len(stamps) > 1 else 2_000_000
+    first, last = int(stamps.min()), int(stamps.max())
+    if info.first_stamp_ns is not None and info.last_stamp_ns is not None:
+        # as the learner scored it: the movement's first state to the one after its last
+        after = stamps[stamps > info.last_stamp_ns]
+        first, last = info.first_stamp_ns, int(after.min()) if after.size else info.last_stamp_ns
+    keep = sorted({s: k for k, (s, _, _) in enumerate(js) if first <= s <= last}.items())
+    if not keep:
+        raise ReplayError(f"{where}: no joint state between the episode's first and last stamp")
     nj = len(joint_names)
-    q, qd, eff = np.empty((n, nj)), np.empty((n, nj)), np.full((n, nj), np.nan)
-    q_ref = np.full((n, nj), np.nan)
-    ball_pos, cup_pos, quat = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
-    last_ref = None
-    for i, s in enumerate(stamps):
-        m = js[s]
-        q[i] = np.asarray(m.position, dtype=float)[index]
+    q, qd, eff = np.empty((len(keep), nj)), np.empty((len(keep), nj)), np.full((len(keep), nj), np.nan)
+    for i, (_, k) in enumerate(keep):
+        _, m, idx = js[k]
+        q[i] = np.asarray(m.position, dtype=float)[idx]
         v = np.asarray(m.velocity, dtype=float)
-        qd[i] = v[index] if v.size == len(joint_names) else np.nan
+        qd[i] = v[idx] if v.size == len(m.name) else np.nan
         e = np.asarray(m.effort, dtype=float)
-        if e.size == len(joint_names):
-            eff[i] = e[index]
-        if s in ref:
-            last_ref = np.asarray(ref[s], dtype=float)
-        if last_ref is not None and last_ref.size == len(joint_names):
-            q_ref[i] = last_ref
-        b, c = ball[s].position, cup[s]
-        ball_pos[i] = (b.x, b.y, b.z)
-        cup_pos[i] = (c.position.x, c.position.y, c.position.z)
-        o = c.orientation
-        quat[i] = (o.x, o.y, o.z, o.w)
-    st = np.array(stamps, dtype=np.int64)
-    return EpisodeRecord(t=(st - st[0]) * 1e-9, q=q, qd=qd, effort=eff, q_ref=q_ref,
-                         ball_pos=ball_pos, cup_pos=cup_pos, cup_axis=quaternion_z_axis(quat),
-                         info={"transport": "bag", "bag": str(reader.path),
-                               "episode": info.label, "stamps_ns": st})
+        if e.size == len(m.name):
+            eff[i] = e[idx]
+    ticks = np.array([s for s, _ in keep], dtype=np.int64)
+
+    def pose_stream(topic, with_axis):
+        msgs = poses[topic]
+        return Stream(topic, [s for s, _ in msgs], pose_rows(
+            [(p.position.x, p.position.y, p.position.z) for _, p in msgs],
+            [(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for _, p in msgs]
+            if with_axis else None))
+    kinematics = None
+    if not cup_tracked:
+        from ballcup_ros.robot.kinematics import CupKinematics
+        kinematics = CupKinematics().rim_path
+    try:
+        record = assemble_record(
+            ticks, q, qd, eff, ball=pose_stream(BALL_POSE, False),
+            cup=pose_stream(CUP_POSE, True) if cup_tracked else None,
+            refs=Stream("ref", [s for s, _ in refs], np.array([r for _, r in refs], dtype=float).reshape(-1, nj)),
+            first_ns=first, last_ns=last, period_ns=period, max_age_ns={"ball": 50_000_000, "cup": 50_000_000},
+            cup_from_q=kinematics, info={"transport": "bag", "bag": str(reader.path), "episode": info.label,
+                                          "stamps_ns": ticks})
+    except StreamFault as exc:
+        raise ReplayError(f"{where}: {exc}") from None
+    record.t = (ticks - ticks[0]) * 1e-9
+    return record
 
 
 def _require(reader: BagReader, topics: Mapping[str, str], what: str) -> None:

@@ -1,8 +1,10 @@
 """Schema and loader of the simulated toy and physics (``config/sim.yaml``).
 
 Read by :class:`ballcup_ros.sim.simulator.BallCupSim` and the ``sim`` node only: the ball, the
-string, contacts, time steps and perturbations of the simulated world. The arm and its cup are
-the robot description's (``config/robot.yaml``, :mod:`ballcup_ros.robot.description`).
+string, contacts, time steps and perturbations of the simulated world, and the timing of the
+sim node's hardware mode (``hardware.*``: stamp jitter, motion capture rate, latency, loss).
+The arm and its cup are the robot description's (``config/robot.yaml``,
+:mod:`ballcup_ros.robot.description`).
 """
 from __future__ import annotations
 
@@ -15,9 +17,11 @@ from ballcup_ros.robot.description import MOVED_TO_ROBOT, ROBOT_CONFIG, robot_de
 __all__ = ["SIM_SCHEMA", "load_sim_config"]
 
 SIM_SCHEMA = [
-    Param("mode", str, "lockstep or realtime (sim node)", one_of("lockstep", "realtime")),
+    Param("mode", str, "lockstep, realtime or hardware (sim node)",
+          one_of("lockstep", "realtime", "hardware")),
     ROBOT_CONFIG,
-    Param("seed", int, "seed of the perturbation generator", non_negative),
+    Param("seed", int, "seed of the perturbation generator (and of hardware mode's jitter and "
+          "loss draws, a generator of their own)", non_negative),
     Param("control_period", float, "s per command", in_range(1e-4, 0.1)),
     Param("physics_timestep", float, "s per physics step", in_range(1e-5, 0.1)),
     Param("start_posture", "float[]", "rad, one angle per joint of the robot description"),
@@ -36,6 +40,17 @@ SIM_SCHEMA = [
     Param("perturbation.joint_position_noise_std", float, "rad", non_negative),
     Param("perturbation.joint_velocity_noise_std", float, "rad/s", non_negative),
     Param("perturbation.command_delay_max", int, "control periods", in_range(0, 50)),
+    Param("hardware.stamp_jitter", float,
+          "s, std of the Gaussian jitter on the /joint_states and motion capture stamps (mode hardware)",
+          in_range(0.0, 0.002)),
+    Param("hardware.mocap_rate", float, "Hz, motion capture samples of /ball/pose and /cup/pose "
+          "(mode hardware)", in_range(1.0, 1000.0)),
+    Param("hardware.mocap_latency", float, "s from a motion capture sample to its publication "
+          "(mode hardware)", in_range(0.0, 0.1)),
+    Param("hardware.mocap_loss", float, "fraction of motion capture samples lost, per body "
+          "(mode hardware)", in_range(0.0, 0.5)),
+    Param("hardware.state_loss", float, "fraction of /joint_states lost (mode hardware)",
+          in_range(0.0, 0.5)),
 ]
 
 

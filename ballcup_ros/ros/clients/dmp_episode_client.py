@@ -39,11 +39,9 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, DMP_REFERENCE, JOINT_STATES, weights_hash
-from ballcup_ros.ros.logic.episode_timeline import (
-    Stream, StreamFault, check_monotonic, hold_previous, resample, stream_gaps)
-from ballcup_ros.ros.nodes._ros import qos, resolve_sensor_qos, stamp_to_ns
+from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
 from ballcup_ros.task.episode import EpisodeRecord
-from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, check_monotonic, pose_rows
 
 __all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
 
@@ -268,7 +266,8 @@ class RosRobot:
                 break
             except RobotTimeout:
                 if left <= 0.5:
-                    raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for /joint_states") from None
+                    raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for /joint_states"
+                                       + self._why_no_states()) from None
             if self.reset_client.service_is_ready():
                 try:
                     self.reset(min(2.0, max(0.1, deadline - time.monotonic())), call_timeout=2.0)
@@ -276,6 +275,18 @@ class RosRobot:
                     pass                        # not back yet (or a stale service): try again
         for client in (self.start_client, self.goto_client):
             self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
+
+    def _why_no_states(self) -> str:
+        """What is known about absent joint states: rejected ones, or a QoS that cannot match."""
+        if self.faults["rejected_joint_states"]:
+            return (f"; {self.faults['rejected_joint_states']} /joint_states were rejected, the last "
+                    f"because: {self.last_rejection}")
+        topic = self.node.resolve_topic_name(JOINT_STATES)
+        offered = publishers_reliability(self.node, JOINT_STATES)
+        if offered and "reliable" not in offered and self.sensor_qos[JOINT_STATES][1].startswith("reliable"):
+            return (f"; {topic} is published best effort but subscribed reliable: set "
+                    "qos.joint_states:=best_effort (or auto, with the driver started first)")
+        return "" if offered else f"; nobody publishes {topic}"
 
     @property
     def has_sim_reset(self) -> bool:
@@ -427,57 +438,39 @@ class RosRobot:
 
     def _record(self, first_ns: int, last_ns: int, info: dict) -> EpisodeRecord:
         """The episode from ``first_ns`` to ``last_ns`` (stamps of its first and last joint
-        states) assembled by time (:mod:`ballcup_ros.ros.logic.episode_timeline`): the joint
-        states' stamps are the time line, ball, cup and reference are resampled onto it.
+        states) assembled by time (:func:`ballcup_ros.task.timeline.assemble_record`): the
+        joint states' stamps are the time line, ball, cup and reference are resampled onto it.
 
         Raises StreamFault for stamps running backwards or a stream without samples."""
         js_all = Stream("joint_states", [ns for ns, _ in self._js], np.arange(len(self._js))[:, None])
         check_monotonic(js_all, first_ns)
         js = js_all.window(first_ns, last_ns)
-        if js.stamps.size == 0:
-            raise StreamFault("no /joint_states samples in the episode")
-        ticks = js.stamps
-        msgs = [self._js[int(i)][1] for i in js.values[:, 0]]
-        q, qd, eff = self._joint_arrays(msgs)
-        streams = {"ball": self._pose_stream("ball", with_axis=False),
-                   "cup": self._pose_stream("cup", with_axis=True)}
-        info.update(transport="ros", first_stamp_ns=first_ns, last_stamp_ns=last_ns, cup_source=self.cup_source)
-        gaps, longest, rates, stale, oldest = {}, {}, {}, {}, {}
-        m, g, r = stream_gaps(ticks, first_ns, last_ns, self.dt_ns)
-        gaps["joint_states"], longest["joint_states"], rates["joint_states"] = m, g, r
-        resampled = {}
-        for key, stream in streams.items():
-            if key == "cup" and self.cup_source == "kinematics":
-                continue
-            check_monotonic(stream, first_ns)
-            age = self.max_age_ns[key]
-            window = stream.window(first_ns - age, last_ns + age)
-            inside = window.stamps[(window.stamps >= first_ns) & (window.stamps <= last_ns)]
-            m, g, r = stream_gaps(inside, first_ns, last_ns, self.dt_ns if rates["joint_states"] and
-                                  _same_stamps(inside, ticks) else None)
-            gaps[key], longest[key], rates[key] = m, g, r
-            if window.stamps.size == 0:
-                raise StreamFault(f"no {key} pose samples in the episode (is the motion capture publishing on "
-                                  f"{self.node.resolve_topic_name(BALL_POSE if key == 'ball' else CUP_POSE)}, "
-                                  f"with a QoS this subscription matches: {self.sensor_qos_names()}?)")
-            resampled[key] = resample(window, ticks, normalize=_unit_axis if key == "cup" else None)
-            stale[key] = int(np.count_nonzero(resampled[key].age_ns > age))
-            oldest[key] = float(resampled[key].age_ns.max()) * 1e-9
-        ball_pos = resampled["ball"].values
-        if self.cup_source == "kinematics":
-            cup_pos, cup_axis = self.cup_from_q(q)
-        else:
-            cup_pos, cup_axis = resampled["cup"].values[:, :3], resampled["cup"].values[:, 3:]
-        refs = self._decoded["ref"]
-        q_ref = hold_previous(Stream("ref", [ns for ns, _ in refs],
-                                     [m.points[0].positions for _, m in refs] if refs else
-                                     np.empty((0, len(self.joint_names)))).window(first_ns - 10**18, last_ns), ticks)
-        info.update(gaps=gaps, longest_gap=longest, rates_hz=rates, stale_samples=stale,
-                    max_sample_age=oldest, max_gap=max(longest.values()),
+        q, qd, eff = self._joint_arrays([self._js[int(i)][1] for i in js.values[:, 0]])
+        ball, cup, refs = (self._decoded[k] for k in ("ball", "cup", "ref"))
+        if not ball:
+            raise StreamFault(f"no ball poses in the episode (is the motion capture publishing on "
+                              f"{self.node.resolve_topic_name(BALL_POSE)}, with a QoS this subscription "
+                              f"matches: {self.sensor_qos_names()}?)")
+        if self.cup_source == "mocap" and not cup:
+            raise StreamFault(f"no cup poses in the episode on {self.node.resolve_topic_name(CUP_POSE)} "
+                              "(cup_source:=kinematics takes the cup from the measured joints)")
+        info.update(transport="ros", first_stamp_ns=first_ns, last_stamp_ns=last_ns,
                     rejected_samples={k: v - self._faults_at_reset.get(k, 0) for k, v in self.faults.items()
                                       if k.startswith("rejected_")})
-        return EpisodeRecord(t=(ticks - first_ns) * 1e-9, q=q, qd=qd, effort=eff, q_ref=q_ref,
-                             ball_pos=ball_pos, cup_pos=cup_pos, cup_axis=cup_axis, info=info)
+        return assemble_record(
+            js.stamps, q, qd, eff,
+            ball=Stream("ball", [ns for ns, _ in ball], pose_rows([_position(m) for _, m in ball])),
+            cup=None if self.cup_source == "kinematics" else Stream(
+                "cup", [ns for ns, _ in cup], pose_rows([_position(m) for _, m in cup],
+                                                       [_orientation(m) for _, m in cup])),
+            refs=Stream("ref", [ns for ns, _ in refs], np.array([m.points[0].positions for _, m in refs])
+                        .reshape(-1, len(self.joint_names))),
+            first_ns=first_ns, last_ns=last_ns, period_ns=self.dt_ns, max_age_ns=self.max_age_ns,
+            cup_from_q=self.cup_from_q, info=info)
+
+    def latest_state(self) -> Optional[JointState]:
+        """The last /joint_states received (since the last reset), or None."""
+        return self._js[-1][1] if self._js else None
 
     def sensor_qos_names(self) -> dict:
         """``{topic: why}`` of the QoS each sensor topic is subscribed with."""
@@ -494,28 +487,16 @@ class RosRobot:
             eff.append(e[self._mapper._index] if e.size == len(m.name) else np.full(n, np.nan))
         return np.array(q), np.array(qd), np.array(eff)
 
-    def _pose_stream(self, key: str, with_axis: bool) -> Stream:
-        """The decoded poses of ``key`` in arrival order: rows of position (3) [+ cup axis (3)]."""
-        msgs = self._decoded[key]
-        pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in msgs]).reshape(-1, 3)
-        if with_axis:
-            quats = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                               m.pose.orientation.w] for _, m in msgs]).reshape(-1, 4)
-            pos = np.hstack([pos, quaternion_z_axis(quats) if len(msgs) else np.empty((0, 3))])
-        return Stream(key, [ns for ns, _ in msgs], pos)
 
 
-def _same_stamps(stamps: np.ndarray, ticks: np.ndarray) -> bool:
-    """Whether a stream is stamped like the joint states (the lockstep sim): its nominal period
-    is then the control period."""
-    return stamps.size > 0 and bool(np.isin(stamps, ticks).all())
+def _position(msg) -> tuple[float, float, float]:
+    p = msg.pose.position
+    return p.x, p.y, p.z
 
 
-def _unit_axis(rows: np.ndarray) -> np.ndarray:
-    """Interpolated cup rows (position, axis): the axis back to unit length."""
-    out = rows.copy()
-    out[:, 3:] /= np.linalg.norm(out[:, 3:], axis=1, keepdims=True)
-    return out
+def _orientation(msg) -> tuple[float, float, float, float]:
+    o = msg.pose.orientation
+    return o.x, o.y, o.z, o.w
 
 
 def _refusal(message: str) -> Optional[dict]:

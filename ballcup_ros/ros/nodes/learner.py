@@ -44,7 +44,7 @@ Parameters (config/learner.yaml)
   and unattended_wait (a real arm without an operator), record, resume_from (a bag of an
   earlier run: continue it; see below)
 
-Time: an episode is assembled by stamps (ballcup_ros.ros.logic.episode_timeline): the joint
+Time: an episode is assembled by stamps (ballcup_ros.task.timeline): the joint
 states' stamps are its time line, whatever clock the driver uses; ball and cup poses, at
 their own rate, are interpolated onto it. Stamps running backwards within a stream, a stream
 stopping for longer than gap_limit and a clock jump abort the episode (retried).

@@ -233,7 +233,7 @@ def main(argv=None) -> int:
         print(__doc__)
         return 0
     # with the embedded sim the run is self-contained: a domain of its own; else the graph's
-    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", load_defaults("sarsa")["use_sim"])))
+    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", sarsa_defaults()["use_sim"])))
     stop = {"flag": False}
 
     def on_signal(signum, _frame):

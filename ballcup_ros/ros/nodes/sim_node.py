@@ -2,8 +2,10 @@
 
 Publishes
   /joint_states               sensor_msgs/JointState      name, position, velocity, effort (QoS stream)
-  /ball/pose                  geometry_msgs/PoseStamped   ball centre, frame ``world`` (QoS stream)
-  /cup/pose                   geometry_msgs/PoseStamped   rim centre, z out of the opening (QoS stream)
+  /ball/pose                  geometry_msgs/PoseStamped   ball centre, frame ``world`` (QoS stream;
+                                                          hardware: QoS sensor, best effort)
+  /cup/pose                   geometry_msgs/PoseStamped   rim centre, z out of the opening (QoS
+                                                          stream; hardware: QoS sensor, best effort)
   /clock                      rosgraph_msgs/Clock         simulated time (QoS state)
 Subscribes
   /effort_controller/commands std_msgs/Float64MultiArray  one torque per joint, N m (QoS state)
@@ -12,17 +14,35 @@ Services
                                                           at rest; message = JSON {"episode_start_ns"}
   /sim/status                 std_srvs/Trigger            message = JSON counters (steps, commands,
                                                           rejected, resets, late_ticks, ticks); in
-                                                          realtime also "period_us": median, p99 and
-                                                          max wall-clock tick period over the last
-                                                          5000 ticks (10 s)
+                                                          realtime and hardware also "period_us":
+                                                          median, p99 and max wall-clock tick period
+                                                          over the last 5000 ticks (10 s); in
+                                                          hardware also "hardware": counts of states
+                                                          (lost), mocap captures, samples (lost,
+                                                          released)
 Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
   mode                        lockstep: one control period per command received (deterministic);
-                              realtime: a 500 Hz wall-clock timer, zero-order hold of the last command
+                              realtime: a 500 Hz wall-clock timer, zero-order hold of the last command;
+                              hardware: realtime, timed like a real driver and motion capture (below)
   seed, control_period, physics_timestep, start_posture, ball.*, string.*, contact.*,
-  perturbation.*   - see config/sim.yaml; the arm and its cup are config/robot.yaml's
+  perturbation.*, hardware.*   - see config/sim.yaml; the arm and its cup are config/robot.yaml's
 
 Time: every message of one step carries the same stamp. Stamps and /clock never run
 backwards: the clock goes on across resets (the episode's start time is in the reset reply).
+Hardware mode (``mode:=hardware``, the realtime timer and hold, both timers on the steady clock)
+times its messages as a real arm driver and motion capture would, with ``hardware.*``:
+/joint_states at each 500 Hz tick stamped with the node's clock (ROS time: the wall clock, or
+/clock under use_sim_time) plus Gaussian jitter (``stamp_jitter``, s), strictly increasing, a
+fraction ``state_loss`` not published; /ball/pose and /cup/pose from a timer of their own at
+``mocap_rate`` Hz, each the pose at that timer's tick stamped with the node's clock then (plus
+jitter, its own stream), published ``mocap_latency`` s later (at the first tick of either timer
+after that), each body's sample lost with probability ``mocap_loss``; samples taken before a
+reset may still arrive after it, older than the episode's start. The reset reply's
+``episode_start_ns`` is the stamp of the state published at the reset (never lost), on the
+node's clock; /clock stays the simulated time of the physics, a clock of its own. Jitter and
+loss come from generators of their own seeded by ``seed``
+(:class:`ballcup_ros.ros.logic.hardware_timing.HardwareTiming`), the physics' draws are as in
+the other modes.
 Protocol (lockstep): a /joint_states after each reset and after each step; the sim steps
 exactly once per command received and otherwise waits. A command that is not one finite
 number per joint is rejected (throttled error, counted) and the last valid one is used instead; until
@@ -39,6 +59,7 @@ from collections import deque
 import mujoco
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -46,6 +67,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, SIM_RESET
+from ballcup_ros.ros.logic.hardware_timing import HardwareTiming
 from ballcup_ros.ros.logic.sim_bookkeeping import CommandHold, SimClock
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
 from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
@@ -75,9 +97,16 @@ class SimNode(Node):
         self._last_tick_ns = None
         self._warn = Throttle(1.0)
 
+        # hardware mode: driver and motion capture timing (None in lockstep and realtime)
+        self.hw = HardwareTiming(
+            stamp_jitter=params["hardware.stamp_jitter"], mocap_latency=params["hardware.mocap_latency"],
+            mocap_loss=params["hardware.mocap_loss"], state_loss=params["hardware.state_loss"],
+            seed=params["seed"]) if self.mode == "hardware" else None
+        mocap_qos = qos("sensor") if self.hw is not None else qos("stream")
+
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, qos("stream"))
-        self.ball_pub = self.create_publisher(PoseStamped, BALL_POSE, qos("stream"))
-        self.cup_pub = self.create_publisher(PoseStamped, CUP_POSE, qos("stream"))
+        self.ball_pub = self.create_publisher(PoseStamped, BALL_POSE, mocap_qos)
+        self.cup_pub = self.create_publisher(PoseStamped, CUP_POSE, mocap_qos)
         self.clock_pub = self.create_publisher(Clock, "/clock", qos("state"))
         self.create_subscription(Float64MultiArray, EFFORT_COMMANDS,
                                  self._on_command, qos("state"))
@@ -94,15 +123,30 @@ class SimNode(Node):
         self._clock_wanted = True
         if self.mode == "realtime":
             self.create_timer(self.sim.dt, self._on_tick)
+        extra = ""
+        if self.hw is not None:
+            # the steady clock: under use_sim_time the node's clock follows the /clock this very
+            # node publishes from its ticks, and a timer on it would never fire
+            steady = RosClock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(self.sim.dt, self._on_tick, clock=steady)
+            self.create_timer(1.0 / params["hardware.mocap_rate"], self._on_mocap, clock=steady)
+            extra = (f", mocap {params['hardware.mocap_rate']:g} Hz "
+                     f"+{params['hardware.mocap_latency'] * 1e3:g} ms, "
+                     f"loss {params['hardware.mocap_loss']:g}, "
+                     f"jitter {params['hardware.stamp_jitter'] * 1e6:g} us")
         self.get_logger().info(
             f"MuJoCo stand-in ready: mode={self.mode}, {1 / self.sim.dt:.0f} Hz, "
-            f"string {self.sim.string_length:.3f} m")
+            f"string {self.sim.string_length:.3f} m{extra}")
         self._publish_state()
 
     # -- time ----------------------------------------------------------------------
     @property
     def now_ns(self) -> int:
         return self.clock.now_ns(self.sim.steps)
+
+    def _ros_now_ns(self) -> int:
+        """The node's clock (ROS time), ns: what hardware mode stamps with."""
+        return self.get_clock().now().nanoseconds
 
     # -- commands ------------------------------------------------------------------
     def _on_command(self, msg):
@@ -123,6 +167,8 @@ class SimNode(Node):
             self._periods.append(now - self._last_tick_ns)
         self._last_tick_ns = now
         self.stats["ticks"] += 1
+        if self.hw is not None:
+            self._release_mocap(self._ros_now_ns())
         tau, late = self.hold.tick()
         if tau is None:
             self.clock.idle()                           # braked: time goes on
@@ -148,8 +194,8 @@ class SimNode(Node):
         self.sim.reset()
         self.hold.reset()
         self.stats["resets"] += 1
-        self._publish_state()
-        return start
+        stamp = self._publish_state(at_reset=True)
+        return start if self.hw is None else stamp     # hardware: the node's clock
 
     def _on_reset(self, _request, response):
         start = self._reset()
@@ -160,6 +206,8 @@ class SimNode(Node):
 
     def _on_status(self, _request, response):
         status = dict(self.stats)
+        if self.hw is not None:
+            status["hardware"] = dict(self.hw.counts)
         if self._periods:
             periods = np.array(self._periods) * 1e-3
             status["period_us"] = {"median": float(np.median(periods)),
@@ -176,8 +224,13 @@ class SimNode(Node):
             self._clock_wanted = self.clock_pub.get_subscription_count() > 0
         return self._clock_wanted
 
-    def _publish_state(self):
-        sim, stamp = self.sim, ns_to_stamp(self.now_ns)
+    def _publish_state(self, at_reset: bool = False) -> int:
+        """Publish the state after a step, an idle tick or a reset; returns the stamp of its
+        /joint_states (ns)."""
+        if self.hw is not None:
+            return self._publish_hardware_state(at_reset)
+        stamp_ns = self.now_ns
+        sim, stamp = self.sim, ns_to_stamp(stamp_ns)
         js = self._js
         js.header.stamp = stamp
         js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
@@ -195,6 +248,40 @@ class SimNode(Node):
         self.ball_pub.publish(ball)
         self.cup_pub.publish(cup)
         self.js_pub.publish(js)                         # last: it triggers the next tick
+        return stamp_ns
+
+    # -- publishing, hardware mode ---------------------------------------------------------
+    def _publish_hardware_state(self, at_reset: bool) -> int:
+        sim = self.sim
+        stamp_ns, publish = self.hw.joint_state(self._ros_now_ns(), keep=at_reset)
+        if self._clock_listeners(sim.steps):            # /clock: the physics' simulated time
+            self._clock_msg.clock = ns_to_stamp(self.now_ns)
+            self.clock_pub.publish(self._clock_msg)
+        if publish:
+            js = self._js
+            js.header.stamp = ns_to_stamp(stamp_ns)
+            js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
+            self.js_pub.publish(js)
+        return stamp_ns
+
+    def _on_mocap(self):
+        """A motion capture sample of the ball and the cup, queued until it is due."""
+        now = self._ros_now_ns()
+        sim = self.sim
+        self.hw.capture(now, {"ball": (sim.ball_pos, None),
+                              "cup": (sim.cup_pos, _quat_xyzw(sim.cup_orientation))})
+        self._release_mocap(now)
+
+    def _release_mocap(self, now_ns: int):
+        for body, stamp_ns, (pos, quat) in self.hw.due(now_ns):
+            msg, pub = (self._ball, self.ball_pub) if body == "ball" else (self._cup, self.cup_pub)
+            msg.header.stamp = ns_to_stamp(stamp_ns)
+            p = msg.pose.position
+            p.x, p.y, p.z = float(pos[0]), float(pos[1]), float(pos[2])
+            if quat is not None:
+                o = msg.pose.orientation
+                o.x, o.y, o.z, o.w = quat
+            pub.publish(msg)
 
 
 def make_node(**node_kwargs) -> SimNode:

@@ -22,8 +22,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ballcup_ros.task.episode_record import EpisodeRecord
+from ballcup_ros.task.reward import quaternion_z_axis
+
 __all__ = ["Stream", "StreamFault", "Resampled", "check_monotonic", "resample", "stream_gaps",
-           "hold_previous"]
+           "hold_previous", "assemble_record", "pose_rows"]
 
 
 class StreamFault(ValueError):
@@ -190,3 +193,95 @@ def stream_gaps(stamps_ns: np.ndarray, first_ns: int, last_ns: int,
     missing += int(max((s[0] - first_ns) // period_ns, 0) + max((last_ns - s[-1]) // period_ns, 0))
     rate = (s.size - 1) / ((s[-1] - s[0]) * 1e-9) if s.size > 1 and s[-1] > s[0] else 0.0
     return missing, float(intervals.max()) * 1e-9, float(rate)
+
+
+def assemble_record(ticks_ns, q, qd, effort, ball: Stream, cup: Optional[Stream], refs: Stream,
+                    first_ns: int, last_ns: int, period_ns: int, max_age_ns: dict,
+                    cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None, info: Optional[dict] = None):
+    """The :class:`~ballcup_ros.task.episode_record.EpisodeRecord` of an episode from its streams.
+
+    Parameters
+    ----------
+    ticks_ns : ndarray, (n,) int
+        The joint states' stamps from ``first_ns`` to ``last_ns``, sorted: the time line.
+    q, qd, effort : ndarray, (n, n_joints)
+        The joint states at those ticks (rad, rad/s, N m).
+    ball : Stream
+        Ball centres (m, 3 columns) in arrival order.
+    cup : Stream or None
+        Rim centres and cup axes (6 columns) in arrival order; None: the cup from
+        ``cup_from_q(q) -> (positions (n, 3), axes (n, 3))``.
+    refs : Stream
+        Reference positions (n_joints columns) by the stamp of the state they answer.
+    first_ns, last_ns : int
+        The episode's first and last tick.
+    period_ns : int
+        The control period: the nominal period of the joint states, and of a pose stream
+        stamped like them (the lockstep simulator).
+    max_age_ns : dict
+        ``{"ball": ns, "cup": ns}``: a resampled pose further than this from a tick is stale.
+    info : dict, optional
+        Facts to start the record's ``info`` with.
+
+    Returns
+    -------
+    EpisodeRecord
+        ``t`` (n,) s since ``first_ns``; ``info`` gains ``gaps`` (missing samples per stream),
+        ``longest_gap`` and ``max_gap`` (s), ``rates_hz``, ``stale_samples`` and
+        ``max_sample_age`` (s) per pose stream, ``cup_source``.
+
+    Raises
+    ------
+    StreamFault
+        Stamps running backwards in a pose stream, or a stream without samples.
+    """
+    ticks = np.asarray(ticks_ns, dtype=np.int64)
+    if ticks.size == 0:
+        raise StreamFault("no joint states in the episode")
+    info = dict(info or {})
+    gaps, longest, rates, stale, oldest = {}, {}, {}, {}, {}
+    gaps["joint_states"], longest["joint_states"], rates["joint_states"] = stream_gaps(
+        ticks, first_ns, last_ns, period_ns)
+    resampled = {}
+    for key, stream in (("ball", ball), ("cup", cup)):
+        if stream is None:
+            continue
+        check_monotonic(stream, first_ns)
+        age = int(max_age_ns[key])
+        window = stream.window(first_ns - age, last_ns + age)
+        inside = window.stamps[(window.stamps >= first_ns) & (window.stamps <= last_ns)]
+        like_ticks = inside.size > 0 and bool(np.isin(inside, ticks).all())
+        gaps[key], longest[key], rates[key] = stream_gaps(inside, first_ns, last_ns,
+                                                          period_ns if like_ticks else None)
+        resampled[key] = resample(window, ticks, normalize=_unit_axis if key == "cup" else None)
+        stale[key] = int(np.count_nonzero(resampled[key].age_ns > age))
+        oldest[key] = float(resampled[key].age_ns.max()) * 1e-9
+    if cup is None:
+        if cup_from_q is None:
+            raise StreamFault("no cup poses and no forward kinematics to compute them")
+        cup_pos, cup_axis = cup_from_q(np.asarray(q))
+    else:
+        cup_pos, cup_axis = resampled["cup"].values[:, :3], resampled["cup"].values[:, 3:]
+    q_ref = hold_previous(refs.window(np.iinfo(np.int64).min, last_ns), ticks)
+    info.update(cup_source="mocap" if cup is not None else "kinematics", gaps=gaps, longest_gap=longest,
+                rates_hz=rates, stale_samples=stale, max_sample_age=oldest, max_gap=max(longest.values()))
+    return EpisodeRecord(t=(ticks - first_ns) * 1e-9, q=np.asarray(q), qd=np.asarray(qd),
+                         effort=np.asarray(effort), q_ref=q_ref, ball_pos=resampled["ball"].values,
+                         cup_pos=cup_pos, cup_axis=cup_axis, info=info)
+
+
+def _unit_axis(rows: np.ndarray) -> np.ndarray:
+    """Interpolated cup rows (position, axis): the axis back to unit length."""
+    out = rows.copy()
+    out[:, 3:] /= np.linalg.norm(out[:, 3:], axis=1, keepdims=True)
+    return out
+
+
+def pose_rows(positions, quaternions=None) -> np.ndarray:
+    """Rows of a pose stream: positions (m, 3) [and the z axes of quaternions (m, 4) x, y, z, w:
+    the cup's axis], as :func:`assemble_record` takes them."""
+    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if quaternions is None:
+        return pos
+    quats = np.asarray(quaternions, dtype=float).reshape(-1, 4)
+    return np.hstack([pos, quaternion_z_axis(quats) if len(quats) else np.empty((0, 3))])
