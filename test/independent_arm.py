@@ -12,11 +12,13 @@ work with hardware they did not write. Code or configuration shared with the pro
 also share its mistakes (the same joint order, the same clock, the same QoS, the same dynamics
 parameters) and hide them. So this file imports no ``ballcup_ros`` module and nothing from
 ``test/``, reads no project YAML, and knows the arm only from the URDF given on the command
-line (through Pinocchio). It has its own friction, its own clock (an offset, jittered wall
-clock), its own joint order in ``/joint_states`` and its own guess of where the cup sits.
+line (through Pinocchio). It has its own friction, its own clock (wall time at start-up plus
+an offset, advanced by the arm's time, jittered), its own joint order in ``/joint_states`` and its own guess of where the cup sits.
 
 Physics: ``pin.aba`` forward dynamics, semi-implicit Euler in <= 1 ms substeps covering the
-real wall time between control ticks (at most 20 ms a tick), viscous friction (implicit in the
+real wall time between control ticks (at most ``--max-tick-span``, 4 ms, a tick: a real arm's
+driver is real-time, this host is not, and a stall of this process must not let the arm run
+open-loop on a stale command; the driver's clock then pauses with the arm), viscous friction (implicit in the
 velocity update, so light wrist links stay stable), torques clipped
 to the URDF effort limits. Brakes hold the arm until the first effort command arrives (and
 again, for good, if the state ever becomes non-finite). No position limits, no /sim/reset.
@@ -52,7 +54,6 @@ from std_msgs.msg import Float64MultiArray
 
 WAM_START = [0.0, 0.5876, 0.0, 1.36, 0.0, -0.3207, -1.57]
 SUBSTEP = 1e-3                     # s, physics substep
-MAX_TICK_SPAN = 20e-3              # s, most wall time one control tick integrates
 RX90 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # cup z = tool -y
 
 
@@ -94,6 +95,10 @@ def parse_args(argv):
       help="comma-separated faults, the next one on each SIGUSR1: mocap_pause (no mocap for "
       "--mocap-pause s), stamps_backwards (joint-state stamps 0.5 s back), clock_jump (all stamps 5 s on)")
     a("--mocap-pause", type=float, default=1.0, metavar="S", help="length of a mocap_pause fault [s]")
+    a("--max-tick-span", type=float, default=0.004, metavar="S",
+      help="most time one control tick advances the arm and the driver's clock [s]: this host is not "
+      "real-time, and a stall of the stand-in itself would otherwise let the arm run open-loop on a "
+      "stale command, which a real arm's real-time driver never does; the stall is counted and logged")
     a("--stats-file", default=None, help="JSON counters, written every second and on exit")
     a("--seed", type=int, default=0, help="seed of jitter, loss and the shuffled order")
     args = p.parse_args(argv)
@@ -107,7 +112,7 @@ def parse_args(argv):
 
 
 class Stamps:
-    """One stream's stamps: wall clock + offset + jitter, strictly increasing."""
+    """One stream's stamps: the driver's clock + offset + jitter, strictly increasing."""
 
     def __init__(self, offset_s, jitter_s, rng):
         self.shift, self.jitter, self.rng, self.last = int(offset_s * 1e9), jitter_s * 1e9, rng, None
@@ -187,6 +192,7 @@ class ArmDriver(Node):
                           mocap_dropped=0)
         self.period_ns = int(1e9 / args.rate)
         self.last_tick = time.monotonic_ns()
+        self.clock_ns = time.time_ns()     # the driver's own clock, advanced by the arm's time
         self.first_cmd = None              # monotonic ns of the first accepted command
         self.done_faults = set()
         self.mocap_on = True
@@ -253,10 +259,12 @@ class ArmDriver(Node):
                 self.get_logger().warning(f"control tick {span_ns * 1e-6:.1f} ms after the last "
                                           f"({st['missed_deadlines']} missed deadlines so far)",
                                           throttle_duration_sec=2.0)
+        span = min(span_ns * 1e-9, self.args.max_tick_span)
         if not self.braked:
-            self.integrate(min(span_ns * 1e-9, MAX_TICK_SPAN))
+            self.integrate(span)
+        self.clock_ns += int(span * 1e9)   # the driver's clock: the arm's time, not this host's
         self.faults(now)
-        stamp = self.js_stamps(time.time_ns())
+        stamp = self.js_stamps(self.clock_ns)
         set_stamp(self.js.header, stamp)
         k = len(self.sel)
         self.pos_buf[:k] = self.q[self.sel]
@@ -331,7 +339,7 @@ class ArmDriver(Node):
     def capture(self):
         now = time.monotonic_ns()
         if self.mocap_on:
-            stamp = self.mocap_stamps(time.time_ns())
+            stamp = self.mocap_stamps(self.clock_ns)
             pin.framesForwardKinematics(self.model, self.kin, self.q)
             tool = self.kin.oMf[self.tool]
             rot, pos = tool.rotation, tool.translation

@@ -115,32 +115,6 @@ def test_separate_processes_give_the_same_episode(spawn, ros_env, free_domain_id
         assert child.returncode == 0, child.output()
 
 
-# -- a different robot behind the same topics ----------------------------------------------------
-
-def test_dmp_and_torque_nodes_work_against_another_sim(dmp_file, free_domain_id):
-    from ballcup_ros.motion.dmp import DMP
-    from ballcup_ros.ros.nodes import dmp_node, torque_node
-
-    from _standin import make_standin
-    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"],
-                      factories=[make_standin, torque_node.make_node, dmp_node.make_node],
-                      domain_id=free_domain_id)
-    try:
-        g.robot.wait_for_robot(15)
-        rec = g.robot.run(DMP.load(dmp_file).weights)
-        assert rec.info["gaps"] == {"joint_states": 0, "ball": 0, "cup": 0}
-        rms = float(np.sqrt(np.mean((rec.q - rec.q_ref) ** 2)))
-        assert rms <= 0.01, rms
-        status = g.status("/sim/status")
-        assert status["steps"] == status["commands"] == len(rec) - 1
-        # the stand-in's made-up ball: 0.4 m straight below the anchor, which is 0.1 m below
-        # the rim along the cup axis - not what MuJoCo's swinging ball does
-        expected = rec.cup_pos - 0.1 * rec.cup_axis - [0.0, 0.0, 0.4]
-        np.testing.assert_allclose(rec.ball_pos, expected, atol=1e-9)
-    finally:
-        g.close()
-
-
 # -- bad input from a separate publisher ---------------------------------------------------------
 
 def test_graph_survives_bad_commands_and_references(graph, dmp_file):

@@ -34,7 +34,9 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
         "first_stamp_ns": info.get("first_stamp_ns"),
         "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
         "dmp": {k: start.get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},
-        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"),
+        "gaps": info.get("gaps"), "max_gap": info.get("max_gap"), "longest_gap": info.get("longest_gap"),
+        "rates_hz": info.get("rates_hz"), "stale_samples": info.get("stale_samples"),
+        "max_sample_age": info.get("max_sample_age"), "cup_source": info.get("cup_source"),
         "rejected_samples": info.get("rejected_samples"),
         "episode_params": info.get("reset", {}).get("episode_params"),
     }

@@ -115,22 +115,20 @@ class RosRobot:
                            bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
-        choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
+        self._qos_choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
         #: the QoS each sensor topic is subscribed with: {topic: (profile, why)}
-        self.sensor_qos = resolve_sensor_qos(node, choice)
-        node.create_subscription(JointState, JOINT_STATES, self._keeper(JOINT_STATES),
-                                 self.sensor_qos[JOINT_STATES][0])
+        self.sensor_qos = resolve_sensor_qos(node, self._qos_choice)
         # poses and references are kept as CDR bytes during the episode (no Python message
         # objects in the control loop) and decoded afterwards
         self._raw: dict[str, list] = {"ball": [], "cup": [], "ref": []}
         self._types = {"ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
-        for topic, key in ((BALL_POSE, "ball"), (CUP_POSE, "cup"), (DMP_REFERENCE, "ref")):
-            profile = self.sensor_qos[topic][0] if topic in self.sensor_qos else qos("stream")
-            node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
-                                     profile, raw=True)
-        if self.cup_source == "auto":
-            self.cup_source = "mocap" if node.get_publishers_info_by_topic(
-                node.resolve_topic_name(CUP_POSE)) else "kinematics"
+        self._sensor_subs: dict = {}
+        for topic in (JOINT_STATES, BALL_POSE, CUP_POSE):
+            self._subscribe(topic)
+        node.create_subscription(JointTrajectory, DMP_REFERENCE, self._raw_keeper(DMP_REFERENCE, "ref"),
+                                 qos("stream"), raw=True)
+        self._cup_choice = cup_source
+        self._choose_cup_source()
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
         self._weights_msg = Float64MultiArray()
@@ -143,6 +141,41 @@ class RosRobot:
         self.stop_client = node.create_client(Trigger, "/dmp/stop")
 
     # -- plumbing ------------------------------------------------------------------------
+    def _subscribe(self, topic: str) -> None:
+        """(Re)create the subscription of a sensor topic with its profile in :attr:`sensor_qos`."""
+        old = self._sensor_subs.pop(topic, None)
+        if old is not None:
+            self.node.destroy_subscription(old)
+        profile = self.sensor_qos[topic][0]
+        if topic == JOINT_STATES:
+            sub = self.node.create_subscription(JointState, topic, self._keeper(topic), profile)
+        else:
+            key = "ball" if topic == BALL_POSE else "cup"
+            sub = self.node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
+                                                profile, raw=True)
+        self._sensor_subs[topic] = sub
+
+    def _choose_cup_source(self) -> None:
+        if self._cup_choice == "auto":
+            self.cup_source = "mocap" if publishers_reliability(self.node, CUP_POSE) else "kinematics"
+
+    def settle_sensor_qos(self, wait: float = 2.0) -> list[str]:
+        """Look again at the ``auto`` topics that had no publisher when this client was made (a
+        driver or mocap started after the learner) and resubscribe those whose publishers offer
+        another reliability; decide an ``auto`` cup source. Returns the topics resubscribed."""
+        pending = {t: "auto" for t, c in self._qos_choice.items()
+                   if c == "auto" and "no publisher" in self.sensor_qos[t][1]}
+        changed = []
+        if pending:
+            for topic, value in resolve_sensor_qos(self.node, pending, wait).items():
+                before = self.sensor_qos[topic][0].reliability
+                self.sensor_qos[topic] = value
+                if value[0].reliability != before:
+                    self._subscribe(topic)
+                    changed.append(topic)
+        self._choose_cup_source()
+        return changed
+
     def _keeper(self, topic):
         arrived = self._js
 
@@ -275,6 +308,7 @@ class RosRobot:
                     pass                        # not back yet (or a stale service): try again
         for client in (self.start_client, self.goto_client):
             self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
+        self.settle_sensor_qos()
 
     def _why_no_states(self) -> str:
         """What is known about absent joint states: rejected ones, or a QoS that cannot match."""

@@ -348,9 +348,6 @@ class LearnerRun:
             max_sample_age={"ball": params["max_sample_age.ball"], "cup": params["max_sample_age.cup"]},
             cup_source=params["cup_source"], cup_from_q=kinematics.rim_path)
         self.client.should_stop = lambda: stop["flag"]
-        for topic, why in self.client.sensor_qos_names().items():
-            self.log.info(f"{node.resolve_topic_name(topic)}: {why}")
-        self.log.info(f"cup pose from {self.client.cup_source}")
         self.writer, self.records, self.loop = None, {}, None
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
 
@@ -363,6 +360,9 @@ class LearnerRun:
             print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
                   f"this ROS_DOMAIN_ID?)", file=sys.stderr)
             return 1
+        for topic, why in self.client.sensor_qos_names().items():
+            self.log.info(f"{self.node.resolve_topic_name(topic)}: {why}")
+        self.log.info(f"cup pose from {self.client.cup_source}")
         optimizer, _ = optimizer_class(self.algorithm).for_learning(
             dmp=self.dmp, rng=np.random.default_rng(self.seed), **self.options)
         if self.point is not None:

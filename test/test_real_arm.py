@@ -1,0 +1,220 @@
+"""The graph on a robot it did not write: the independent stand-in of a real arm
+(test/independent_arm.py: Pinocchio forward dynamics of the URDF on the wall clock, its own
+clock for the stamps with an offset and jitter, joints in another order plus a gripper joint,
+motion capture at 120 Hz on a separate timer, best effort, 4 ms late) with the project's own
+``torque`` (realtime), ``dmp`` and ``learner`` (``use_sim:=false``), the operator's Enter presses
+on the learner's stdin. Nothing here shares the stand-in's code or the simulator's stamps.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ballcup_ros.robot.description import robot_description
+
+pytestmark = pytest.mark.ros
+
+REPO = Path(__file__).resolve().parents[1]
+STANDIN = REPO / "test" / "independent_arm.py"
+PROMPT = "let the ball hang still, then press Enter"
+#: RMS of (reference - measured) over the movement an arm must track within (rad)
+TRACKING_RMS = 0.05
+
+
+def _exe(name):
+    return [sys.executable, "-m", "ballcup_ros", name]
+
+
+def _records(bag, name):
+    return [{k: json.loads(v) for k, v in values.items()} for _, values in bag.metadata(name)]
+
+
+def _arm(spawn, env, tmp_path, *extra, name="arm"):
+    stats = tmp_path / f"{name}.json"
+    child = spawn([sys.executable, str(STANDIN), "--urdf", str(robot_description().urdf_path),
+                   "--joint-order", "reversed", "--extra-joint", "gripper_finger",
+                   "--stats-file", str(stats), *extra], env=env, name=name)
+    child.wait_for("arm_driver ready", timeout=30, stream="stderr")
+    return child, stats
+
+
+def _controllers(spawn, env):
+    children = [spawn.exe("torque", "--ros-args", "-p", "timing:=realtime", env=env),
+                spawn.exe("dmp", env=env)]
+    for child in children:
+        child.wait_for("ready", timeout=30, stream="stderr")
+    return children
+
+
+def _learner(spawn, env, out, *params, remaps=()):
+    args = ["-p", "use_sim:=false", "-p", "evaluate_final:=false", "-p", f"output_dir:={out}",
+            "-p", "robot_timeout:=20.0"]
+    for p in params:
+        args += ["-p", p]
+    for r in remaps:
+        args += ["-r", r]
+    return spawn(_exe("learner") + ["--ros-args", *args], env=env, name="learner", stdin=subprocess.PIPE)
+
+
+def _operate(learner, confirmations: int, timeout: float, on_confirm=None) -> int:
+    """Press Enter at each of the learner's prompts (``confirmations`` times at most); returns how
+    many prompts were answered. ``on_confirm(k)`` runs after the k-th (1-based) confirmation."""
+    answered, deadline = 0, time.monotonic() + timeout
+    while learner.poll() is None and time.monotonic() < deadline:
+        prompts = learner.stderr().count(PROMPT)
+        if prompts > answered and answered < confirmations:
+            learner.popen.stdin.write(b"\n")
+            learner.popen.stdin.flush()
+            answered += 1
+            if on_confirm is not None:
+                on_confirm(answered)
+        time.sleep(0.05)
+    return answered
+
+
+def _run_dir(base):
+    (run,) = sorted(p for p in base.iterdir() if p.is_dir())
+    return run
+
+
+def _tracking_rms(bag_path):
+    """Per episode of the bag: RMS of reference minus measured position over the movement (rad)."""
+    from ballcup_ros.io.bag import BagReader
+    from ballcup_ros.io.replay import list_episodes, read_episode_record
+    reader = BagReader(bag_path)
+    out = []
+    for info in list_episodes(reader):
+        if info.kind != "explore":
+            continue
+        rec = read_episode_record(reader, info)
+        ok = ~np.isnan(rec.q_ref).any(axis=1)
+        out.append(float(np.sqrt(np.mean((rec.q_ref[ok] - rec.q[ok]) ** 2))))
+    return out
+
+
+def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env, free_domain_id,
+                                                                   tmp_path, figures):
+    from ballcup_ros.io.bag import BagReader
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    arm, stats = _arm(spawn, env, tmp_path)
+    controllers = _controllers(spawn, env)
+    out = tmp_path / "runs"
+    learner = _learner(spawn, env, out, "episodes:=2")
+    assert _operate(learner, 2, timeout=150) == 2, learner.output()
+    learner.popen.wait(timeout=60)
+    assert learner.returncode == 0, learner.output()
+    err = learner.stderr()
+    # auto QoS met the best-effort motion capture; the reliable joint states stay reliable
+    assert "/ball/pose: best_effort (auto" in err and "/joint_states: reliable (auto" in err, err
+    run = _run_dir(out)
+    bag = BagReader(run / "episodes.mcap")
+    eps = _records(bag, "episode")
+    assert [e["kind"] for e in eps] == ["explore", "explore"] and not _records(bag, "aborted"), eps
+    for ep in eps:
+        assert ep["attempts"] == 1
+        assert 100 < ep["rates_hz"]["ball"] < 140            # motion capture at its own rate ...
+        assert ep["gaps"]["ball"] < 30 and ep["longest_gap"]["ball"] < 0.05   # ... is not a gap (some late ticks)
+        assert ep["stale_samples"] == {"ball": 0, "cup": 0}
+        assert ep["first_stamp_ns"] > 900 * 10**9 + time.time_ns()      # the driver's clock, +1000 s
+    # the bag holds the best-effort mocap stream too (the recorder subscribes as the client does)
+    assert bag.message_count("/ball/pose") > 2 * 3 * 100
+    rms = _tracking_rms(run / "episodes.mcap")
+    s = json.loads(stats.read_text())
+    figures["independent arm: tracking RMS per episode [rad]"] = [round(r, 4) for r in rms]
+    figures["independent arm: missed 2 ms deadlines / ticks"] = (s["missed_deadlines"], s["ticks"])
+    assert len(rms) == 2 and max(rms) <= TRACKING_RMS, rms
+    assert "safety stop" not in "".join(c.stderr() for c in controllers)
+    for child in (*controllers, arm):
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
+def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, free_domain_id, tmp_path,
+                                                                figures):
+    """Model mismatch: every link 10 % heavier than the URDF says (and no cup or ball on the
+    stand-in, no motor inertia, its own friction): the shipped DMP (explored with a negligible
+    sigma) runs to the end with no safety stop, and still tracks. The motion capture tracks
+    only the ball, on vrpn_mocap's topic, remapped for the learner."""
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    arm, _ = _arm(spawn, env, tmp_path, "--mass-scale", "1.1", "--no-cup", "--ball-topic", "/vrpn_mocap/ball/pose")
+    controllers = _controllers(spawn, env)
+    out = tmp_path / "runs"
+    learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "cup_source:=auto",
+                       remaps=["/ball/pose:=/vrpn_mocap/ball/pose"])
+    assert _operate(learner, 1, timeout=120) == 1, learner.output()
+    learner.popen.wait(timeout=60)
+    assert learner.returncode == 0, learner.output()
+    assert "cup pose from kinematics" in learner.stderr()      # only the ball is tracked
+    assert "/vrpn_mocap/ball/pose: best_effort (auto" in learner.stderr()
+    from ballcup_ros.io.bag import BagReader
+    bag = BagReader(_run_dir(out) / "episodes.mcap")
+    assert bag.message_count("/ball/pose") > 300                # recorded under the graph's name
+    torque = controllers[0].stderr()
+    assert "safety stop" not in torque, torque
+    rms = _tracking_rms(_run_dir(out) / "episodes.mcap")
+    figures["independent arm, links +10 % mass: tracking RMS [rad]"] = round(rms[0], 4)
+    assert rms[0] <= TRACKING_RMS
+    for child in (*controllers, arm):
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
+def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_env, free_domain_id, tmp_path):
+    """A mocap stream that pauses for 1 s, joint-state stamps that run 0.5 s backwards and a
+    clock that jumps 5 s ahead, each in the middle of a movement: the episode is aborted with
+    the reason and retried with the same weights; nothing is lost from the bag."""
+    from ballcup_ros.io.bag import BagReader
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    arm, _ = _arm(spawn, env, tmp_path, "--faults-on-signal", "mocap_pause,stamps_backwards,clock_jump")
+    _controllers(spawn, env)
+    out = tmp_path / "runs"
+    learner = _learner(spawn, env, out, "episodes:=3")
+
+    def fault(k):                                   # the 1st, 3rd, 5th movement: a fault 1 s in
+        if k % 2 == 1:
+            time.sleep(1.0)
+            os.kill(arm.pid, signal.SIGUSR1)
+    assert _operate(learner, 6, timeout=240, on_confirm=fault) == 6, learner.output()
+    learner.popen.wait(timeout=60)
+    assert learner.returncode == 0, learner.output()
+    bag = BagReader(_run_dir(out) / "episodes.mcap")
+    aborted = _records(bag, "aborted")
+    eps = _records(bag, "episode")
+    assert [e["attempts"] for e in eps] == [2, 2, 2], (eps, aborted)
+    reasons = [a["reason"] for a in aborted]
+    assert len(reasons) == 3, reasons
+    assert "data gap" in reasons[0] and "ball" in reasons[0]
+    assert "ran backwards" in reasons[1]
+    assert "jumped forward" in reasons[2]
+    assert [a["weights_hash"] for a in aborted] == [e["weights_hash"] for e in eps]   # same weights
+
+
+def test_a_driver_missing_a_joint_is_refused_naming_it(spawn, ros_env, free_domain_id, tmp_path):
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    _arm(spawn, env, tmp_path, "--drop-joint", "wam_j3")
+    learner = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "robot_timeout:=3.0",
+                                           "-p", f"output_dir:={tmp_path / 'runs'}"], env=env, timeout=60)
+    assert learner.returncode == 1, learner.output()
+    assert "wam_j3" in learner.stderr() and "missing" in learner.stderr(), learner.stderr()
+
+
+def test_a_closed_stdin_is_refused_unless_unattended(spawn, ros_env, free_domain_id, tmp_path):
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    _arm(spawn, env, tmp_path)
+    _controllers(spawn, env)
+    refused = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
+                                           "-p", f"output_dir:={tmp_path / 'a'}"], env=env, timeout=90)
+    assert refused.returncode == 1, refused.output()
+    assert "nobody can confirm" in refused.stderr() and "unattended:=true" in refused.stderr()
+    unattended = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
+                                              "-p", "evaluate_final:=false", "-p", "unattended:=true",
+                                              "-p", "unattended_wait:=0.5",
+                                              "-p", f"output_dir:={tmp_path / 'b'}"], env=env, timeout=120)
+    assert unattended.returncode == 0, unattended.output()
+    assert "assuming the ball hangs still" in unattended.stderr()
