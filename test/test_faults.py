@@ -286,6 +286,53 @@ def test_weights_beyond_the_limits_are_refused_before_the_arm_moves(graph, dmp_f
     assert rec.info["gaps"] == {"joint_states": 0, "ball": 0, "cup": 0}
 
 
+def _weights_at_velocity_fraction(dmp, joint: int, lo: float, hi: float):
+    """DMP weights whose reference peaks at a speed between ``lo`` and ``hi`` of ``joint``'s
+    URDF velocity limit (the joint's weights scaled, found by bisection)."""
+    limit = joint_limits().velocity[joint]
+    probe = dmp.copy()
+
+    def peak(scale):
+        w = dmp.weights.copy()
+        w[joint] *= scale
+        probe.weights = w
+        return np.abs(probe.rollout()[2][:, joint]).max() / limit, w
+    a, b = 1.0, 1.0
+    while peak(b)[0] < hi:
+        b *= 1.5
+    for _ in range(60):
+        m = 0.5 * (a + b)
+        ratio, w = peak(m)
+        if lo < ratio < hi:
+            return w, ratio
+        a, b = (m, b) if ratio < lo else (a, m)
+    raise AssertionError("no scale found")
+
+
+def test_a_reference_beyond_the_velocity_margin_is_refused_below_the_limit(graph, dmp_file):
+    """velocity_margin 0.9: a movement whose reference reaches 95 % of a joint's velocity limit
+    is refused by the dmp node and, before that, by the learner's limit check; the arm never
+    moves. (Tracking overshoots on a real arm then stay below the torque node's safety stop.)"""
+    from ballcup_ros.robot.description import robot_description
+    from ballcup_ros.robot.safety import TrajectoryRejected
+    from ballcup_ros.ros.nodes.learner import LimitCheck
+    dmp = DMP.load(dmp_file)
+    w, ratio = _weights_at_velocity_fraction(dmp, 3, 0.92, 0.98)
+    with pytest.raises(TrajectoryRejected) as before_start:
+        LimitCheck(dmp, robot_description())(w)
+    assert ("wam_j4", "velocity") in {(v.joint, v.kind) for v in before_start.value.violations}
+    sim, node = graph.node("sim"), graph.node("dmp")
+    graph.robot.reset()
+    steps, refused = sim.stats["steps"], node.stats["rejected_movements"]
+    with pytest.raises(TrajectoryRejected) as at_start:
+        graph.robot.run(w)
+    worst = max(abs(v.value) for v in at_start.value.violations if v.kind == "velocity")
+    assert worst == pytest.approx(ratio * joint_limits().velocity[3], rel=1e-6)
+    assert worst < joint_limits().velocity[3]                 # below the URDF limit, above the margin
+    assert node.stats["rejected_movements"] == refused + 1 and sim.stats["steps"] == steps
+    LimitCheck(dmp, robot_description())(dmp.weights)         # the shipped DMP passes
+
+
 def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
     """Episodes explored with ~30x the learner's exploration (about half of such movements
     would pass a limit): every command within the torque limits, every measured position within

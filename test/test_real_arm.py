@@ -218,3 +218,30 @@ def test_a_closed_stdin_is_refused_unless_unattended(spawn, ros_env, free_domain
                                               "-p", f"output_dir:={tmp_path / 'b'}"], env=env, timeout=120)
     assert unattended.returncode == 0, unattended.output()
     assert "assuming the ball hangs still" in unattended.stderr()
+
+
+def test_auto_qos_takes_the_publishers_reliability(free_domain_id):
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.context import Context
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    from ballcup_ros.ros.nodes._ros import resolve_sensor_qos
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=free_domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("qos_probe", context=ctx)
+        node.create_publisher(PoseStamped, "/ball/pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        node.create_publisher(PoseStamped, "/cup/pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        got = resolve_sensor_qos(node, {"/ball/pose": "auto", "/cup/pose": "auto", "/nobody": "auto",
+                                        "/forced": "best_effort"}, wait=0.5)
+        assert got["/ball/pose"][0].reliability == ReliabilityPolicy.BEST_EFFORT
+        assert got["/cup/pose"][0].reliability == ReliabilityPolicy.RELIABLE
+        assert got["/nobody"][0].reliability == ReliabilityPolicy.RELIABLE and "no publisher" in got["/nobody"][1]
+        assert got["/forced"][0].reliability == ReliabilityPolicy.BEST_EFFORT
+        with pytest.raises(ValueError, match="best_effort"):
+            resolve_sensor_qos(node, {"/ball/pose": "fast"})
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

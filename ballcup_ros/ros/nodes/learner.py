@@ -204,6 +204,13 @@ class _Robot:
         return record
 
 
+def _gappy(info: dict) -> dict:
+    """``{stream: longest gap (s)}`` of the streams whose longest gap is more than 3 of their
+    sample periods (mocap at its own rate is not a gap; a lost sample or a late tick is)."""
+    rates, longest = info.get("rates_hz") or {}, info.get("longest_gap") or {}
+    return {k: g for k, g in longest.items() if rates.get(k) and g > 3.0 / rates[k]}
+
+
 class LimitCheck:
     """The robot's limits applied to explored weights before they are sent: the DMP's rollout
     against the position limits less ``position_margin``, ``velocity_margin`` of the velocity
@@ -460,8 +467,8 @@ class LearnerRun:
         line = self.progress.line(ep.index, ep.reward, ep.success, ep.miss_distance, ep.attempts)
         if ep.rejected:
             line += "  REJECTED (limits: not run)"
-        elif record.info.get("max_gap", 0) > 2 * self.client.dt_ns * 1e-9:
-            line += f"  (data gaps: longest {record.info['max_gap'] * 1e3:.0f} ms)"
+        elif _gappy(record.info):
+            line += "  (data gaps: " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in _gappy(record.info).items()) + ")"
         print(line, flush=True)
         best = self.records.get("best")
         if record is not None and (best is None or ep.reward > best[0].reward):
