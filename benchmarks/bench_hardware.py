@@ -12,8 +12,8 @@ explored weight sets (evenly spread over the run) it replays the weights on the 
 and compares the rim miss and the catch outcome with what the hardware-like run measured.
 
 Writes docs/hardware_mode.md, docs/hardware_mode.json and docs/figures/hardware_mode.png.
-Takes ~6 min for 40 episodes (each ~5-7 s of real time: goto-free reset, 4.1 s movement,
-1 s settle, the outputs).
+Took 4 min for 40 episodes (5.6 s of real time each: the reset, the 4.1 s movement, 1 s
+of settling; measured 2026-12-17 on 2 cores).
 """
 from __future__ import annotations
 
@@ -181,7 +181,9 @@ def _write_md(r: dict) -> None:
         for p in r["pairs"])
     text = f"""# The learner on a hardware-like robot
 
-Measured {r['measured']} with `{r['command']}` (2 cores; real time, so it takes minutes).
+Measured {r['measured']} with `{r['command'].strip()}` (2 cores; real time, so it takes
+minutes). One seed, one run: the curves part after a few episodes because different outcomes
+steer the optimizer differently, so the first catch of one run says little more than "it learns".
 
 The sim's `mode:=hardware` (`config/sim.yaml`, `hardware.*`) behaves like a real arm's driver
 and motion capture: `/joint_states` stamped by the node's clock with 0.2 ms jitter, `/ball/pose`
