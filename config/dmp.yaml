@@ -9,4 +9,7 @@ dmp:
     position_margin: 0.05        # rad kept free of the URDF position limits: a movement reaching closer is refused
     velocity_margin: 0.9         # a movement whose reference exceeds this fraction of a joint's URDF velocity limit is refused
                                  # (tracking overshoots on a real arm must stay below the torque node's safety stop)
-    state_timeout: 1.0           # s without /joint_states during a motion, or a stamp step that long -> the motion is aborted
+    state_timeout: 1.0           # s without /joint_states (wall clock) during a motion -> the motion is aborted (never resumed)
+    max_stamp_step: 0.05         # s: a /joint_states stamp this far after the previous aborts the motion (a clock jump, lost states)
+    qos:
+      joint_states: reliable     # reliable | best_effort (a driver publishing best effort)

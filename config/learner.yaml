@@ -23,7 +23,8 @@ learner:
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     data_timeout: 0.5           # s without /joint_states during an episode -> the episode is aborted (robot lost)
     gap_limit: 0.1              # s: an episode whose longest data gap is longer is aborted; shorter gaps are flagged
-    max_sample_age:             # s: a pose further (in stamp time) from a tick than this is counted stale in the record
+    max_clock_skew: 0.05        # s: pose stamps this far from the joint states' clock (median arrival - stamp) abort the episode
+    max_sample_age:             # s: a tick whose pose is further (stamp time) from any sample is stale: the episode is aborted
       ball: 0.05
       cup: 0.05
     qos:                        # subscription reliability: reliable | best_effort | auto (the publishers' found at start-up)

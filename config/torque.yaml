@@ -8,3 +8,5 @@ torque:
     kd: [7.0, 15.0, 5.0, 2.5, 0.3, 0.3, 0.05]            # N m s / rad
     watchdog_timeout: 0.05       # s without a fresh reference -> hold the current posture
     position_margin: 0.05        # rad: every reference is stopped this short of the URDF position limits
+    qos:
+      joint_states: reliable     # reliable | best_effort (a driver publishing best effort)

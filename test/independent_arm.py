@@ -52,8 +52,9 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-WAM_START = [0.0, 0.5876, 0.0, 1.36, 0.0, -0.3207, -1.57]
+PARKED = [0.0, 0.4, 0.0, 1.2, 0.0, 0.0, 0.0]   # rad: where this driver's arm rests at power-up (7 joints)
 SUBSTEP = 1e-3                     # s, physics substep
+BALL_DROP = 0.37                   # m: this mocap's made-up ball, straight below the cup's bottom
 RX90 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # cup z = tool -y
 
 
@@ -66,7 +67,7 @@ def parse_args(argv):
     a("--friction", type=float, default=0.5, help="viscous joint friction [N m s/rad], every joint")
     a("--mass-scale", type=float, default=1.0, help="factor on every link's mass and inertia")
     a("--start", default=None, help="start posture q1,q2,... [rad], URDF order "
-      "(default: the WAM posture for a 7-joint arm, zeros otherwise)")
+      "(default: a parked posture for a 7-joint arm, zeros otherwise)")
     a("--tool-frame", default="flange", help="URDF frame the cup is mounted on")
     a("--joint-order", choices=("urdf", "reversed", "shuffled"), default="reversed",
       help="order of the names in /joint_states (shuffled: fixed seed)")
@@ -79,6 +80,8 @@ def parse_args(argv):
     a("--mocap-rate", type=float, default=120.0, help="motion-capture rate [Hz]")
     a("--mocap-qos", choices=("best_effort", "reliable"), default="best_effort",
       help="reliability of the mocap publishers (depth 10)")
+    a("--mocap-clock-offset", type=float, default=0.0, metavar="S",
+      help="extra offset of the mocap's clock [s]: motion capture on another host whose clock is not synchronised")
     a("--mocap-latency", type=float, default=0.004,
       help="delay from capture to publication [s] (due samples go out at the next control or mocap tick)")
     a("--mocap-loss", type=float, default=0.0, help="fraction of mocap samples dropped at random")
@@ -158,7 +161,7 @@ class ArmDriver(Node):
             fail(f"{args.urdf}: no frame {args.tool_frame!r}")
         self.tool = m.getFrameId(args.tool_frame)
         self.limit = np.array(m.effortLimit, dtype=float)
-        start = (WAM_START if n == 7 else [0.0] * n) if args.start is None \
+        start = (PARKED if n == 7 else [0.0] * n) if args.start is None \
             else [float(v) for v in args.start.split(",")]
         if len(start) != n or not np.all(np.isfinite(start)):
             fail(f"--start needs {n} finite values, got {args.start!r}")
@@ -186,7 +189,7 @@ class ArmDriver(Node):
 
         # clocks and counters
         self.js_stamps = Stamps(args.clock_offset, args.jitter, self.rng)
-        self.mocap_stamps = Stamps(args.clock_offset, args.jitter, self.rng)
+        self.mocap_stamps = Stamps(args.clock_offset + args.mocap_clock_offset, args.jitter, self.rng)
         self.stats = dict(ticks=0, missed_deadlines=0, commands=0, rejected_commands=0,
                           mocap_samples=0, max_tick_period_ms=0.0, published_states=0,
                           mocap_dropped=0)
@@ -304,8 +307,9 @@ class ArmDriver(Node):
             if fault == "mocap_pause":
                 self.mocap_on, self.mocap_resume = False, now + int(self.args.mocap_pause * 1e9)
                 self.queue.clear()
-            elif fault == "stamps_backwards":
+            elif fault == "stamps_backwards":          # the host's clock steps back
                 self.js_stamps.jump(-0.5)
+                self.mocap_stamps.jump(-0.5)
             elif fault == "clock_jump":
                 self.js_stamps.jump(5.0)
                 self.mocap_stamps.jump(5.0)
@@ -344,7 +348,7 @@ class ArmDriver(Node):
             tool = self.kin.oMf[self.tool]
             rot, pos = tool.rotation, tool.translation
             rim = pos - 0.14 * rot[:, 1]
-            ball = pos - 0.05 * rot[:, 1] - np.array([0.0, 0.0, 0.40])
+            ball = pos - 0.05 * rot[:, 1] - np.array([0.0, 0.0, BALL_DROP])
             cup_q = pin.Quaternion(rot @ RX90).coeffs()            # x, y, z, w
             loss = self.args.mocap_loss
             send_ball = not (loss and self.rng.random() < loss)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ballcup_ros.task.timeline import (
-    Stream, StreamFault, check_monotonic, hold_previous, resample, stream_gaps)
+    Stream, StreamFault, assemble_record, check_monotonic, hold_previous, pose_rows, resample, stream_gaps)
 from ballcup_ros.ros.logic.operator import OperatorAbsent, OperatorConfirmation
 from ballcup_ros.task.reward import rim_reward
 
@@ -122,6 +122,48 @@ def test_references_are_held_from_the_latest_earlier_one():
     assert np.isnan(out[0, 0]) and list(out[1:, 0]) == [1.0, 1.0, 2.0, 2.0]
 
 
+# -- a whole record ----------------------------------------------------------------------------
+def _record(ticks, ball_stamps, cup_stamps=None, age_ms=50, since=None, cup_from_q=None):
+    n = ticks.size
+    q = np.tile(np.linspace(0, 1, 7), (n, 1))
+    ball = Stream("ball", ball_stamps, pose_rows(np.stack([ball_stamps * 1e-9, 0 * ball_stamps, 0 * ball_stamps], 1)))
+    cup = None if cup_stamps is None else Stream(
+        "cup", cup_stamps, pose_rows(np.zeros((cup_stamps.size, 3)), np.tile([0, 0, 0, 1.0], (cup_stamps.size, 1))))
+    refs = Stream("ref", ticks, q)
+    return assemble_record(ticks, q, q, q, ball, cup, refs, int(ticks[0]), int(ticks[-1]), 2 * MS,
+                           {"ball": age_ms * MS, "cup": age_ms * MS}, cup_from_q=cup_from_q, since_ns=since)
+
+
+def test_the_record_does_not_depend_on_max_sample_age_which_only_counts():
+    ticks = np.arange(100, 601, 2) * MS
+    mocap = np.arange(80, 620, 8) * MS                          # 125 Hz, a sample 20 ms before the start
+    short, long_ = _record(ticks, mocap, mocap, age_ms=10), _record(ticks, mocap, mocap, age_ms=50)
+    assert short.ball_pos.tobytes() == long_.ball_pos.tobytes()
+    np.testing.assert_allclose(short.ball_pos[:, 0], ticks * 1e-9, atol=1e-12)   # interpolated, not held
+    assert short.info["stale_samples"] == {"ball": 0, "cup": 0}
+    assert short.info["rates_hz"]["ball"] == pytest.approx(125, rel=0.01)
+    assert short.info["gaps"] == {"joint_states": 0, "ball": 0, "cup": 0}
+
+
+def test_poses_of_before_the_reset_are_not_used_and_a_stream_stopping_early_is_stale():
+    ticks = np.arange(100, 601, 2) * MS
+    mocap = np.concatenate([[10 * MS], np.arange(104, 500, 5) * MS])   # one sample from before the reset
+    rec = _record(ticks, mocap, mocap, since=50 * MS)
+    assert rec.ball_pos[0, 0] == pytest.approx(0.104)          # held from the first sample after the reset
+    assert rec.info["stale_samples"]["ball"] == 26              # 550 <= t <= 600 ms: > 50 ms from 499 ms
+    assert rec.info["longest_gap"]["ball"] == pytest.approx(0.101, abs=1e-3)
+
+
+def test_a_driver_at_its_own_rate_misses_nothing_and_the_cup_may_come_from_kinematics():
+    rng = np.random.default_rng(3)
+    ticks = jittered_ticks(rng, 10**12, 400, period_ns=8 * MS)   # a 125 Hz driver
+    rec = _record(ticks, ticks.copy(), None, cup_from_q=lambda q: (q[:, :3] * 0 + 1.0, np.tile([0, 0, 1.0], (len(q), 1))))
+    assert rec.info["gaps"]["joint_states"] == 0 and rec.info["cup_source"] == "kinematics"
+    assert rec.cup_pos.shape == (400, 3) and np.all(rec.cup_pos == 1.0)
+    with pytest.raises(StreamFault, match="no cup poses"):
+        _record(ticks, ticks.copy(), None)
+
+
 # -- the operator ------------------------------------------------------------------------------
 def test_each_line_on_stdin_confirms_one_reset_and_its_end_refuses():
     notes = []
@@ -143,6 +185,10 @@ def test_a_closed_stdin_waits_and_assumes_a_still_ball_only_when_unattended():
     confirm()
     confirm()
     assert confirm.assumed == 2 and sum(slept) == pytest.approx(3.0)
+    # unattended never asks, even where a line could be read
+    never = OperatorConfirmation(io.StringIO("\n"), unattended=True, wait=0.0, log=lambda _t: None)
+    never()
+    assert never.confirmed == 0 and never.assumed == 1
     with pytest.raises(ValueError, match="wait"):
         OperatorConfirmation(wait=-1)
 

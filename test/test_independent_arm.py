@@ -20,7 +20,7 @@ HERE = Path(__file__).resolve().parent
 SCRIPT = HERE / "independent_arm.py"
 URDF = HERE.parent / "ballcup_ros" / "urdf" / "wam7.urdf"
 JOINTS = [f"wam_j{i}" for i in range(1, 8)]
-START = np.array([0.0, 0.5876, 0.0, 1.36, 0.0, -0.3207, -1.57])   # the driver's default
+START = np.array([0.0, 0.4, 0.0, 1.2, 0.0, 0.0, 0.0])   # the driver's parked posture (its default)
 ALLOWED = {"rclpy", "sensor_msgs", "geometry_msgs", "std_msgs", "rosgraph_msgs", "numpy",
            "pinocchio"}
 

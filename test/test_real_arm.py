@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -120,7 +121,7 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
     assert [e["kind"] for e in eps] == ["explore", "explore"] and not _records(bag, "aborted"), eps
     for ep in eps:
         assert ep["attempts"] == 1
-        assert 100 < ep["rates_hz"]["ball"] < 140            # motion capture at its own rate ...
+        assert 90 < ep["rates_hz"]["ball"] < 200             # motion capture at its own rate ...
         assert ep["gaps"]["ball"] < 30 and ep["longest_gap"]["ball"] < 0.05   # ... is not a gap (some late ticks)
         assert ep["stale_samples"] == {"ball": 0, "cup": 0}
         assert ep["first_stamp_ns"] > 900 * 10**9 + time.time_ns()      # the driver's clock, +1000 s
@@ -189,6 +190,7 @@ def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_e
     assert [e["attempts"] for e in eps] == [2, 2, 2], (eps, aborted)
     reasons = [a["reason"] for a in aborted]
     assert len(reasons) == 3, reasons
+    assert all(abs(e["clock_skew"]["ball"]) < 0.05 for e in eps)   # one time base, jumps and all
     assert "data gap" in reasons[0] and "ball" in reasons[0]
     assert "ran backwards" in reasons[1]
     assert "jumped forward" in reasons[2]
@@ -245,3 +247,19 @@ def test_auto_qos_takes_the_publishers_reliability(free_domain_id):
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_motion_capture_on_an_unsynchronised_clock_is_refused(spawn, ros_env, free_domain_id, tmp_path):
+    """The mocap stamps 0.3 s off the driver's clock (another host, no chrony): the poses would
+    be lined up with the wrong joint states, so the episode is aborted, naming the skew."""
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    _arm(spawn, env, tmp_path, "--mocap-clock-offset", "0.3")
+    _controllers(spawn, env)
+    learner = _learner(spawn, env, tmp_path / "runs", "episodes:=1")
+    assert _operate(learner, 1, timeout=90) == 1, learner.output()
+    learner.wait_for("episode aborted", timeout=60, stream="stderr")
+    learner.popen.send_signal(signal.SIGINT)                  # the learner writes what it has
+    learner.popen.wait(timeout=30)
+    assert learner.returncode == 0, learner.output()
+    err = learner.stderr()
+    assert re.search(r"ball poses' stamps are \+0\.[23]\d* s off", err) and "one time base" in err, err

@@ -357,36 +357,40 @@ def _check_joints(names: list, joint_names: list, where: str) -> np.ndarray:
 
 def read_episode_record(reader: BagReader, info: EpisodeInfo,
                    joint_names: Sequence[str] | None = None) -> EpisodeRecord:
-    """The episode's time series from the bag: one row per control tick, by stamp, from the
-    movement's first tick to one period after its last (as the learner scored it), or every
-    tick of the bag for a ``"recorded"`` episode.
+    """The episode's time series from the bag, assembled by time as the learner assembled it
+    (:func:`ballcup_ros.task.timeline.assemble_record`): the joint states' stamps from the
+    movement's first to the state after its last (or every state of a ``"recorded"`` episode)
+    are the rows; ball and cup poses are resampled onto them; the cup from the kinematics of the
+    measured joints where the learner took it so (``cup_source``) or the bag has no cup poses.
 
     Parameters
     ----------
     reader : BagReader
     info : EpisodeInfo
     joint_names : sequence of str, optional
-        The robot's joints (default: ``config/sim.yaml``); /joint_states is mapped by name.
+        The robot's joints (default: the shipped robot description's); /joint_states is mapped
+        by name, extra joints (a gripper) are ignored.
 
     Returns
     -------
     EpisodeRecord
         ``t`` (n,) s since the first row, ``q``, ``qd``, ``effort`` (n, n_joints), ``q_ref``
         (n, n_joints; NaN where no reference was recorded), ``ball_pos``, ``cup_pos``, ``cup_axis``
-        (n, 3); ``info["stamps_ns"]`` (n,) int.
+        (n, 3); ``info["stamps_ns"]`` (n,) int and the streams' gaps and rates.
 
     Raises
     ------
     ReplayError
-        A topic of :data:`POSE_TOPICS` is missing (named); the /joint_states name other
-        joints or another number of joints than ``joint_names``; no tick has all three of
-        joint state, ball and cup pose.
+        /joint_states or /ball/pose is missing (named); a joint of ``joint_names`` is missing
+        from /joint_states; no joint state or no pose falls in the episode; pose stamps run
+        backwards.
     """
     if joint_names is None:
         joint_names = robot_description().joint_names
     joint_names = list(joint_names)
     where = f"{reader.path} episode {info.label}"
-    cup_tracked = CUP_POSE in reader.topics()
+    # the cup as the learner took it: motion capture, or the kinematics of the measured joints
+    cup_tracked = CUP_POSE in reader.topics() and (info.values or {}).get("cup_source") != "kinematics"
     _require(reader, {k: v for k, v in POSE_TOPICS.items() if k != CUP_POSE or cup_tracked}, f"episode {info.label}")
     js: list = []
     poses: dict[str, list] = {BALL_POSE: [], CUP_POSE: []}
@@ -405,7 +409,8 @@ def read_episode_record(reader: BagReader, info: EpisodeInfo,
                 names_seen = names
             js.append((s, msg, index))
         elif topic in poses:
-            poses[topic].append((s, msg.pose))
+            if _usable_pose(msg.pose, topic == CUP_POSE):   # as the live client screens them
+                poses[topic].append((s, msg.pose))
         elif msg.points and len(msg.points[0].positions) == len(joint_names):
             refs.append((s, msg.points[0].positions))
     if not js or not poses[BALL_POSE] or (cup_tracked and not poses[CUP_POSE]):
@@ -455,6 +460,13 @@ def read_episode_record(reader: BagReader, info: EpisodeInfo,
         raise ReplayError(f"{where}: {exc}") from None
     record.t = (ticks - ticks[0]) * 1e-9
     return record
+
+
+def _usable_pose(pose, oriented: bool) -> bool:
+    """Finite numbers, and a non-zero quaternion where the orientation is used (the cup)."""
+    p, o = pose.position, pose.orientation
+    norm = o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w
+    return math.isfinite(p.x + p.y + p.z + norm) and (not oriented or norm > 1e-12)
 
 
 def _require(reader: BagReader, topics: Mapping[str, str], what: str) -> None:

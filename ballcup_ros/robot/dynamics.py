@@ -41,6 +41,8 @@ TORQUE_SCHEMA = [
     Param("watchdog_timeout", float, "s without a reference before holding", positive),
     Param("position_margin", float, "rad: references are stopped this short of the position limits",
           in_range(0.0, 0.5)),
+    Param("qos.joint_states", str, "subscription reliability of /joint_states (torque node): reliable or "
+          "best_effort", one_of("reliable", "best_effort")),
 ]
 
 

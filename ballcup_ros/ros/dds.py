@@ -127,10 +127,11 @@ def apply_dds_defaults(environ: MutableMapping[str, str] | None = None, *,
     return changed
 
 
-def argv_parameter(argv: Sequence[str], name: str, default: Any = None) -> Any:
+def argv_parameter(argv: Sequence[str], name: str, default: Any = None, node_name: str | None = None) -> Any:
     """The value a ROS command line gives parameter ``name`` (``-p name:=v``, ``--param``, a
     node-qualified ``node:name:=v``, or ``ros__parameters`` of a ``--params-file``; the last one
-    wins, as in rcl), parsed as YAML; ``default`` when none does. Read before rclpy starts (a
+    wins, as in rcl), parsed as YAML; ``default`` when none does. With ``node_name`` only that
+    node's (and ``/**``) values count. Read before rclpy starts (a
     run's domain depends on it); unreadable files are left to rcl to report."""
     import yaml
 
@@ -138,11 +139,14 @@ def argv_parameter(argv: Sequence[str], name: str, default: Any = None) -> Any:
     if "--ros-args" not in args:
         return default
     args = args[args.index("--ros-args") + 1:]
+    if "--" in args:                            # the end of the ROS arguments
+        args = args[:args.index("--")]
     value = default
     for flag, arg in zip(args, args[1:]):
         if flag in ("-p", "--param") and ":=" in arg:
             key, raw = arg.split(":=", 1)
-            if key.split(":")[-1] == name:
+            parts = key.split(":")
+            if parts[-1] == name and (len(parts) == 1 or node_name is None or parts[0] == node_name):
                 try:
                     value = yaml.safe_load(raw)
                 except yaml.YAMLError:
@@ -152,8 +156,12 @@ def argv_parameter(argv: Sequence[str], name: str, default: Any = None) -> Any:
                 data = yaml.safe_load(Path(arg).read_text()) or {}
             except (OSError, yaml.YAMLError):
                 continue
-            for node in data.values() if isinstance(data, dict) else ():
+            for key, node in data.items() if isinstance(data, dict) else ():
+                if node_name is not None and key.lstrip("/") not in (node_name, "**"):
+                    continue
                 params = node.get("ros__parameters", {}) if isinstance(node, dict) else {}
                 if isinstance(params, dict) and name in params:
                     value = params[name]
+    if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+        value = value.strip().lower() == "true"
     return value

@@ -37,6 +37,7 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
         "gaps": info.get("gaps"), "max_gap": info.get("max_gap"), "longest_gap": info.get("longest_gap"),
         "rates_hz": info.get("rates_hz"), "stale_samples": info.get("stale_samples"),
         "max_sample_age": info.get("max_sample_age"), "cup_source": info.get("cup_source"),
+        "clock_skew": info.get("clock_skew"),
         "rejected_samples": info.get("rejected_samples"),
         "episode_params": info.get("reset", {}).get("episode_params"),
     }

@@ -197,7 +197,8 @@ def stream_gaps(stamps_ns: np.ndarray, first_ns: int, last_ns: int,
 
 def assemble_record(ticks_ns, q, qd, effort, ball: Stream, cup: Optional[Stream], refs: Stream,
                     first_ns: int, last_ns: int, period_ns: int, max_age_ns: dict,
-                    cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None, info: Optional[dict] = None):
+                    cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None, info: Optional[dict] = None,
+                    since_ns: Optional[int] = None):
     """The :class:`~ballcup_ros.task.episode_record.EpisodeRecord` of an episode from its streams.
 
     Parameters
@@ -222,6 +223,13 @@ def assemble_record(ticks_ns, q, qd, effort, ball: Stream, cup: Optional[Stream]
         ``{"ball": ns, "cup": ns}``: a resampled pose further than this from a tick is stale.
     info : dict, optional
         Facts to start the record's ``info`` with.
+    since_ns : int, optional
+        Pose samples stamped before this (the reset's stamp: poses of before the reset) are
+        not used.
+
+    The values do not depend on ``max_age_ns``: each tick is interpolated between the samples
+    around it, the first and last tick with the nearest sample outside the episode where there
+    is one; ``max_age_ns`` only decides which values count as stale.
 
     Returns
     -------
@@ -240,17 +248,25 @@ def assemble_record(ticks_ns, q, qd, effort, ball: Stream, cup: Optional[Stream]
         raise StreamFault("no joint states in the episode")
     info = dict(info or {})
     gaps, longest, rates, stale, oldest = {}, {}, {}, {}, {}
+    steps = np.diff(ticks)
+    on_grid = bool(np.all(steps % period_ns == 0)) if steps.size else True
     gaps["joint_states"], longest["joint_states"], rates["joint_states"] = stream_gaps(
-        ticks, first_ns, last_ns, period_ns)
+        ticks, first_ns, last_ns, period_ns if on_grid else None)
     resampled = {}
+    lowest = np.iinfo(np.int64).min if since_ns is None else int(since_ns)
     for key, stream in (("ball", ball), ("cup", cup)):
         if stream is None:
             continue
         check_monotonic(stream, first_ns)
         age = int(max_age_ns[key])
-        window = stream.window(first_ns - age, last_ns + age)
+        every = stream.window(lowest, np.iinfo(np.int64).max)
+        # the episode's samples and one on either side of it
+        lo = max(int(np.searchsorted(every.stamps, first_ns, side="left")) - 1, 0)
+        hi = int(np.searchsorted(every.stamps, last_ns, side="right")) + 1
+        window = Stream(key, every.stamps[lo:hi], every.values[lo:hi])
         inside = window.stamps[(window.stamps >= first_ns) & (window.stamps <= last_ns)]
-        like_ticks = inside.size > 0 and bool(np.isin(inside, ticks).all())
+        # a stream sampled like the joint states (the lockstep sim) has the control period
+        like_ticks = inside.size > 1 and float(np.median(np.diff(inside))) <= 1.5 * period_ns
         gaps[key], longest[key], rates[key] = stream_gaps(inside, first_ns, last_ns,
                                                           period_ns if like_ticks else None)
         resampled[key] = resample(window, ticks, normalize=_unit_axis if key == "cup" else None)

@@ -7,17 +7,26 @@ and clients to a node it is given and drives the executor it is given with ``spi
 so a learner can run episodes as plain sequential code without threads.
 
 Uses
-  /joint_states, /ball/pose, /cup/pose, /dmp/reference (subscribed, QoS stream), /dmp/done (QoS state)
-  /dmp/weights (published, QoS latched), /sim/reset (optional), /dmp/start, /dmp/goto_start,
-  /dmp/stop (on an aborted episode)
+  /joint_states, /ball/pose, /cup/pose (subscribed, keep last 1000, reliable or best effort:
+  ``qos_choice``, ``auto`` = what the publishers found offer), /dmp/reference (QoS stream),
+  /dmp/done (QoS state), /dmp/weights (published, QoS latched), /sim/reset (optional),
+  /dmp/start, /dmp/goto_start, /dmp/stop (on an aborted episode)
+
+Time: the episode is assembled by stamps (:func:`ballcup_ros.task.timeline.assemble_record`):
+the joint states' stamps, from any clock, are its rows; ball and cup poses at their own rate
+are interpolated onto them (or the cup comes from ``cup_from_q``, the kinematics of the
+measured joints). The record's ``info`` holds per stream ``gaps`` (missing samples),
+``longest_gap``, ``rates_hz``, and per pose stream ``stale_samples``, ``max_sample_age`` and
+``clock_skew`` (s between its stamps and the joint states' clock); ``max_gap`` is the longest
+gap of any stream.
 
 Faults: during an episode, no /joint_states for ``data_timeout`` s (wall clock) raises
 :class:`RobotLost` (the sim or driver died; the active motion is stopped with /dmp/stop);
 samples with non-finite values or unknown joints are dropped (counted in the record's
 ``info["rejected_samples"]``) and count as gaps; a malformed /dmp/done is ignored (counted);
-a movement the ``dmp`` node refuses raises :class:`ballcup_ros.robot.safety.TrajectoryRejected`.
-The record's ``info`` holds ``gaps`` (missing ticks per stream) and ``max_gap`` (s, the longest
-stretch without a complete sample, ``ballcup_ros.io.monitor.gap_summary``).
+a movement the ``dmp`` node refuses raises :class:`ballcup_ros.robot.safety.TrajectoryRejected`;
+stamps running backwards, a stream without samples or pose stamps further than
+``max_clock_skew`` from the joint states' clock raise :class:`RobotError`.
 """
 from __future__ import annotations
 
@@ -84,7 +93,7 @@ class RosRobot:
                  confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
                  data_timeout: float = 0.5, qos_choice: Optional[dict] = None,
                  max_sample_age: Optional[dict] = None, cup_source: str = "mocap",
-                 cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None):
+                 cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None, max_clock_skew: float = 0.05):
 
         self.node, self.executor = node, executor
         self.joint_names = list(joint_names)
@@ -101,8 +110,11 @@ class RosRobot:
         if cup_source != "mocap" and cup_from_q is None:
             raise ValueError(f"cup_source {cup_source!r} needs cup_from_q (the cup's forward kinematics)")
         self.cup_source, self.cup_from_q = cup_source, cup_from_q
+        self.max_clock_skew_ns = int(round(max_clock_skew * 1e9))
         self._js: list[tuple[int, JointState]] = []      # (stamp ns, message) in arrival order
         self._decoded: dict[str, list] = {"ball": [], "cup": [], "ref": []}
+        #: wall-clock arrival times (ns) of the kept samples, parallel to _js and _decoded
+        self._arrivals: dict[str, list] = {"joint_states": [], "ball": [], "cup": [], "ref": []}
         self.newest_js_ns = -1                  # the largest /joint_states stamp since the reset
         self.last_rejection: Optional[str] = None
         self._done: list[dict] = []
@@ -116,6 +128,9 @@ class RosRobot:
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         self._qos_choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
+        if cup_source == "kinematics" and self._qos_choice[CUP_POSE] == "auto":
+            self._qos_choice[CUP_POSE] = "best_effort"      # not used; recorded if published
+        self._settled = False                   # auto QoS and cup source final (first robot wait)
         #: the QoS each sensor topic is subscribed with: {topic: (profile, why)}
         self.sensor_qos = resolve_sensor_qos(node, self._qos_choice)
         # poses and references are kept as CDR bytes during the episode (no Python message
@@ -128,7 +143,6 @@ class RosRobot:
         node.create_subscription(JointTrajectory, DMP_REFERENCE, self._raw_keeper(DMP_REFERENCE, "ref"),
                                  qos("stream"), raw=True)
         self._cup_choice = cup_source
-        self._choose_cup_source()
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
         self._weights_msg = Float64MultiArray()
@@ -159,10 +173,14 @@ class RosRobot:
         if self._cup_choice == "auto":
             self.cup_source = "mocap" if publishers_reliability(self.node, CUP_POSE) else "kinematics"
 
-    def settle_sensor_qos(self, wait: float = 2.0) -> list[str]:
+    def settle_sensor_qos(self, wait: float = 2.0, final: bool = True) -> list[str]:
         """Look again at the ``auto`` topics that had no publisher when this client was made (a
         driver or mocap started after the learner) and resubscribe those whose publishers offer
-        another reliability; decide an ``auto`` cup source. Returns the topics resubscribed."""
+        another reliability; decide an ``auto`` cup source. With ``final`` the choice is then
+        fixed for the life of the client (the recorder subscribes alike after it). Returns the
+        topics resubscribed."""
+        if self._settled:
+            return []
         pending = {t: "auto" for t, c in self._qos_choice.items()
                    if c == "auto" and "no publisher" in self.sensor_qos[t][1]}
         changed = []
@@ -173,7 +191,9 @@ class RosRobot:
                 if value[0].reliability != before:
                     self._subscribe(topic)
                     changed.append(topic)
-        self._choose_cup_source()
+        if final:
+            self._choose_cup_source()
+            self._settled = True
         return changed
 
     def _keeper(self, topic):
@@ -192,6 +212,7 @@ class RosRobot:
                 return
             ns = stamp_to_ns(msg.header.stamp)
             arrived.append((ns, msg))
+            self._arrivals["joint_states"].append(time.time_ns())
             self.latest_js_ns = ns
             if ns > self.newest_js_ns:
                 self.newest_js_ns = ns
@@ -202,7 +223,7 @@ class RosRobot:
         buf = self._raw[key]
 
         def keep(data: bytes):
-            buf.append(data)
+            buf.append((time.time_ns(), data))
             if self.on_message is not None:
                 self.on_message(topic, data)
         return keep
@@ -210,7 +231,8 @@ class RosRobot:
     def _decode_raw(self) -> None:
         for key, chunks in self._raw.items():
             typ, out = self._types[key], self._decoded[key]
-            for data in chunks:
+            arrivals = self._arrivals.setdefault(key, [])
+            for arrival, data in chunks:
                 try:
                     msg = deserialize_message(data, typ)
                 except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample
@@ -219,12 +241,13 @@ class RosRobot:
                     self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
                     continue
                 out.append((stamp_to_ns(msg.header.stamp), msg))
+                arrivals.append(arrival)
             chunks.clear()
 
     def _clear(self) -> None:
         """Forget the samples of the previous episode."""
         self._js.clear()
-        for buf in (*self._raw.values(), *self._decoded.values()):
+        for buf in (*self._raw.values(), *self._decoded.values(), *self._arrivals.values()):
             buf.clear()
         self.newest_js_ns = -1
 
@@ -301,6 +324,7 @@ class RosRobot:
                 if left <= 0.5:
                     raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for /joint_states"
                                        + self._why_no_states()) from None
+            self.settle_sensor_qos(wait=0.0, final=False)   # a best-effort driver started late
             if self.reset_client.service_is_ready():
                 try:
                     self.reset(min(2.0, max(0.1, deadline - time.monotonic())), call_timeout=2.0)
@@ -319,7 +343,7 @@ class RosRobot:
         offered = publishers_reliability(self.node, JOINT_STATES)
         if offered and "reliable" not in offered and self.sensor_qos[JOINT_STATES][1].startswith("reliable"):
             return (f"; {topic} is published best effort but subscribed reliable: set "
-                    "qos.joint_states:=best_effort (or auto, with the driver started first)")
+                    "qos.joint_states:=best_effort on the learner, torque and dmp")
         return "" if offered else f"; nobody publishes {topic}"
 
     @property
@@ -491,6 +515,7 @@ class RosRobot:
         info.update(transport="ros", first_stamp_ns=first_ns, last_stamp_ns=last_ns,
                     rejected_samples={k: v - self._faults_at_reset.get(k, 0) for k, v in self.faults.items()
                                       if k.startswith("rejected_")})
+        info["clock_skew"] = self._clock_skew(first_ns, last_ns, use_cup=self.cup_source != "kinematics")
         return assemble_record(
             js.stamps, q, qd, eff,
             ball=Stream("ball", [ns for ns, _ in ball], pose_rows([_position(m) for _, m in ball])),
@@ -500,7 +525,32 @@ class RosRobot:
             refs=Stream("ref", [ns for ns, _ in refs], np.array([m.points[0].positions for _, m in refs])
                         .reshape(-1, len(self.joint_names))),
             first_ns=first_ns, last_ns=last_ns, period_ns=self.dt_ns, max_age_ns=self.max_age_ns,
-            cup_from_q=self.cup_from_q, info=info)
+            cup_from_q=self.cup_from_q, info=info, since_ns=info.get("reset", {}).get("episode_start_ns"))
+
+    def _clock_skew(self, first_ns: int, last_ns: int, use_cup: bool) -> dict:
+        """How far (s) each pose stream's stamps run ahead of the joint states' clock: the median
+        of (arrival - stamp) of the joint states minus that of the poses, over the episode (minus
+        the latency difference, a few ms, when both are stamped on one time base). StreamFault beyond
+        ``max_clock_skew``: the poses would be lined up with the wrong joint states."""
+        def median_offset(stamps, arrivals):
+            st, ar = np.asarray(stamps, dtype=np.int64), np.asarray(arrivals, dtype=np.int64)
+            inside = (st >= first_ns) & (st <= last_ns)
+            return float(np.median(ar[inside] - st[inside])) if inside.any() else None
+        js = median_offset([ns for ns, _ in self._js], self._arrivals["joint_states"])
+        out = {}
+        for key in ("ball", "cup") if use_cup else ("ball",):
+            offset = median_offset([ns for ns, _ in self._decoded[key]], self._arrivals[key])
+            if js is None or offset is None:
+                continue
+            skew = js - offset                  # > 0: the poses' stamps run ahead
+            out[key] = round(skew * 1e-9, 6)
+            if abs(skew) > self.max_clock_skew_ns:
+                raise StreamFault(
+                    f"the {key} poses' stamps are {skew * 1e-9:+.3f} s off the joint states' clock "
+                    f"(median arrival minus stamp, beyond max_clock_skew {self.max_clock_skew_ns * 1e-9} s): "
+                    "stamp motion capture and joint states on one time base (synchronise the hosts' "
+                    "clocks, e.g. with chrony, or stamp with the same host's clock)")
+        return out
 
     def latest_state(self) -> Optional[JointState]:
         """The last /joint_states received (since the last reset), or None."""

@@ -32,6 +32,7 @@ from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES
 from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
 from ballcup_ros.task.reward import quaternion_z_axis
 from ballcup_ros.task.runner import Observation
+from ballcup_ros.task.timeline import StreamFault
 
 __all__ = ["SarsaRosRobot"]
 
@@ -157,7 +158,10 @@ class SarsaRosRobot:
             self.executor.spin_once(timeout_sec=0.002)
         self.episode = None
         robot._decode_raw()
-        record = robot._record(start, last, dict(reset=reset_info))
+        try:
+            record = robot._record(start, last, dict(reset=reset_info))
+        except StreamFault as exc:
+            raise RobotError(f"episode data unusable: {exc}") from None
         record.info["sarsa"] = episode.summary()
         if record.t.size != (last - start) // robot.dt_ns + 1:
             raise RobotError(f"episode record has {record.t.size} samples for "

@@ -27,9 +27,10 @@ class OperatorConfirmation:
     Parameters
     ----------
     stream : text stream, optional
-        Where the confirmations come from (default ``sys.stdin``); ``None`` = no stdin.
+        Where the confirmations come from (default ``sys.stdin``).
     unattended : bool
-        With no operator, wait ``wait`` s and assume the ball hangs still instead of refusing.
+        No operator: never ask, wait ``wait`` s and assume the ball hangs still (without it, a
+        closed stdin is refused).
     wait : float
         s to let the ball settle by itself in an unattended run.
     log : callable
@@ -58,7 +59,8 @@ class OperatorConfirmation:
 
     def __call__(self) -> None:
         """Return when the ball may be taken to hang still; OperatorAbsent when nobody can say so."""
-        if not self._ended:
+        if not self._ended and not self.unattended:
+            _discard_typed_ahead(self.stream)       # an Enter pressed during the movement
             self.log(self.PROMPT)
             line = self._readline()
             if line is not None:
@@ -105,3 +107,13 @@ class OperatorConfirmation:
             step = min(0.2, seconds - slept)
             self.sleep(step)
             slept += step
+
+
+def _discard_typed_ahead(stream) -> None:
+    """On a terminal, drop input typed before the prompt: a confirmation must come after it."""
+    try:
+        import termios
+        if stream is not None and not getattr(stream, "closed", False) and stream.isatty():
+            termios.tcflush(stream.fileno(), termios.TCIFLUSH)
+    except (ImportError, OSError, ValueError, AttributeError):
+        pass

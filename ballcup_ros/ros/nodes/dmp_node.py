@@ -35,8 +35,9 @@ Parameters (config/dmp.yaml)
   dmp_file, robot_config (robot description file, '' = the shipped arm), settle_time, goto_velocity_fraction, goto_min_duration,
   position_margin (rad kept free of the URDF position limits), velocity_margin (fraction of
   the URDF velocity limits a movement's reference may reach: room for tracking errors below
-  the torque node's safety stop), state_timeout (s without /joint_states during a motion, or
-  a stamp step that long -> the motion is aborted, never resumed)
+  the torque node's safety stop), state_timeout (s without /joint_states during a motion ->
+  the motion is aborted, never resumed), max_stamp_step (s: a stamp step that long aborts the
+  motion), qos.joint_states (reliable | best_effort: a driver publishing best effort)
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
@@ -66,7 +67,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.common import resources
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, positive
+from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
@@ -88,8 +89,12 @@ SCHEMA = [
     Param("position_margin", float, "rad kept free of the URDF position limits", in_range(0.0, 0.5)),
     Param("velocity_margin", float, "fraction of the URDF velocity limits a movement's reference may reach",
           in_range(0.1, 1.0)),
-    Param("state_timeout", float, "s without /joint_states (wall clock), or a stamp step this long, "
-          "before an active motion is aborted", positive),
+    Param("state_timeout", float, "s without /joint_states (wall clock) before an active motion is aborted",
+          positive),
+    Param("max_stamp_step", float, "s: a /joint_states stamp this far after the previous one aborts the "
+          "active motion (the reference, sampled by stamp, would skip ahead at once)", in_range(0.004, 10.0)),
+    Param("qos.joint_states", str, "subscription reliability of /joint_states: reliable or best_effort",
+          one_of("reliable", "best_effort")),
 ]
 
 
@@ -141,7 +146,7 @@ class DmpNode(Node):
         self.mapper = JointStateMapper(self.joint_names)
         self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"],
                                              velocity_fraction=p["velocity_margin"])
-        self.jump_ns = int(p["state_timeout"] * 1e9)
+        self.jump_ns = int(p["max_stamp_step"] * 1e9)
         t, q, qd, _ = self.dmp.rollout()
         unsafe = check_trajectory(t, q, qd, self.limits)
         if unsafe:
@@ -161,7 +166,8 @@ class DmpNode(Node):
         self.ref_pub = self.create_publisher(JointTrajectory, DMP_REFERENCE, qos("stream"))
         self.done_pub = self.create_publisher(String, DMP_DONE, qos("state"))
         self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
-        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos("state"))
+        self.create_subscription(JointState, JOINT_STATES, self._on_state,
+                                 qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_service(Trigger, DMP_START, self._on_start)
         self.create_service(Trigger, DMP_GOTO_START, self._on_goto)
         self.create_service(Trigger, DMP_STOP, self._on_stop)
@@ -210,7 +216,7 @@ class DmpNode(Node):
         elif self.player.jumped(stamp_ns, previous, self.jump_ns):
             # the reference is sampled by stamp: a jump would skip to a later posture at once
             self._abort(f"/joint_states stamps jumped forward by {(stamp_ns - previous) * 1e-9:.3f} s "
-                        f"(state_timeout {self.jump_ns * 1e-9} s): a clock jump or lost states")
+                        f"(max_stamp_step {self.jump_ns * 1e-9} s): a clock jump or lost states")
         self.latest = (stamp_ns, msg.header.stamp, q.copy())
         if self.player.active:
             self._answer()

@@ -37,8 +37,10 @@ Parameters (config/learner.yaml)
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
   options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
   /joint_states during an episode -> aborted), gap_limit (s: longest data gap of any stream an
-  episode may have and still count), max_sample_age.ball / .cup (s: a pose further than this
-  from a tick is counted stale in the record), qos.joint_states / .ball / .cup (reliable,
+  episode may have and still count), max_sample_age.ball / .cup (s: a tick whose pose is
+  further than this from any sample is stale: counted in the record, the episode aborted),
+  max_clock_skew (s: poses stamped further than this from the joint states' clock - median
+  arrival minus stamp - abort the episode), qos.joint_states / .ball / .cup (reliable,
   best_effort or auto: the publishers' QoS found at start-up), cup_source (mocap, kinematics:
   the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
   and unattended_wait (a real arm without an operator), record, resume_from (a bag of an
@@ -141,6 +143,8 @@ SCHEMA = [
           in_range(0.001, 1.0)),
     Param("max_sample_age.cup", float, "s: a cup pose further than this from a tick is counted stale",
           in_range(0.001, 1.0)),
+    Param("max_clock_skew", float, "s: pose stamps further than this from the joint states' clock abort "
+          "the episode (streams not on one time base)", in_range(0.001, 10.0)),
     Param("qos.joint_states", str, "subscription reliability of /joint_states", one_of(*QOS_CHOICES)),
     Param("qos.ball", str, "subscription reliability of /ball/pose", one_of(*QOS_CHOICES)),
     Param("qos.cup", str, "subscription reliability of /cup/pose", one_of(*QOS_CHOICES)),
@@ -201,6 +205,12 @@ class _Robot:
             raise EpisodeAborted(f"data gap of {max(over.values()):.3f} s > gap_limit {self.gap_limit} s "
                                  f"(longest gap per stream, s: {over}; missing samples "
                                  f"{record.info.get('gaps')})")
+        stale = {k: n for k, n in (record.info.get("stale_samples") or {}).items() if n}
+        if stale:
+            # a pose held from further away than max_sample_age (a stream stopping near the
+            # episode's end) would be scored as if it were measured
+            raise EpisodeAborted(f"stale poses: {stale} ticks further than max_sample_age from any "
+                                 f"sample (ages up to {record.info.get('max_sample_age')} s)")
         return record
 
 
@@ -353,7 +363,8 @@ class LearnerRun:
             qos_choice={JOINT_STATES: params["qos.joint_states"], BALL_POSE: params["qos.ball"],
                         CUP_POSE: params["qos.cup"]},
             max_sample_age={"ball": params["max_sample_age.ball"], "cup": params["max_sample_age.cup"]},
-            cup_source=params["cup_source"], cup_from_q=kinematics.rim_path)
+            cup_source=params["cup_source"], cup_from_q=kinematics.rim_path,
+            max_clock_skew=params["max_clock_skew"])
         self.client.should_stop = lambda: stop["flag"]
         self.writer, self.records, self.loop = None, {}, None
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
@@ -488,7 +499,8 @@ def main(argv=None) -> int:
         print(__doc__)
         return 0
     # with the embedded sim the run is self-contained: a domain of its own; else the graph's
-    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", load_defaults("learner")["use_sim"])))
+    use_sim = argv_parameter(argv, "use_sim", load_defaults("learner")["use_sim"], node_name="learner")
+    apply_dds_defaults(private_domain=bool(use_sim))
 
     def on_signal(signum):
         print(f"\n[learner] {signal.Signals(signum).name}: finishing up (bag, plots) ...", file=sys.stderr)

@@ -72,6 +72,7 @@ from ballcup_ros.ros.interfaces import LEARNER_EPISODE
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.nodes import sim_node, torque_node
 from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, qos, teardown
 from ballcup_ros.sim.config import load_sim_config
@@ -195,6 +196,9 @@ class SarsaLearnerRun:
                 evaluation = loop.evaluate_mean()
         except Interrupted:
             pass
+        except OperatorAbsent as exc:
+            print(f"[sarsa_learner] error: {exc}", file=sys.stderr)
+            return 1, evaluation
         except RobotTimeout as exc:
             print(f"[sarsa_learner] error: the robot did not come back: {exc}", file=sys.stderr)
             return 1, evaluation
@@ -233,7 +237,8 @@ def main(argv=None) -> int:
         print(__doc__)
         return 0
     # with the embedded sim the run is self-contained: a domain of its own; else the graph's
-    apply_dds_defaults(private_domain=bool(argv_parameter(argv, "use_sim", sarsa_defaults()["use_sim"])))
+    use_sim = argv_parameter(argv, "use_sim", sarsa_defaults()["use_sim"], node_name="sarsa_learner")
+    apply_dds_defaults(private_domain=bool(use_sim))
     stop = {"flag": False}
 
     def on_signal(signum, _frame):

@@ -19,6 +19,8 @@ Parameters (config/torque.yaml)
   kp, kd            one gain per joint each (N m/rad, N m s/rad)
   watchdog_timeout  s (stamp time) without a fresh reference in realtime -> hold the current posture
   position_margin   rad: references are stopped this short of the URDF position limits
+  qos.joint_states  reliable | best_effort: the subscription of /joint_states (a driver
+                    publishing best effort)
   joints, armature, cup and hanging ball come from the robot description (config/robot.yaml)
 
 Faults: references or joint states with non-finite values, wrong lengths or unknown joints are
@@ -86,7 +88,8 @@ class TorqueNode(Node):
         self.pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
                                          qos("state"))
         self._cmd = Float64MultiArray()
-        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos("state"))
+        self.create_subscription(JointState, JOINT_STATES, self._on_state,
+                                 qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_subscription(JointTrajectory, DMP_REFERENCE, self._on_reference,
                                  qos("state"))
         self.create_service(Trigger, "/torque/status", self._on_status)
