@@ -1,4 +1,4 @@
-# make run   - set everything up (.venv) and run the main job
+# make run   - set everything up (.venv) and run the main job (ARGS="-p episodes:=20" passes parameters)
 # make test  - set everything up and run the whole test suite
 # make bench - the benchmarks (figures to docs/)
 VENV ?= .venv
@@ -8,8 +8,10 @@ PY := $(VENV)/bin/python
 setup:
 	@./scripts/bootstrap.sh
 
+# make run ARGS="-p episodes:=20 -p seed:=3"   (the learner's parameters)
+ARGS ?=
 run: setup
-	$(PY) -m ballcup_ros learner
+	$(PY) -m ballcup_ros learner $(if $(strip $(ARGS)),--ros-args $(ARGS))
 
 test: setup
 	$(PY) -m pytest

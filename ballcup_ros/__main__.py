@@ -8,12 +8,15 @@ import importlib
 import sys
 
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.executables import EXECUTABLES
+from ballcup_ros.ros.executables import EXECUTABLES, SUMMARIES
 
 
 def _usage() -> str:
-    names = "\n".join(f"  {name}" for name in sorted(EXECUTABLES))
-    return f"usage: python -m ballcup_ros <executable> [args] [--ros-args ...]\nexecutables:\n{names}"
+    width = max(len(n) for n in EXECUTABLES)
+    names = "\n".join(f"  {name:<{width}}  {SUMMARIES.get(name, '')}" for name in EXECUTABLES)
+    return (f"usage: python -m ballcup_ros <executable> [--ros-args -p name:=value ...]\n"
+            f"       (ros2 run ballcup_ros <executable> after a colcon build; <executable> --help for its "
+            f"topics and parameters)\nexecutables:\n{names}")
 
 
 def main(argv: list[str] | None = None) -> int:

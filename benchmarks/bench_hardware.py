@@ -145,7 +145,12 @@ def main(argv=None) -> int:
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "measured": dt.datetime.now().isoformat(timespec="seconds"),
     }
-    (ROOT / "docs" / "hardware_mode.json").write_text(json.dumps(result, indent=1))
+    out_json = ROOT / "docs" / "hardware_mode.json"
+    earlier = json.loads(out_json.read_text()).get("runs", []) if out_json.exists() else []
+    keys = ("measured", "first_catch_hardware", "first_catch_lockstep", "catches_hardware",
+            "median_miss_difference_m", "outcome_agrees", "aborted_tries")
+    result["runs"] = [*earlier, {k: result[k] for k in keys}]     # run-to-run spread, real time
+    out_json.write_text(json.dumps(result, indent=1))
     _plot(hw_returns, hw_success, direct.returns, direct.successes, ROOT / "docs" / "figures" / "hardware_mode.png")
     _write_md(result)
     print(json.dumps({k: v for k, v in result.items() if k != "pairs"}, indent=1))
@@ -179,6 +184,9 @@ def _write_md(r: dict) -> None:
         f"| {p['episode']} | {_cm(p['miss_hardware'])} | {_cm(p['miss_lockstep'])} | "
         f"{'catch' if p['success_hardware'] else 'miss'} | {'catch' if p['success_lockstep'] else 'miss'} |"
         for p in r["pairs"])
+    runs = "\n".join(f"| {x['measured']} | {x['first_catch_hardware']} | {x['first_catch_lockstep']} | "
+                     f"{x['catches_hardware']} | {_cm(x['median_miss_difference_m'])} | {x['outcome_agrees']} of "
+                     f"{len(r['pairs'])} | {x['aborted_tries']} |" for x in r.get("runs", []))
     text = f"""# The learner on a hardware-like robot
 
 Measured {r['measured']} with `{r['command'].strip()}` (2 cores; real time, so it takes
@@ -213,6 +221,12 @@ a crossing on both), and the catch outcome agrees on {r['outcome_agrees']} of {l
 | episode | miss, hardware-like | miss, lockstep | hardware-like | lockstep |
 |---|---|---|---|---|
 {rows}
+
+**Every run of this benchmark** (real time, so each differs):
+
+| measured | first catch, hardware-like | first catch, lockstep | catches (hardware-like) | median miss difference | outcome agrees | aborted tries |
+|---|---|---|---|---|---|---|
+{runs}
 
 The differences come from real-time control: the torque node holds the latest reference
 (zero-order hold) instead of answering each state with the reference of its own stamp, and the

@@ -17,5 +17,5 @@ replay:
     video_format: gif           # gif (Pillow) | mp4 (needs imageio-ffmpeg)
     video_speed: 0.5            # video speed relative to real time (0.5 = slow motion)
     video_fps: 25.0
-    video_width: 320
-    video_height: 240
+    video_width: 640
+    video_height: 480

@@ -232,8 +232,16 @@ def test_main_without_arguments_prints_usage_and_exits_2(spawn):
 def test_main_help_lists_the_executables(spawn):
     child = spawn.run([sys.executable, "-m", PKG, "--help"], timeout=60)
     assert child.returncode == 0, child.output()
-    for exe in EXECUTABLES:
-        assert re.search(rf"^\s*{re.escape(exe)}\b", child.stdout(), re.M), child.output()
+    for exe in EXECUTABLES:                              # each with what it is, on one line
+        assert re.search(rf"^\s*{re.escape(exe)}\s+\S.{{10,}}$", child.stdout(), re.M), child.output()
+
+
+@pytest.mark.parametrize("exe", ["learner", "sim", "sarsa_learner", "replay", "teach_in"])
+def test_an_argument_before_ros_args_exits_2_showing_the_command_meant(spawn, exe):
+    """`learner episodes:=5` would run 100 episodes: rcl ignores what is not a ROS argument."""
+    child = spawn.exe(exe, "episodes:=5", "--ros-args", "-p", "seed:=1")
+    assert child.wait(60) == 2, child.output()
+    assert f"python -m ballcup_ros {exe} --ros-args -p seed:=1 -p episodes:=5" in child.stderr(), child.output()
 
 
 def test_main_unknown_executable_exits_2_naming_it(spawn):

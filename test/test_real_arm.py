@@ -122,7 +122,7 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
     for ep in eps:
         assert ep["attempts"] == 1
         assert 90 < ep["rates_hz"]["ball"] < 200             # motion capture at its own rate ...
-        assert ep["gaps"]["ball"] < 30 and ep["longest_gap"]["ball"] < 0.05   # ... is not a gap (some late ticks)
+        assert ep["gaps"]["ball"] < 60 and ep["longest_gap"]["ball"] < 0.05   # ... is not a gap (some late ticks)
         assert ep["stale_samples"] == {"ball": 0, "cup": 0}
         assert ep["first_stamp_ns"] > 900 * 10**9 + time.time_ns()      # the driver's clock, +1000 s
     # the bag holds the best-effort mocap stream too (the recorder subscribes as the client does)

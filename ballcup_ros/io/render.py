@@ -103,7 +103,7 @@ class EpisodeRenderer:
         The arm and its cup (default the shipped one).
     """
 
-    def __init__(self, width: int = 320, height: int = 240, sim_config=None, robot=None):
+    def __init__(self, width: int = 640, height: int = 480, sim_config=None, robot=None):
         if not (16 <= width <= 640 and 16 <= height <= 480):
             raise ValueError(f"width x height: got {width} x {height}; expected 16..640 x 16..480")
         robot = robot_description(robot)
@@ -113,6 +113,11 @@ class EpisodeRenderer:
         m = self.model
         self._arm = [m.jnt_qposadr[m.joint(n).id] for n in robot.joint_names]
         self._ball = m.jnt_qposadr[m.joint("ball_free").id]
+        # lit for the camera: a brighter headlight and a ball that stands out from the arm
+        m.vis.headlight.ambient[:] = (0.45, 0.45, 0.45)
+        m.vis.headlight.diffuse[:] = (0.75, 0.75, 0.75)
+        m.vis.headlight.specular[:] = (0.2, 0.2, 0.2)
+        m.geom_rgba[m.geom("ball").id] = (1.0, 0.45, 0.05, 1.0)
         check_offscreen()
         self.renderer = mujoco.Renderer(m, height, width)
         self.camera = mujoco.MjvCamera()
@@ -202,7 +207,7 @@ def contact_sheet(images: dict[str, np.ndarray], path, times: Optional[dict] = N
 
 
 def render_episode(record, out_dir, stem: str, *, fps: float = 25.0, speed: float = 0.5,
-                   width: int = 320, height: int = 240, fmt: str = "gif", result=None,
+                   width: int = 640, height: int = 480, fmt: str = "gif", result=None,
                    renderer: EpisodeRenderer | None = None) -> dict[str, Path]:
     """Render one recorded episode to ``<out_dir>/<stem>.gif`` (or ``.mp4``) and
     ``<stem>_keyframes.png``.

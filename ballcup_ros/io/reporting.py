@@ -69,30 +69,43 @@ def _pyplot():
     return plt
 
 
+#: how the plots name the registered algorithms
+ALGORITHM_NAMES = {"power": "PoWER", "reinforce": "REINFORCE", "enac": "eNAC", "erwr": "eRWR",
+                   "fd": "finite differences", "cmaes": "CMA-ES", "sarsa": "SARSA"}
+
+
 def plot_learning_curve(returns: Sequence[float], successes: Sequence[bool], path, *,
-                        title: str = "PoWER on ball-in-a-cup", first_catch=None, regular=None) -> Path:
-    """Return per episode, catches marked, and the success rate over a sliding window of 10."""
+                        algorithm: str = "power", seed=None, title: str | None = None,
+                        first_catch=None, regular=None) -> Path:
+    """Return per episode, catches marked, and the success rate over a sliding window of 10.
+
+    Titled by ``algorithm`` and ``seed`` (unless ``title`` is given); the legend sits below the
+    axes, episode ticks are integers."""
+    from matplotlib.ticker import MaxNLocator
     plt = _pyplot()
     r = np.asarray(returns, dtype=float)
     s = np.asarray(successes, dtype=bool)
     x = np.arange(1, len(r) + 1)
-    fig, ax = plt.subplots(figsize=(8, 4.2), dpi=110)
-    ax.plot(x, r, color="tab:blue", lw=1.2, label="return exp(-100 d²)")
+    fig, ax = plt.subplots(figsize=(8, 4.6), dpi=110)
+    ax.plot(x, r, color="tab:blue", lw=1.2, label="return exp(-100 d²) at the rim crossing")
     ax.scatter(x[s], r[s], color="tab:green", s=18, zorder=3, label="catch")
     if len(s) >= 1:
         k = min(10, len(s))
         rate = np.convolve(s.astype(float), np.ones(k) / k, mode="full")[: len(s)]
         rate[: k - 1] = np.cumsum(s[: k - 1]) / np.arange(1, k)
-        ax.plot(x, rate, color="tab:orange", lw=1.5, label=f"catch rate (last {k})")
+        ax.plot(x, rate, color="tab:orange", lw=1.5, label=f"catch rate (last {k} episodes)")
     for at, name in ((first_catch, "first catch"), (regular, "regular success")):
         if at:
             ax.axvline(at, color="gray", ls="--", lw=0.8)
             ax.text(at, 1.02, f" {name} ({at})", fontsize=8, color="gray", va="bottom")
     ax.set_xlabel("episode")
+    ax.set_ylabel("return, catch rate (0-1)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylim(-0.03, 1.1)
     ax.set_xlim(0.5, max(len(r), 1) + 0.5)
-    ax.set_title(title)
-    ax.legend(loc="lower right", fontsize=8)
+    name = ALGORITHM_NAMES.get(algorithm, algorithm)
+    ax.set_title(title or (f"{name} on ball-in-a-cup" + ("" if seed is None else f", seed {seed}")))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8, frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path = Path(path)

@@ -21,3 +21,19 @@ EXECUTABLES = {
     "replay": "ballcup_ros.ros.nodes.replay:main",
     "relay": "ballcup_ros.ros.nodes.relay:main",
 }
+
+#: one line per executable, for ``python -m ballcup_ros --help``
+SUMMARIES = {
+    "demo": "one short simulated episode, printed (no ROS graph)",
+    "sim": "the MuJoCo hardware stand-in: joint states, ball and cup poses; takes effort commands",
+    "torque": "Pinocchio inverse dynamics: the reference's accelerations -> joint torques",
+    "dmp": "the DMP trajectory node: streams the reference one control tick at a time",
+    "control_graph": "sim, torque and dmp composed in one process",
+    "learner": "PoWER (or a baseline) episodes over topics, recorded to MCAP - the main job",
+    "sarsa_learner": "the value-function alternative: SARSA swing-up + analytic catch over topics",
+    "teach_in": "kinesthetic teach-in: gravity compensation and a recorded demonstration bag",
+    "make_demo": "the synthetic demonstration, recorded through the graph",
+    "fit": "imitation: a DMP fitted to a demonstration bag",
+    "replay": "recorded episodes of a bag: play back, list, re-simulate, render to video",
+    "relay": "fault injection: forwards a topic, dropping or delaying messages",
+}

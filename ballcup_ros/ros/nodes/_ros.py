@@ -37,7 +37,7 @@ from ballcup_ros.common.params import Param, ParameterError, load_defaults, vali
 from ballcup_ros.robot.description import MOVED_TO_ROBOT
 from ballcup_ros.ros.dds import apply_dds_defaults
 
-__all__ = ["run", "teardown", "declare_and_validate", "qos", "QOS_CHOICES", "sensor_profile",
+__all__ = ["run", "teardown", "stray_arguments", "declare_and_validate", "qos", "QOS_CHOICES", "sensor_profile",
            "publishers_reliability", "resolve_sensor_qos", "Throttle", "stamp_to_ns", "ns_to_stamp",
            "SignalWatch", "message_is_finite"]
 
@@ -324,6 +324,22 @@ def init_rclpy(prog: str, argv: Sequence[str]) -> None:
         raise ParameterError("--ros-args", " ".join(argv), f"valid ROS arguments ({detail})") from None
 
 
+def stray_arguments(prog: str, argv: Sequence[str]) -> str | None:
+    """The error for arguments before ``--ros-args`` (other than -h/--help), with the command
+    as it was meant; None when there are none. ``learner episodes:=5`` would otherwise run the
+    defaults: rcl ignores what is not a ROS argument."""
+    args = list(argv)
+    head = args[: args.index("--ros-args")] if "--ros-args" in args else args
+    stray = [a for a in head if a not in ("-h", "--help")]
+    if not stray:
+        return None
+    tail = args[args.index("--ros-args") + 1:] if "--ros-args" in args else []
+    fixed = [x for a in stray for x in (("-p", a) if ":=" in a else (a,))]
+    return (f"[{prog}] error: {' '.join(repr(a) for a in stray)}: not a ROS argument (parameters go after "
+            f"--ros-args, as -p name:=value); did you mean\n  python -m ballcup_ros {prog} --ros-args "
+            + " ".join([*tail, *fixed]))
+
+
 def _wants_help(argv: Sequence[str]) -> bool:
     head = list(argv)[: list(argv).index("--ros-args")] if "--ros-args" in argv else list(argv)
     return "-h" in head or "--help" in head
@@ -353,6 +369,10 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
     if _wants_help(argv):
         print(doc)
         return 0
+    stray = stray_arguments(prog, argv)
+    if stray:
+        print(stray, file=sys.stderr)
+        return 2
     apply_dds_defaults()
 
     try:

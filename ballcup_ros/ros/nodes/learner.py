@@ -107,14 +107,15 @@ from ballcup_ros.robot.kinematics import CupKinematics
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
-from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, weights_hash
-from ballcup_ros.ros.logic.operator import OperatorAbsent
+from ballcup_ros.ros.interfaces import (
+    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, weights_hash)
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.ros.nodes._ros import (
-    QOS_CHOICES, SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, teardown)
+    QOS_CHOICES, SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, stray_arguments, teardown)
 
 SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
@@ -216,9 +217,10 @@ class _Robot:
 
 def _gappy(info: dict) -> dict:
     """``{stream: longest gap (s)}`` of the streams whose longest gap is more than 3 of their
-    sample periods (mocap at its own rate is not a gap; a lost sample or a late tick is)."""
+    sample periods and 10 ms (mocap at its own rate is not a gap, nor is a timer tick a few ms
+    late; lost samples are)."""
     rates, longest = info.get("rates_hz") or {}, info.get("longest_gap") or {}
-    return {k: g for k, g in longest.items() if rates.get(k) and g > 3.0 / rates[k]}
+    return {k: g for k, g in longest.items() if rates.get(k) and g > max(3.0 / rates[k], 0.01)}
 
 
 class LimitCheck:
@@ -498,6 +500,10 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
+    stray = stray_arguments("learner", argv)
+    if stray:
+        print(stray, file=sys.stderr)
+        return 2
     # with the embedded sim the run is self-contained: a domain of its own; else the graph's
     use_sim = argv_parameter(argv, "use_sim", load_defaults("learner")["use_sim"], node_name="learner")
     apply_dds_defaults(private_domain=bool(use_sim))
@@ -546,6 +552,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> No
                                       "final_weights": json.dumps(history.weights.ravel().tolist())})
         writer.close()
     plot_learning_curve(history.returns, history.successes, run_dir / "learning_curve.png",
+                        algorithm=history.algorithm, seed=history.seed,
                         first_catch=history.first_catch, regular=history.regular_success)
     if best is not None:
         ep, record = best

@@ -64,7 +64,8 @@ from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.io.replay import parse_selection
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import message_class
-from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, ns_to_stamp, qos, teardown
+from ballcup_ros.ros.nodes._ros import (
+    _wants_help, declare_and_validate, ns_to_stamp, qos, stray_arguments, teardown)
 
 
 def _selection(text: str):
@@ -121,6 +122,10 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
+    stray = stray_arguments("replay", argv)
+    if stray:
+        print(stray, file=sys.stderr)
+        return 2
     apply_dds_defaults()
 
     stop = {"flag": False}

@@ -74,7 +74,7 @@ from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
 from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.nodes import sim_node, torque_node
-from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, qos, teardown
+from ballcup_ros.ros.nodes._ros import _wants_help, declare_and_validate, qos, stray_arguments, teardown
 from ballcup_ros.sim.config import load_sim_config
 
 SCHEMA = SARSA_SCHEMA
@@ -236,6 +236,10 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
+    stray = stray_arguments("sarsa_learner", argv)
+    if stray:
+        print(stray, file=sys.stderr)
+        return 2
     # with the embedded sim the run is self-contained: a domain of its own; else the graph's
     use_sim = argv_parameter(argv, "use_sim", sarsa_defaults()["use_sim"], node_name="sarsa_learner")
     apply_dds_defaults(private_domain=bool(use_sim))
@@ -279,6 +283,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer, q_out
                                       "q_table": str(q_out)})
         writer.close()
     plot_learning_curve(history.returns, history.successes, run_dir / "learning_curve.png",
+                        algorithm="sarsa", seed=history.seed,
                         first_catch=history.first_catch, regular=history.regular_success)
     if "ep" in best:
         ep = best["ep"]

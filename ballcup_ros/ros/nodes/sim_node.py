@@ -59,7 +59,8 @@ from collections import deque
 import mujoco
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState

@@ -53,7 +53,7 @@ from ballcup_ros.io.bag import BagWriter
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import JOINT_STATES, message_class
-from ballcup_ros.ros.nodes._ros import _wants_help, qos
+from ballcup_ros.ros.nodes._ros import _wants_help, qos, stray_arguments
 from ballcup_ros.ros.recording import TopicRecorder
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
@@ -349,6 +349,10 @@ def main(argv=None) -> int:
     if _wants_help(argv):
         print(__doc__)
         return 0
+    stray = stray_arguments("teach_in", argv)
+    if stray:
+        print(stray, file=sys.stderr)
+        return 2
     apply_dds_defaults()
 
     rclpy.init(args=["teach_in", *argv], signal_handler_options=SignalHandlerOptions.NO)
