@@ -113,11 +113,11 @@ class EpisodeRenderer:
         m = self.model
         self._arm = [m.jnt_qposadr[m.joint(n).id] for n in robot.joint_names]
         self._ball = m.jnt_qposadr[m.joint("ball_free").id]
-        # lit for the camera: a brighter headlight and a ball that stands out from the arm
+        # lit for the camera: a brighter headlight and a red ball that stands out from arm and cup
         m.vis.headlight.ambient[:] = (0.45, 0.45, 0.45)
         m.vis.headlight.diffuse[:] = (0.75, 0.75, 0.75)
         m.vis.headlight.specular[:] = (0.2, 0.2, 0.2)
-        m.geom_rgba[m.geom("ball").id] = (1.0, 0.45, 0.05, 1.0)
+        m.geom_rgba[m.geom("ball").id] = (0.85, 0.1, 0.1, 1.0)
         check_offscreen()
         self.renderer = mujoco.Renderer(m, height, width)
         self.camera = mujoco.MjvCamera()
