@@ -326,3 +326,20 @@ def test_no_merge_conflict_markers_in_tracked_text_files():
             if line.startswith(("<<<<<<< ", ">>>>>>> ")):
                 bad.append(f"{name}:{i}")
     assert not bad, f"merge conflict markers: {bad}"
+
+
+@pytest.mark.parametrize("argv, generic", [(["setup.py", "install", "--prefix", "x"], True),
+                                           (["setup.py", "develop"], True),
+                                           (["setup.py", "editable_wheel"], False),
+                                           (["setup.py", "bdist_wheel"], False)])
+def test_generic_names_only_where_ros2_run_finds_them(argv, generic):
+    """colcon (setup.py install|develop) puts `sim`, `learner`, ... into lib/ballcup_ros/, off
+    PATH; a pip install (a wheel, editable or not) would put them on PATH: there they are
+    prefixed, so that `sim`, `demo`, `fit`, `replay` shadow nothing."""
+    import runpy
+    from unittest import mock
+    captured = {}
+    with mock.patch("setuptools.setup", lambda **kw: captured.update(kw)), mock.patch.object(sys, "argv", argv):
+        runpy.run_path(str(REPO / "setup.py"))
+    names = [s.split(" = ")[0] for s in captured["entry_points"]["console_scripts"]]
+    assert sorted(names) == sorted(n if generic else f"ballcup_ros-{n}" for n in EXECUTABLES)
