@@ -343,3 +343,14 @@ def test_generic_names_only_where_ros2_run_finds_them(argv, generic):
         runpy.run_path(str(REPO / "setup.py"))
     names = [s.split(" = ")[0] for s in captured["entry_points"]["console_scripts"]]
     assert sorted(names) == sorted(n if generic else f"ballcup_ros-{n}" for n in EXECUTABLES)
+
+
+def test_the_readme_colcon_recipe_runs_as_written(spawn, colcon_env, tmp_path):
+    """The README's "colcon-without-ros recipe" block, run line for line by bash from the
+    repository (only TMPDIR points into this test's folder)."""
+    text = (REPO / "README.md").read_text()
+    block = text.split("# colcon-without-ros recipe\n", 1)[1].split("```", 1)[0]
+    env = dict(colcon_env, TMPDIR=str(tmp_path))
+    child = spawn.run(["bash", "-ec", block], env=env, cwd=REPO, timeout=600)
+    assert child.returncode == 0, child.output()
+    assert "simulated" in child.stdout(), child.output()
