@@ -1,5 +1,6 @@
 # The simulated world (node `sim`, and ballcup_ros.sim.simulator.BallCupSim): the ball, the string,
-# contacts, time steps and perturbations; and the timing of the node's hardware mode (hardware.*).
+# contacts, time steps and perturbations; the timing of the node's hardware mode (hardware.*) and
+# the rate of its 3D scene for Foxglove and RViz (scene.*).
 # The arm and its cup are config/robot.yaml's.
 # Units: SI (m, kg, s, rad, N, N m). Validated at start-up by ballcup_ros.sim.config.
 sim:
@@ -42,3 +43,8 @@ sim:
       mocap_latency: 0.003      # s from a capture to its publication (sent at the next tick after that)
       mocap_loss: 0.01          # fraction of mocap samples lost, per body, in [0, 0.5]
       state_loss: 0.0           # fraction of /joint_states lost, in [0, 0.5]
+    scene:                      # node only: the arm, cup, ball and string for Foxglove and RViz
+      tf_every: 10              # control ticks between two /tf and /scene/markers (10 = 50 Hz), each
+      #                           stamped as that tick's /joint_states, published after it; 0 = neither.
+      #                           /tf_static (the world -> base_link mount) and /robot_description (the
+      #                           URDF) are latched, published once at start-up whatever this is

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.util
 
 import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
            "DMP_WEIGHTS", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "TOPIC_TYPES", "RECORDED", "STREAMED",
-           "message_class", "weights_hash"]
+           "DMP_GOTO_START", "DMP_STOP", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
+           "weights_hash"]
 
 # -- topics ----------------------------------------------------------------------------------
 JOINT_STATES = "/joint_states"                    # sensor_msgs/JointState, the arm's state
@@ -25,6 +27,11 @@ EFFORT_COMMANDS = "/effort_controller/commands"   # std_msgs/Float64MultiArray, 
 DMP_WEIGHTS = "/dmp/weights"                      # std_msgs/Float64MultiArray, joints x basis, latched
 DMP_DONE = "/dmp/done"                            # std_msgs/String (JSON), movement finished
 LEARNER_EPISODE = "/learner/episode"              # std_msgs/String (JSON), one per episode
+# the 3D scene for Foxglove and RViz (sim node; every scene.tf_every ticks, stamped as /joint_states)
+TF = "/tf"                                        # tf2_msgs/TFMessage, world -> each moving link, cup, cup_rim
+TF_STATIC = "/tf_static"                          # tf2_msgs/TFMessage, world -> base_link (mount), latched
+ROBOT_DESCRIPTION = "/robot_description"          # std_msgs/String, the URDF text, latched
+SCENE_MARKERS = "/scene/markers"                  # visualization_msgs/MarkerArray: cup, rim, ball, string, arm
 
 # -- services (std_srvs/Trigger) -------------------------------------------------------------
 SIM_RESET = "/sim/reset"
@@ -41,10 +48,27 @@ TOPIC_TYPES = {
     DMP_WEIGHTS: "std_msgs/msg/Float64MultiArray",
     DMP_DONE: "std_msgs/msg/String",
     LEARNER_EPISODE: "std_msgs/msg/String",
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    SCENE_MARKERS: "visualization_msgs/msg/MarkerArray",
 }
 
+
+def message_available(type_name: str) -> bool:
+    """True when the Python package of the message type ``type_name`` is installed (without
+    importing it). tf2_msgs is not among the ROS 2 wheels on PyPI: without it /tf and
+    /tf_static are neither published nor recorded."""
+    return importlib.util.find_spec(type_name.split("/")[0]) is not None
+
+
 #: what the learner records from the graph (/learner/episode it writes itself)
-RECORDED = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS, DMP_WEIGHTS, DMP_DONE)
+#: (the scene topics too; /tf and /tf_static only where tf2_msgs is installed)
+RECORDED = tuple(t for t in (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS,
+                             DMP_WEIGHTS, DMP_DONE, TF, TF_STATIC, ROBOT_DESCRIPTION, SCENE_MARKERS)
+                 if message_available(TOPIC_TYPES[t]))
+#: the recorded topics published once and latched (QoS reliable, transient local, depth 1)
+LATCHED = tuple(t for t in (DMP_WEIGHTS, TF_STATIC, ROBOT_DESCRIPTION) if t in RECORDED)
 #: the recorded topics that stream once per control tick
 STREAMED = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from std_msgs.msg import String
 
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout
-from ballcup_ros.ros.interfaces import DMP_WEIGHTS, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES
+from ballcup_ros.ros.interfaces import LATCHED, LEARNER_EPISODE, RECORDED, STREAMED, TOPIC_TYPES
 from ballcup_ros.ros.logic.operator import OperatorConfirmation
 from ballcup_ros.ros.recording import TopicRecorder
 
@@ -72,7 +72,7 @@ def start_recording(node, writer, latest_ns, spin_until, timeout: float, log, qo
     gives the log time (latest /joint_states); ``qos_of`` ({topic: QoSProfile}) the profiles of
     the sensor topics, as the episode client subscribes them (a best-effort mocap stream)."""
     recorder = TopicRecorder(node, {t: TOPIC_TYPES[t] for t in RECORDED}, latest_ns, writer,
-                             latched=(DMP_WEIGHTS,), qos_of=qos_of)
+                             latched=LATCHED, qos_of=qos_of)
     try:
         spin_until(lambda: recorder.matched(wait_for), timeout, "the recorded topics")
     except RobotTimeout as exc:
@@ -100,6 +100,10 @@ def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> N
     msg = String(data=json.dumps(data, allow_nan=False))
     publisher.publish(msg)
     if writer is not None:
+        declare = getattr(writer, "declare_topic", None)
+        profile = getattr(publisher, "qos_profile", None)
+        if declare is not None and profile is not None:   # recorded with the publisher's QoS
+            declare(LEARNER_EPISODE, "std_msgs/msg/String", profile)
         writer.write(LEARNER_EPISODE, "std_msgs/msg/String", msg, stamp_ns)
         writer.write_metadata(name, {k: json.dumps(v) for k, v in data.items()})
         writer.flush()

@@ -2,7 +2,8 @@
 
 Read by :class:`ballcup_ros.sim.simulator.BallCupSim` and the ``sim`` node only: the ball, the
 string, contacts, time steps and perturbations of the simulated world, and the timing of the
-sim node's hardware mode (``hardware.*``: stamp jitter, motion capture rate, latency, loss).
+sim node's hardware mode (``hardware.*``: stamp jitter, motion capture rate, latency, loss) and
+the rate of its 3D scene topics (``scene.tf_every``: /tf and /scene/markers).
 The arm and its cup are the robot description's (``config/robot.yaml``,
 :mod:`ballcup_ros.robot.description`).
 """
@@ -51,6 +52,8 @@ SIM_SCHEMA = [
           "(mode hardware)", in_range(0.0, 0.5)),
     Param("hardware.state_loss", float, "fraction of /joint_states lost (mode hardware)",
           in_range(0.0, 0.5)),
+    Param("scene.tf_every", int, "control ticks between two /tf and /scene/markers messages of the "
+          "sim node (10 = 50 Hz at 500 Hz); 0 = neither", in_range(0, 100000)),
 ]
 
 

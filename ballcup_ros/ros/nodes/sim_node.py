@@ -7,6 +7,21 @@ Publishes
   /cup/pose                   geometry_msgs/PoseStamped   rim centre, z out of the opening (QoS
                                                           stream; hardware: QoS sensor, best effort)
   /clock                      rosgraph_msgs/Clock         simulated time (QoS state)
+  /tf                         tf2_msgs/TFMessage          world -> every moving URDF link, ``cup`` (the
+                                                          cup body: string anchor, z out of the opening)
+                                                          and ``cup_rim`` (rim centre): MuJoCo's body
+                                                          poses; a flat tree (parent ``world`` for
+                                                          all); every ``scene.tf_every`` ticks (QoS
+                                                          stream)
+  /tf_static                  tf2_msgs/TFMessage          world -> the links fixed to it (``base_link``,
+                                                          the mount), once (QoS latched)
+  /robot_description          std_msgs/String             the URDF text, once (QoS latched), as
+                                                          robot_state_publisher offers it
+  /scene/markers              visualization_msgs/MarkerArray  frame ``world``, namespace ``ballcup``: cup
+                                                          (id 0, cylinder), ball (1, sphere of
+                                                          ``ball.radius``), string (2, anchor to ball
+                                                          centre), arm (3, polyline through the link
+                                                          origins); with /tf (QoS stream)
 Subscribes
   /effort_controller/commands std_msgs/Float64MultiArray  one torque per joint, N m (QoS state)
 Services
@@ -26,8 +41,11 @@ Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
                               hardware: realtime, timed like a real driver and motion capture (below)
   seed, control_period, physics_timestep, start_posture, ball.*, string.*, contact.*,
   perturbation.*, hardware.*   - see config/sim.yaml; the arm and its cup are config/robot.yaml's
+  scene.tf_every              control ticks between two /tf and /scene/markers (default 10 = 50 Hz;
+                              0 = neither); each stamped as that tick's /joint_states
 
-Time: every message of one step carries the same stamp. Stamps and /clock never run
+Time: every message of one step carries the same stamp (/tf and /scene/markers too: in hardware
+mode the stamp of that tick's /joint_states, published or lost). Stamps and /clock never run
 backwards: the clock goes on across resets (the episode's start time is in the reset reply).
 Hardware mode (``mode:=hardware``, the realtime timer and hold, both timers on the steady clock)
 times its messages as a real arm driver and motion capture would, with ``hardware.*``:
@@ -47,6 +65,11 @@ Protocol (lockstep): a /joint_states after each reset and after each step; the s
 exactly once per command received and otherwise waits. A command that is not one finite
 number per joint is rejected (throttled error, counted) and the last valid one is used instead; until
 the first valid command after a reset the arm stays braked (no step).
+3D scene: /tf and /scene/markers are published after the step's /joint_states (which stays the
+step's last message of the control topics), at a reset and then every ``scene.tf_every`` published
+states, only while someone subscribes (looked at every 25 of them and at resets); they only read
+the state, so lockstep results are unchanged. tf2_msgs is not among the ROS 2 wheels on PyPI:
+without it /tf and /tf_static are off (said at start-up) and the markers still draw the arm.
 
 usage: ros2 run ballcup_ros sim [--ros-args ...]   |   python -m ballcup_ros sim [--ros-args ...]
 """
@@ -58,21 +81,33 @@ from collections import deque
 
 import mujoco
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
-from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, SIM_RESET
+from ballcup_ros.ros.interfaces import (BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JOINT_STATES, ROBOT_DESCRIPTION,
+                                        SCENE_MARKERS, SIM_RESET, TF, TF_STATIC)
 from ballcup_ros.ros.logic.hardware_timing import HardwareTiming
 from ballcup_ros.ros.logic.sim_bookkeeping import CommandHold, SimClock
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
 from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
+from ballcup_ros.sim.scene import WORLD, Scene
 from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:         # not among the ROS 2 wheels on PyPI (a system ROS 2 install has it)
+    TFMessage = None
+
+#: the markers of /scene/markers, by id
+CUP_MARKER, BALL_MARKER, STRING_MARKER, ARM_MARKER = range(4)
+_LOOK_EVERY = 25            # scene publications between two looks for subscribers
 
 
 def _quat_xyzw(rot: np.ndarray) -> tuple[float, float, float, float]:
@@ -122,6 +157,7 @@ class SimNode(Node):
         self._cup.header.frame_id = "world"
         self._clock_msg = Clock()
         self._clock_wanted = True
+        self._setup_scene(params["scene.tf_every"])
         if self.mode == "realtime":
             self.create_timer(self.sim.dt, self._on_tick)
         extra = ""
@@ -249,6 +285,8 @@ class SimNode(Node):
         self.ball_pub.publish(ball)
         self.cup_pub.publish(cup)
         self.js_pub.publish(js)                         # last: it triggers the next tick
+        if self.scene_every:
+            self._publish_scene(stamp, at_reset)        # after it: reads the state only
         return stamp_ns
 
     # -- publishing, hardware mode ---------------------------------------------------------
@@ -258,12 +296,101 @@ class SimNode(Node):
         if self._clock_listeners(sim.steps):            # /clock: the physics' simulated time
             self._clock_msg.clock = ns_to_stamp(self.now_ns)
             self.clock_pub.publish(self._clock_msg)
+        stamp = ns_to_stamp(stamp_ns)
         if publish:
             js = self._js
-            js.header.stamp = ns_to_stamp(stamp_ns)
+            js.header.stamp = stamp
             js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
             self.js_pub.publish(js)
+        if self.scene_every:
+            self._publish_scene(stamp, at_reset)
         return stamp_ns
+
+    # -- the 3D scene: /tf, /tf_static, /robot_description, /scene/markers ----------------------
+    def _setup_scene(self, every: int):
+        """Publishers and the messages filled in place at each scene tick (precreated)."""
+        self.scene = scene = Scene(self.sim)
+        self.scene_every = every
+        self._scene_countdown = 0                       # publish at the first state
+        self._scene_looks = 0
+        self._tf_wanted = self._markers_wanted = True
+        self.description_pub = self.create_publisher(String, ROBOT_DESCRIPTION, qos("latched"))
+        with open(self.sim.robot.urdf_path, encoding="utf-8") as f:
+            self.description_pub.publish(String(data=f.read()))
+        self.tf_pub = self.tf_static_pub = self._tf_msg = None
+        if TFMessage is None:
+            self.get_logger().info("tf2_msgs is not installed: /tf and /tf_static are off; "
+                                   "/scene/markers draws the arm")
+        else:
+            self.tf_static_pub = self.create_publisher(TFMessage, TF_STATIC, qos("latched"))
+            pos, quat = scene.static_poses()
+            stamp = ns_to_stamp(self.now_ns)
+            self.tf_static_pub.publish(TFMessage(transforms=[
+                _transform(name, stamp, p, q) for name, p, q in zip(scene.static_frames, pos.tolist(), quat.tolist())]))
+            if every:
+                self.tf_pub = self.create_publisher(TFMessage, TF, qos("stream"))
+                self._tf_msg = TFMessage(transforms=[_transform(n, stamp) for n in scene.frames])
+        self.markers_pub = None
+        if every:
+            self.markers_pub = self.create_publisher(MarkerArray, SCENE_MARKERS, qos("stream"))
+            self._markers = MarkerArray(markers=self._make_markers())
+
+    def _make_markers(self) -> list:
+        scene, cup = self.scene, (0.85, 0.55, 0.2)
+        d_cup, d_ball = 2 * scene.cup_radius, 2 * scene.ball_radius
+        specs = [(CUP_MARKER, Marker.CYLINDER, (d_cup, d_cup, scene.cup_height), (*cup, 0.6), 0),
+                 (BALL_MARKER, Marker.SPHERE, (d_ball, d_ball, d_ball), (0.2, 0.3, 0.9, 1.0), 0),
+                 (STRING_MARKER, Marker.LINE_LIST, (0.002, 0.0, 0.0), (0.1, 0.1, 0.1, 1.0), 2),
+                 (ARM_MARKER, Marker.LINE_STRIP, (0.03, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0),
+                  len(scene.markers()["arm"]))]
+        out = []
+        for mid, kind, scale, rgba, n_points in specs:
+            m = Marker(ns="ballcup", id=mid, type=kind, action=Marker.ADD)
+            m.header.frame_id = WORLD
+            m.pose.orientation.w = 1.0
+            m.scale.x, m.scale.y, m.scale.z = scale
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            m.points = [Point() for _ in range(n_points)]
+            out.append(m)
+        return out
+
+    def _scene_listeners(self, at_reset: bool) -> None:
+        self._scene_looks -= 1
+        if at_reset or self._scene_looks <= 0:
+            self._scene_looks = _LOOK_EVERY
+            self._tf_wanted = self.tf_pub is not None and self.tf_pub.get_subscription_count() > 0
+            self._markers_wanted = self.markers_pub.get_subscription_count() > 0
+
+    def _publish_scene(self, stamp, at_reset: bool) -> None:
+        """/tf and /scene/markers at a reset and every ``scene.tf_every`` states, with ``stamp``."""
+        self._scene_countdown -= 1
+        if self._scene_countdown > 0 and not at_reset:
+            return
+        self._scene_countdown = self.scene_every
+        self._scene_listeners(at_reset)
+        if self._tf_wanted:
+            pos, quat = self.scene.frame_poses()
+            for t, p, q in zip(self._tf_msg.transforms, pos.tolist(), quat.tolist()):
+                t.header.stamp = stamp
+                v, r = t.transform.translation, t.transform.rotation
+                v.x, v.y, v.z = p
+                r.x, r.y, r.z, r.w = q
+            self.tf_pub.publish(self._tf_msg)
+        if self._markers_wanted:
+            g = self.scene.markers()
+            cup, ball, string, arm = self._markers.markers
+            for m in self._markers.markers:
+                m.header.stamp = stamp
+            _set_pose(cup.pose, g["cup_pos"].tolist(), g["cup_quat"].tolist())
+            b = g["ball"].tolist()
+            p = ball.pose.position
+            p.x, p.y, p.z = b
+            a, e = string.points
+            a.x, a.y, a.z = g["anchor"].tolist()
+            e.x, e.y, e.z = b
+            for p, xyz in zip(arm.points, g["arm"].tolist()):
+                p.x, p.y, p.z = xyz
+            self.markers_pub.publish(self._markers)
 
     def _on_mocap(self):
         """A motion capture sample of the ball and the cup, queued until it is due."""
@@ -283,6 +410,21 @@ class SimNode(Node):
                 o = msg.pose.orientation
                 o.x, o.y, o.z, o.w = quat
             pub.publish(msg)
+
+
+def _transform(child: str, stamp, pos=(0.0, 0.0, 0.0), quat=(0.0, 0.0, 0.0, 1.0)) -> TransformStamped:
+    t = TransformStamped(child_frame_id=child)
+    t.header.frame_id, t.header.stamp = WORLD, stamp
+    v, r = t.transform.translation, t.transform.rotation
+    v.x, v.y, v.z = pos
+    r.x, r.y, r.z, r.w = quat
+    return t
+
+
+def _set_pose(pose, pos, quat_xyzw) -> None:
+    p, o = pose.position, pose.orientation
+    p.x, p.y, p.z = pos
+    o.x, o.y, o.z, o.w = quat_xyzw
 
 
 def make_node(**node_kwargs) -> SimNode:
