@@ -36,3 +36,6 @@ learner:
     unattended_wait: 10.0       # s to let the ball settle by itself in an unattended run
     record: true                # MCAP bag of every episode in the run folder
     resume_from: ""             # bag of an earlier run: continue it (its seed, algorithm, options) up to `episodes` in total
+    live_view: false            # true: serve the run to Foxglove (foxglove-sdk WebSocket; docs/foxglove_layout.json)
+    live_view.port: 8765        # TCP port of the live view; 0 = a free one (printed at start-up); in use -> exit 2
+    live_view.host: 127.0.0.1   # bind address; anything but localhost: warned, the protocol has no authentication

@@ -44,7 +44,8 @@ Parameters (config/learner.yaml)
   best_effort or auto: the publishers' QoS found at start-up), cup_source (mocap, kinematics:
   the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
   and unattended_wait (a real arm without an operator), record, resume_from (a bag of an
-  earlier run: continue it; see below)
+  earlier run: continue it; see below), live_view, live_view.port, live_view.host (a Foxglove
+  WebSocket server of the run: ballcup_ros.ros.live_view)
 
 Time: an episode is assembled by stamps (ballcup_ros.task.timeline): the joint
 states' stamps are its time line, whatever clock the driver uses; ball and cup poses, at
@@ -157,6 +158,10 @@ SCHEMA = [
           in_range(0.0, 600.0)),
     Param("record", bool, "write the MCAP bag"),
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
+    Param("live_view", bool, "serve the run to Foxglove (foxglove-sdk WebSocket server, see "
+          "ballcup_ros.ros.live_view)"),
+    Param("live_view.port", int, "TCP port of the live view, 0 = a free one (logged)", in_range(0, 65535)),
+    Param("live_view.host", str, "address the live view binds to (beyond localhost: no authentication)"),
 ]
 
 def optimizer_options(params: dict) -> dict:
@@ -348,8 +353,9 @@ class LearnerRun:
         ``stop["flag"]`` is True once SIGINT/SIGTERM arrived.
     """
 
-    def __init__(self, node, executor, params: dict, point, dmp, dmp_path: str, argv, stop):
+    def __init__(self, node, executor, params: dict, point, dmp, dmp_path: str, argv, stop, live_view=None):
         self.node, self.executor, self.params, self.point = node, executor, params, point
+        self.live_view = live_view          # ballcup_ros.ros.live_view.LiveView or None
         self.dmp, self.dmp_path, self.argv, self.stop = dmp, dmp_path, argv, stop
         self.log = node.get_logger()
         self.seed, self.algorithm = params["seed"], params["algorithm"]
@@ -473,6 +479,8 @@ class LearnerRun:
         take_episode_tail(self.executor)
         publish_record(self.episode_pub, self.writer, "episode",
                        episode_summary(ep, record, self.seed, self.algorithm), self.client.latest_js_ns or 0)
+        if self.live_view is not None:      # copies the record for its own thread, returns at once
+            self.live_view.episode(ep, record)
         if ep.kind != "explore":
             if ep.rejected:
                 self.log.error(f"the final mean policy was rejected: {ep.rejected}")
@@ -519,12 +527,13 @@ def main(argv=None) -> int:
         watch.__exit__(None, None, None)
         print(f"[learner] error: {exc}", file=sys.stderr)
         return 2
-    nodes, executor, run = [], None, None
+    nodes, executor, run, live = [], None, None, None
     try:
         node = rclpy.create_node("learner")
         nodes.append(node)
         try:
             params, point, dmp, dmp_path = validate_parameters(node)
+            live = _live_view(params, point, node.get_logger())
             nodes += embedded_robot(params, dmp_path)
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
@@ -532,15 +541,29 @@ def main(argv=None) -> int:
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        run = LearnerRun(node, executor, params, point, dmp, dmp_path, argv, _StopFlag(watch))
+        run = LearnerRun(node, executor, params, point, dmp, dmp_path, argv, _StopFlag(watch), live_view=live)
         return run.run()
     finally:
         try:
             if run is not None:
                 run.close()
+            if live is not None:
+                live.close()
             teardown(nodes, executor, {})
         finally:
             watch.__exit__(None, None, None)
+
+
+def _live_view(params: dict, point, log):
+    """The Foxglove live view of ``live_view:=true`` (None when off), its learning curve
+    starting from a resumed run's; ParameterError for a port in use or an address it cannot bind."""
+    if not params["live_view"]:
+        return None
+    from ballcup_ros.ros.live_view import from_parameters
+    curve = {} if point is None else {"returns": point.returns, "successes": point.successes}
+    return from_parameters(params, robot=robot_from_file(params["robot_config"]),
+                           run={"seed": params["seed"], "algorithm": params["algorithm"]},
+                           info=lambda m: print(f"[learner] {m}", flush=True), warn=log.warn, **curve)
 
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
