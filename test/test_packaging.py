@@ -345,10 +345,10 @@ def test_generic_names_only_where_ros2_run_finds_them(argv, generic):
     assert sorted(names) == sorted(n if generic else f"ballcup_ros-{n}" for n in EXECUTABLES)
 
 
-def test_the_readme_colcon_recipe_runs_as_written(spawn, colcon_env, tmp_path):
-    """The README's "colcon-without-ros recipe" block, run line for line by bash from the
+def test_the_colcon_recipe_runs_as_written(spawn, colcon_env, tmp_path):
+    """docs/install.md's "colcon-without-ros recipe" block, run line for line by bash from the
     repository (only TMPDIR points into this test's folder)."""
-    text = (REPO / "README.md").read_text()
+    text = (REPO / "docs" / "install.md").read_text()
     block = text.split("# colcon-without-ros recipe\n", 1)[1].split("```", 1)[0]
     env = dict(colcon_env, TMPDIR=str(tmp_path))
     child = spawn.run(["bash", "-ec", block], env=env, cwd=REPO, timeout=600)
