@@ -73,7 +73,7 @@ def hardware_run(episodes: int, seed: int, out: Path) -> Path:
         except subprocess.TimeoutExpired:
             graph.kill()
     (run,) = sorted((out / "runs").iterdir())[-1:]
-    return run / "episodes.mcap"
+    return run / "episodes"
 
 
 def episode_records(bag: Path) -> list[dict]:

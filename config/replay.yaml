@@ -1,7 +1,7 @@
 # Replay of recorded episodes (node `replay`): play, list, re-simulate, render.
 replay:
   ros__parameters:
-    bag: ""                     # the .mcap file to replay (required: -p bag:=runs/<run>/episodes.mcap)
+    bag: ""                     # the bag to replay, its folder or .mcap file (required: -p bag:=runs/<run>/episodes)
     episode: all                # all | 4 | 3-7 | 1,3-5,final (numbers as the learner prints them)
     rate: 1.0                   # playback speed; 1.0 = recorded timing
     loop: false                 # play the selection again and again

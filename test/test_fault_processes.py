@@ -98,7 +98,7 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     restarted = spawn.exe("sim", env=env)                  # the robot comes back
     assert learner.wait(timeout=180) == 0, learner.output()
     run = _run_dir(out)
-    bag = BagReader(run / "episodes.mcap")
+    bag = BagReader(run / "episodes")
     assert bag.complete and bag.damage is None
     episodes = _records(bag, "episode")
     aborted = _records(bag, "aborted")
@@ -114,7 +114,7 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     assert len(history["returns"]) == 3                   # the aborted try was never fed
     live = [json.loads(msg.message.data)["kind"] for msg in bag.messages(["/learner/episode"])]
     assert live.count("aborted") == len(aborted)
-    _assert_bag_finite(run / "episodes.mcap")
+    _assert_bag_finite(run / "episodes")
     for child in (restarted, *others):
         assert child.stop() == 0 and not child.killed, child.output()
     figures["sim killed mid-episode: noticed after [s]"] = noticed_after if noticed_after is not None \
@@ -137,13 +137,15 @@ def test_learner_stopped_by_a_signal_leaves_a_bag_mcap_reads_without_repair(spaw
     child.send_signal(sig)
     assert child.wait(timeout=30) == 0, child.output()
     run = _run_dir(out)
-    with open(run / "episodes.mcap", "rb") as fh:
+    from ballcup_ros.io.bag import bag_file
+    assert (run / "episodes" / "metadata.yaml").is_file()     # a rosbag2 bag folder
+    with open(bag_file(run / "episodes"), "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics.message_count > 0
         n = sum(1 for _ in reader.iter_messages())
     assert n == summary.statistics.message_count
-    bag = BagReader(run / "episodes.mcap")
+    bag = BagReader(run / "episodes")
     assert bag.complete and bag.damage is None
     history = json.loads((run / "history.json").read_text())
     assert len(_records(bag, "episode")) == len(history["returns"]) >= 1
@@ -178,7 +180,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
                                            "-p", f"dmp_file:={dmp_file}"], env=env, timeout=120)
     assert learner.returncode == 0, learner.output()
     run = _run_dir(out)
-    bag = BagReader(run / "episodes.mcap")
+    bag = BagReader(run / "episodes")
     (ep,) = _records(bag, "episode")
     assert ep["kind"] == "explore" and ep["attempts"] == 1 and not _records(bag, "aborted")
     assert ep["gaps"]["joint_states"] > 100                # ~20 % of ~2000 ticks

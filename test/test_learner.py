@@ -69,7 +69,7 @@ def _exe(name):
 
 def _bag_of(out):
     (run,) = run_dirs(out)
-    return run / "episodes.mcap"
+    return run / "episodes"
 
 
 def test_learner_bag_holds_every_episode_twice_and_decodes_independently(spawn, tmp_path, dmp_file):

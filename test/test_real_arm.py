@@ -116,7 +116,7 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
     # auto QoS met the best-effort motion capture; the reliable joint states stay reliable
     assert "/ball/pose: best_effort (auto" in err and "/joint_states: reliable (auto" in err, err
     run = _run_dir(out)
-    bag = BagReader(run / "episodes.mcap")
+    bag = BagReader(run / "episodes")
     eps = _records(bag, "episode")
     assert [e["kind"] for e in eps] == ["explore", "explore"] and not _records(bag, "aborted"), eps
     for ep in eps:
@@ -127,7 +127,7 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
         assert ep["first_stamp_ns"] > 900 * 10**9 + time.time_ns()      # the driver's clock, +1000 s
     # the bag holds the best-effort mocap stream too (the recorder subscribes as the client does)
     assert bag.message_count("/ball/pose") > 2 * 3 * 100
-    rms = _tracking_rms(run / "episodes.mcap")
+    rms = _tracking_rms(run / "episodes")
     s = json.loads(stats.read_text())
     figures["independent arm: tracking RMS per episode [rad]"] = [round(r, 4) for r in rms]
     figures["independent arm: missed 2 ms deadlines / ticks"] = (s["missed_deadlines"], s["ticks"])
@@ -155,11 +155,11 @@ def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, f
     assert "cup pose from kinematics" in learner.stderr()      # only the ball is tracked
     assert "/vrpn_mocap/ball/pose: best_effort (auto" in learner.stderr()
     from ballcup_ros.io.bag import BagReader
-    bag = BagReader(_run_dir(out) / "episodes.mcap")
+    bag = BagReader(_run_dir(out) / "episodes")
     assert bag.message_count("/ball/pose") > 300                # recorded under the graph's name
     torque = controllers[0].stderr()
     assert "safety stop" not in torque, torque
-    rms = _tracking_rms(_run_dir(out) / "episodes.mcap")
+    rms = _tracking_rms(_run_dir(out) / "episodes")
     figures["independent arm, links +10 % mass: tracking RMS [rad]"] = round(rms[0], 4)
     assert rms[0] <= TRACKING_RMS
     for child in (*controllers, arm):
@@ -184,7 +184,7 @@ def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_e
     assert _operate(learner, 6, timeout=240, on_confirm=fault) == 6, learner.output()
     learner.popen.wait(timeout=60)
     assert learner.returncode == 0, learner.output()
-    bag = BagReader(_run_dir(out) / "episodes.mcap")
+    bag = BagReader(_run_dir(out) / "episodes")
     aborted = _records(bag, "aborted")
     eps = _records(bag, "episode")
     assert [e["attempts"] for e in eps] == [2, 2, 2], (eps, aborted)

@@ -51,14 +51,15 @@ def learned(tmp_path_factory, dmp_file):
     out = tmp_path_factory.mktemp("learned") / "runs"
     run = _run_learner(out, "-p", "episodes:=2", "-p", f"seed:={SEED}", "-p",
                        f"dmp_file:={dmp_file}")
-    return run, run / "episodes.mcap"
+    return run, run / "episodes"
 
 
 def _segments(path: Path):
     """Independent of ballcup_ros.io.bag: mcap's StreamReader over the file, messages grouped by
     the 'episode' metadata records that follow them: [[(topic, log_time, data), ...], ...]."""
+    from ballcup_ros.io.bag import bag_file
     segments, current, channels = [], [], {}
-    with open(path, "rb") as f:
+    with open(bag_file(path), "rb") as f:
         for rec in StreamReader(f).records:
             if type(rec).__name__ == "Channel":
                 channels[rec.id] = rec.topic
@@ -331,7 +332,7 @@ def test_learner_killed_and_resumed_gives_the_uninterrupted_history(learned, spa
                       "-p", f"output_dir:={out}", "-p", f"dmp_file:={dmp_file}")
     child.wait_for(r"episode 1/2", timeout=120)
     (killed_dir,) = list(out.iterdir())
-    bag = killed_dir / "episodes.mcap"
+    bag = killed_dir / "episodes"
     deadline = time.monotonic() + 60
     while not BagReader(bag).metadata("state"):         # the first state is on disk
         assert time.monotonic() < deadline and child.poll() is None, child.output()
@@ -344,7 +345,7 @@ def test_learner_killed_and_resumed_gives_the_uninterrupted_history(learned, spa
     again = json.loads((run2 / "history.json").read_text())
     assert again["returns"] == full["returns"] and again["successes"] == full["successes"]
     assert again["final_weights"] == full["final_weights"] and again["seed"] == SEED
-    r = BagReader(run2 / "episodes.mcap")
+    r = BagReader(run2 / "episodes")
     assert r.metadata("bag")[0][1]["parent"] == str(bag)
     assert [e.label for e in replay.list_episodes(r)] == ["2", "final"]
 
@@ -406,8 +407,9 @@ def test_video_of_a_recorded_episode(learned, tmp_path):
 
 # ---------------------------------------------------------------------------- 5. bad input
 def test_truncated_and_corrupted_bags_give_their_complete_episodes(learned, tmp_path):
+    from ballcup_ros.io.bag import bag_file
     _, bag = learned
-    data = bag.read_bytes()
+    data = bag_file(bag).read_bytes()
     full = replay.list_episodes(BagReader(bag))
     segments = _segments(bag)
     # cut inside the data of episode 2: the first episode is complete, the damage reported

@@ -61,11 +61,12 @@ def test_sarsa_learner_runs_episodes_records_them_and_continues_from_its_table(s
     lines = [l for l in child.stdout().splitlines() if l.startswith("episode ")]
     assert len(lines) == 2 and lines[0].startswith("episode 1/2")
     (run,) = sorted(p for p in out.iterdir() if p.is_dir())
-    for name in ("learning_curve.png", "summary.txt", "history.json", "q_table.npz", "episodes.mcap"):
+    for name in ("learning_curve.png", "summary.txt", "history.json", "q_table.npz",
+                 "episodes/metadata.yaml", "episodes/episodes_0.mcap"):
         assert (run / name).stat().st_size > 0, name
     history = json.loads((run / "history.json").read_text())
     assert history["seed"] == 7 and len(history["returns"]) == 2 and history["algorithm"] == "sarsa"
-    bag = BagReader(run / "episodes.mcap")
+    bag = BagReader(run / "episodes")
     assert bag.complete
     episodes = [dict(v) for _, v in bag.metadata("episode")]
     assert len(episodes) == 3                          # 2 learning episodes + the greedy one

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ballcup_ros.io.bag import BagError, BagReader
+from ballcup_ros.io.bag import BagError, BagReader, bag_file
 from ballcup_ros.motion.cross_validation import cross_validate_n_basis, imitation_error
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import robot_description
@@ -79,10 +79,10 @@ def read_demonstration(path, joint_names: Sequence[str] | None = None) -> Demons
         joint_names = robot_description().joint_names
     joint_names = list(joint_names)
     path = Path(path)
-    if not path.is_file():
-        raise DemonstrationError(f"{path}: no such file")
+    if not path.exists():
+        raise DemonstrationError(f"{path}: no such file or folder")
     try:
-        reader = BagReader(path)
+        reader = BagReader(path)            # the .mcap file or its bag folder
         reader.require_topics({JOINT_STATES: JOINT_STATE_TYPE})
     except BagError as exc:
         raise DemonstrationError(f"{path}: {exc}") from None
@@ -228,7 +228,7 @@ def fit_bag(bag, output=None, *, n_basis: int | str = 31, candidates: Sequence[i
         "source_bag": str(bag),
         "source_bag_resolved": str(bag.resolve()),
         "source_bag_name": bag.name,
-        "source_bag_sha256": _sha256(bag),
+        "source_bag_sha256": _sha256(bag_file(bag)),     # of the .mcap file
         "source_bag_metadata": demo.bag_metadata,
         "joint_names": list(joint_names),
         "n_basis": int(n_basis),

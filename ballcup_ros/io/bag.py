@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import array
 import importlib.metadata
+import json
 import importlib.util
 import operator
 import os
@@ -70,6 +71,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, NamedTuple
+
+import yaml
 
 from mcap.data_stream import RecordBuilder as _RecordBuilder
 from mcap.exceptions import McapError as _McapError
@@ -105,7 +108,9 @@ except ImportError:   # pragma: no cover
 
 __all__ = ["BagError", "BagWriter", "BagReader", "BagMessage", "RepairReport", "repair",
            "message_definition", "find_msg_file", "PROFILE", "MESSAGE_ENCODING",
-           "SCHEMA_ENCODING"]
+           "SCHEMA_ENCODING", "bag_file", "reindex", "qos_profile", "qos_profiles", "qos_yaml",
+           "parse_qos_yaml", "type_hash", "rosbag2_metadata", "read_bag_metadata",
+           "ROSBAG2_VERSION", "ROS_DISTRO", "METADATA_FILE"]
 
 #: MCAP profile of a ROS 2 bag
 PROFILE = "ros2"
@@ -319,6 +324,258 @@ def message_definition(msg_type: str) -> str:
 
 
 # ============================================================================================
+# rosbag2 bag folders: QoS profiles, type hashes, metadata.yaml
+# ============================================================================================
+#: rosbag2 metadata version of metadata.yaml (what Jazzy's rosbag2 writes)
+ROSBAG2_VERSION = 9
+#: ``ros_distro`` of metadata.yaml and of the ``"rosbag2"`` metadata record of a folder bag
+ROS_DISTRO = "jazzy"
+#: the metadata file of a bag folder
+METADATA_FILE = "metadata.yaml"
+#: channel metadata keys, as rosbag2_storage_mcap writes them
+QOS_KEY = "offered_qos_profiles"
+TYPE_HASH_KEY = "topic_type_hash"
+
+# policy names by rmw value (rmw_qos_*_policy_t; names as rmw_qos_*_policy_to_str gives them)
+_POLICIES = {
+    "history": ("system_default", "keep_last", "keep_all", "unknown"),
+    "reliability": ("system_default", "reliable", "best_effort", "unknown", "best_available"),
+    "durability": ("system_default", "transient_local", "volatile", "unknown", "best_available"),
+    "liveliness": ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown",
+                   "best_available"),
+}
+_QOS_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+_QOS_DEFAULTS = {"history": "keep_last", "depth": 10, "reliability": "reliable",
+                 "durability": "volatile", "liveliness": "system_default",
+                 "avoid_ros_namespace_conventions": False}
+
+
+def _policy(kind: str, value: Any) -> str:
+    names = _POLICIES[kind]
+    if isinstance(value, str):
+        if value.lower() in names:
+            return value.lower()
+    else:
+        name = getattr(value, "name", None)          # rclpy's policy enums
+        if isinstance(name, str) and name.lower() in names:
+            return name.lower()
+        if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
+            return names[value]                     # rmw value (rosbag2 metadata < 9)
+    raise ValueError(f"QoS {kind} {value!r} is not one of {', '.join(names)}")
+
+
+def _qos_duration(value: Any) -> dict[str, int]:
+    if isinstance(value, Mapping):
+        return {"sec": int(value["sec"]), "nsec": int(value["nsec"])}
+    ns = getattr(value, "nanoseconds", value)       # rclpy Duration, or integer nanoseconds
+    if isinstance(ns, bool) or not isinstance(ns, int):
+        raise ValueError(f"QoS duration {value!r} is neither {{sec, nsec}}, a Duration nor ns")
+    sec, nsec = divmod(ns, 10**9)
+    return {"sec": sec, "nsec": nsec}
+
+
+def qos_profile(qos: Any) -> dict:
+    """One QoS profile as rosbag2 (metadata version 9) writes it: ``{history, depth,
+    reliability, durability, deadline: {sec, nsec}, lifespan, liveliness,
+    liveliness_lease_duration, avoid_ros_namespace_conventions}`` with the policies as names
+    (``"keep_last"``, ``"reliable"``, ``"transient_local"``, ...).
+
+    Parameters
+    ----------
+    qos : rclpy.qos.QoSProfile, mapping or object
+        An rclpy profile (or any object with its attributes), or a mapping in rosbag2's form
+        (version 9 names or the rmw numbers of older versions; keys left out take rclpy's
+        defaults: keep last 10, reliable, volatile, zero durations).
+
+    Raises
+    ------
+    ValueError
+        A policy or duration that is not understood.
+    """
+    def get(key, default=None):
+        if isinstance(qos, Mapping):
+            return qos.get(key, default)
+        return getattr(qos, key, default)
+
+    out: dict[str, Any] = {}
+    for key in ("history", "depth", "reliability", "durability"):
+        value = get(key, _QOS_DEFAULTS[key])
+        out[key] = int(value) if key == "depth" else _policy(key, value)
+    out["deadline"] = _qos_duration(get("deadline", 0))
+    out["lifespan"] = _qos_duration(get("lifespan", 0))
+    out["liveliness"] = _policy("liveliness", get("liveliness", _QOS_DEFAULTS["liveliness"]))
+    out["liveliness_lease_duration"] = _qos_duration(get("liveliness_lease_duration", 0))
+    out["avoid_ros_namespace_conventions"] = bool(get("avoid_ros_namespace_conventions", False))
+    return out
+
+
+def qos_profiles(qos: Any) -> list[dict]:
+    """:func:`qos_profile` of a profile, or of each of a list of profiles; None gives []."""
+    if qos is None:
+        return []
+    if isinstance(qos, (list, tuple)):
+        return [qos_profile(q) for q in qos]
+    return [qos_profile(qos)]
+
+
+class _Rosbag2Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper, with sequences indented under their key as yaml-cpp does."""
+
+    def increase_indent(self, flow=False, indentless=False):
+        return super().increase_indent(flow, False)
+
+
+def _yaml(data: Any) -> str:
+    return yaml.dump(data, Dumper=_Rosbag2Dumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True, width=1 << 16)
+
+
+def qos_yaml(profiles: list[dict]) -> str:
+    """The ``offered_qos_profiles`` string of an MCAP channel (the YAML list of the profiles,
+    as rosbag2 serializes it); ``""`` for none."""
+    return _yaml([qos_profile(p) for p in profiles]).rstrip("\n") if profiles else ""
+
+
+def parse_qos_yaml(text: Any) -> list[dict]:
+    """The profiles of an ``offered_qos_profiles`` value (a YAML string, or a list as in a
+    version 9 metadata.yaml), normalized by :func:`qos_profile`. Raises ValueError."""
+    if text in (None, ""):
+        return []
+    if isinstance(text, (str, bytes)):
+        try:
+            text = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"offered_qos_profiles is not YAML: {exc}") from None
+        if text is None:
+            return []
+    if not isinstance(text, list):
+        raise ValueError(f"offered_qos_profiles is not a list of profiles: {text!r}")
+    return [qos_profile(p) for p in text]
+
+
+@lru_cache(maxsize=None)
+def type_hash(msg_type: str) -> str:
+    """The ``RIHS01_...`` type description hash of an installed message type, as rosidl
+    generated it (``share/<pkg>/msg/<Type>.json`` beside the ``.msg``: the hash rclpy/rclcpp
+    announce), or ``""`` when that file is not there."""
+    pkg, name = _split_type(msg_type)
+    try:
+        path = find_msg_file(pkg, name).with_suffix(".json")
+        data = json.loads(path.read_text(encoding="utf-8"))
+        for entry in data["type_hashes"]:
+            if entry["type_name"] == msg_type:
+                return str(entry["hash_string"])
+    except (BagError, OSError, ValueError, KeyError, TypeError):
+        pass
+    return ""
+
+
+def rosbag2_metadata(file_name: str, topics: Iterable[Mapping[str, Any]], *,
+                     start_ns: int | None, end_ns: int | None,
+                     custom_data: Mapping[str, str] | None = None) -> dict:
+    """The content of a bag folder's ``metadata.yaml`` (rosbag2 version 9, as Jazzy writes it)
+    for one MCAP file.
+
+    Parameters
+    ----------
+    file_name : str
+        The ``.mcap`` file, relative to the folder.
+    topics : iterable of mappings
+        ``{"name", "type", "qos": [profiles], "type_hash", "count"}`` per topic, in order.
+    start_ns, end_ns : int or None
+        Earliest and latest log time (None without messages).
+    custom_data : dict[str, str], optional
+    """
+    topics = list(topics)
+    count = sum(int(t["count"]) for t in topics)
+    start = int(start_ns) if start_ns is not None and count else 0
+    duration = max(0, int(end_ns) - start) if end_ns is not None and count else 0
+    info = {
+        "version": ROSBAG2_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [{
+            "topic_metadata": {
+                "name": t["name"], "type": t["type"], "serialization_format": MESSAGE_ENCODING,
+                "offered_qos_profiles": [qos_profile(p) for p in t.get("qos") or []],
+                "type_description_hash": t.get("type_hash") or ""},
+            "message_count": int(t["count"])} for t in topics],
+        # MCAP chunk compression is the storage's own, not rosbag2's file/message compression
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "custom_data": dict(custom_data or {}),
+        "ros_distro": ROS_DISTRO,
+    }
+    return {"rosbag2_bagfile_information": info}
+
+
+def _write_metadata_file(folder: Path, content: dict, sync: bool = False) -> None:
+    """Write ``folder/metadata.yaml`` atomically (a temporary file renamed over it)."""
+    path = folder / METADATA_FILE
+    tmp = folder / (METADATA_FILE + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(_yaml(content))
+        f.flush()
+        if sync:
+            os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_bag_metadata(folder: str | os.PathLike) -> dict | None:
+    """``rosbag2_bagfile_information`` of ``folder/metadata.yaml``; None when there is none or
+    it does not parse as such."""
+    try:
+        data = yaml.safe_load((Path(folder) / METADATA_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
+    return info if isinstance(info, dict) else None
+
+
+def bag_file(path: str | os.PathLike) -> Path:
+    """The ``.mcap`` file of a bag given as the file or as its rosbag2 folder.
+
+    For a folder: the file its ``metadata.yaml`` names (``relative_file_paths``), else the
+    single ``*.mcap`` inside.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    BagError
+        A folder without a ``.mcap`` file, with several and no metadata.yaml naming one, or
+        split into several files (not read here).
+    """
+    path = Path(path)
+    if not path.is_dir():
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such file or folder")
+        return path
+    info = read_bag_metadata(path)
+    names = info.get("relative_file_paths") if info else None
+    if isinstance(names, list) and names:
+        if len(names) > 1:
+            raise BagError(f"{path}: a bag split into {len(names)} files "
+                           f"({', '.join(map(str, names))}); read each file by itself")
+        name = Path(str(names[0])).name         # relative to the folder, as rosbags reads it
+        if (path / name).is_file():
+            return path / name
+    found = sorted(p for p in path.glob("*.mcap") if p.is_file())
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise BagError(f"{path}: a folder without a .mcap file (nor a {METADATA_FILE} naming "
+                       "one): not a bag")
+    raise BagError(f"{path}: a folder with {len(found)} .mcap files "
+                   f"({', '.join(p.name for p in found)}) and no {METADATA_FILE} naming one")
+
+
+# ============================================================================================
 # Writing
 # ============================================================================================
 def _check_strings(what: str, values: Mapping[str, str]) -> dict[str, str]:
@@ -384,12 +641,18 @@ def _plain(value: Any) -> Any:
 
 
 class BagWriter:
-    """Writes a ROS 2 bag: one bare ``.mcap`` file (see the module docstring for the format).
+    """Writes a ROS 2 bag: a rosbag2 bag folder, or one bare ``.mcap`` file (see the module
+    docstring for the format).
 
     Parameters
     ----------
     path : str or os.PathLike
-        The ``.mcap`` file; created or overwritten.
+        A path ending in ``.mcap``: that file, created or overwritten. Any other path: a rosbag2
+        bag folder, as ``ros2 bag record -s mcap`` writes it: ``<path>/<name>_0.mcap`` (``name``
+        the folder's name) and ``<path>/metadata.yaml`` (rosbag2 version 9), rewritten at every
+        :meth:`flush` / :meth:`write_metadata` / :meth:`close` so that a killed writer leaves a
+        folder ``ros2 bag`` and rosbags open. The folder is created; one that exists must be
+        empty (like rosbag2, a bag folder is never overwritten).
     compression : {"zstd", "lz4", None}
         Compression of the chunks.
     metadata : dict[str, str], optional
@@ -401,6 +664,14 @@ class BagWriter:
     definitions : dict[str, str], optional
         Complete ``ros2msg`` definitions by type, used instead of the installed ``.msg``
         files (:func:`message_definition`) for those types.
+    qos_of : dict, optional
+        ``{topic: QoS profile}`` (an rclpy ``QoSProfile``, a rosbag2-style dict, or a list of
+        them): the offered QoS recorded for those topics (see :meth:`declare_topic`).
+    file_name : str, optional
+        Name of the ``.mcap`` file inside a bag folder (default ``<folder name>_0.mcap``).
+    folder : bool, optional
+        Write a bag folder (True) or a bare file (False) whatever ``path`` ends in; None (the
+        default) decides by the ``.mcap`` suffix.
 
     Notes
     -----
@@ -408,6 +679,10 @@ class BagWriter:
     :meth:`close`; a writer that is never closed leaves a file without summary, which
     :class:`BagReader` reads like a cut one (everything up to the last flush) and
     :func:`repair` completes.
+
+    Every channel carries, as rosbag2 writes it, ``offered_qos_profiles`` (YAML; ``""`` for a
+    topic whose QoS was not declared) and ``topic_type_hash`` (``RIHS01_...`` of the installed
+    type, ``""`` for a type given by ``definitions``).
 
     Examples
     --------
@@ -420,7 +695,9 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike, *, compression: str | None = "zstd",
                  metadata: Mapping[str, str] | None = None,
                  chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 definitions: Mapping[str, str] | None = None):
+                 definitions: Mapping[str, str] | None = None,
+                 qos_of: Mapping[str, Any] | None = None,
+                 file_name: str | None = None, folder: bool | None = None):
         if compression not in _COMPRESSIONS:
             raise ValueError(f"compression must be 'zstd', 'lz4' or None, not {compression!r}")
         if compression == "zstd" and _zstd is None:   # pragma: no cover
@@ -436,8 +713,31 @@ class BagWriter:
         for k in self._definitions:
             _split_type(k)
         self.path = Path(path)
+        self.folder: Path | None = None
+        self._qos: dict[str, list[dict]] = {}            # topic -> declared QoS profiles
+        self._declared: dict[str, str] = {}              # topic -> declared type
+        for topic, profile in (qos_of or {}).items():
+            self._qos[topic] = qos_profiles(profile)
+        if not (self.path.suffix != ".mcap" if folder is None else folder):
+            self.file_path = self.path
+        else:
+            folder = self.path
+            if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+                raise BagError(f"{folder}: exists and is not an empty folder; a bag folder is "
+                               "not overwritten (give a new folder, or a .mcap path)")
+            folder.mkdir(parents=True, exist_ok=True)
+            name = file_name or f"{folder.name}_0.mcap"
+            if Path(name).name != name or not name.endswith(".mcap"):
+                raise ValueError(f"file_name must be a plain name ending in .mcap, not {name!r}")
+            self.folder = folder
+            self.file_path = folder / name
+        self._custom_data = dict(bag_meta or {})
+        self._topic_info: dict[str, dict] = {}          # topic -> {type, qos, type_hash}
+        self._topic_counts: dict[str, int] = {}
+        self._t0: int | None = None
+        self._t1: int | None = None
         self.compression = compression if compression not in ("none", "") else None
-        self._file = open(self.path, "wb")
+        self._file = open(self.file_path, "wb")
         self._closed = False
         try:
             self._writer = _McapWriter(self._file, chunk_size=int(chunk_size),
@@ -448,7 +748,10 @@ class BagWriter:
             self._writer.start(profile=PROFILE, library=LIBRARY)
             if bag_meta is not None:
                 self._writer.add_metadata("bag", bag_meta)
+            if self.folder is not None:      # as rosbag2_storage_mcap records the distribution
+                self._writer.add_metadata("rosbag2", {"ROS_DISTRO": ROS_DISTRO})
             self._file.flush()
+            self._write_bag_metadata()
         except BaseException:
             self._file.close()
             raise
@@ -489,6 +792,19 @@ class BagWriter:
                                f"{msg_type!r} to it")
             return known
         _split_type(msg_type)
+        declared = self._declared.get(topic)
+        if declared is not None and declared != msg_type:
+            raise BagError(f"topic {topic!r} is declared as {declared}; cannot write "
+                           f"{msg_type!r} to it")
+        if channel_metadata is None:
+            channel_metadata = {
+                QOS_KEY: qos_yaml(self._qos.get(topic, [])),
+                TYPE_HASH_KEY: "" if msg_type in self._definitions else type_hash(msg_type)}
+        channel_metadata = dict(channel_metadata)
+        try:
+            recorded_qos = parse_qos_yaml(channel_metadata.get(QOS_KEY, ""))
+        except ValueError:
+            recorded_qos = []
         schema_id = self._schemas.get(msg_type)
         if schema_id is None:
             text = self._definition(msg_type)
@@ -496,16 +812,63 @@ class BagWriter:
                                                      text.encode("utf-8"))
             self._schemas[msg_type] = schema_id
         cid = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id,
-                                            dict(channel_metadata or {}))
+                                            channel_metadata)
         self._channels[topic] = (cid, msg_type)
+        self._topic_info[topic] = {"type": msg_type, "qos": recorded_qos,
+                                   "type_hash": channel_metadata.get(TYPE_HASH_KEY, "")}
+        self._topic_counts.setdefault(topic, 0)
         return cid, msg_type
 
-    def add_topic(self, topic: str, msg_type: str) -> None:
-        """Register ``topic`` with ``msg_type`` before its first message.
+    def declare_topic(self, topic: str, msg_type: str, qos: Any = None) -> None:
+        """Say which type ``topic`` has and with which QoS its publishers offer it, before its
+        first message; its channel is written with its first message (a declared topic that
+        never gets one is not in the bag).
+
+        Parameters
+        ----------
+        topic : str
+        msg_type : str
+            ``pkg/msg/Type``.
+        qos : rclpy.qos.QoSProfile, dict or list of them, optional
+            The offered QoS (see :func:`qos_profile`), recorded in the channel's
+            ``offered_qos_profiles`` and in metadata.yaml: ``ros2 bag play`` and the ``replay``
+            executable publish the topic with it (e.g. a latched topic: reliable, transient
+            local, depth 1). None keeps what was declared before (or nothing).
+
+        Raises
+        ------
+        BagError
+            The topic has another type, or its channel is already written with another QoS.
+        ValueError
+            A QoS that is not understood.
+        """
+        self._check_open()
+        _split_type(msg_type)
+        profiles = None if qos is None else qos_profiles(qos)
+        known = self._channels.get(topic)
+        if known is not None:
+            if known[1] != msg_type:
+                raise BagError(f"topic {topic!r} is recorded as {known[1]}, not {msg_type}")
+            if profiles is not None and profiles != self._topic_info[topic]["qos"]:
+                raise BagError(f"topic {topic!r} is already recorded with QoS "
+                               f"{self._topic_info[topic]['qos']}; cannot change it to "
+                               f"{profiles}")
+            return
+        declared = self._declared.get(topic)
+        if declared is not None and declared != msg_type:
+            raise BagError(f"topic {topic!r} is declared as {declared}, not {msg_type}")
+        self._declared[topic] = msg_type
+        if profiles is not None:
+            self._qos[topic] = profiles
+
+    def add_topic(self, topic: str, msg_type: str, qos: Any = None) -> None:
+        """Register ``topic`` with ``msg_type`` (and its offered ``qos``, as for
+        :meth:`declare_topic`) before its first message.
 
         Optional (``write`` registers on first use); it makes a missing message definition or
         a type conflict fail at start-up instead of after the first episode.
         """
+        self.declare_topic(topic, msg_type, qos)
         self._register(topic, msg_type)
 
     def _encoder(self, msg_type: str):
@@ -583,6 +946,12 @@ class BagWriter:
                            else _time(publish_time_ns, "publish_time_ns"))
         self._writer.add_message(known[0], log_time_ns, data, publish_time_ns)
         self._count += 1
+        counts = self._topic_counts
+        counts[topic] = counts[topic] + 1
+        if self._t0 is None or log_time_ns < self._t0:
+            self._t0 = log_time_ns
+        if self._t1 is None or log_time_ns > self._t1:
+            self._t1 = log_time_ns
 
     def write_metadata(self, name: str, values: Mapping[str, str]) -> None:
         """Append a metadata record (e.g. ``name="episode"``) and flush.
@@ -603,6 +972,7 @@ class BagWriter:
         self._writer.flush()
         self._writer.add_metadata(name, values)
         self._file.flush()
+        self._write_bag_metadata()
 
     def flush(self, sync: bool = False) -> None:
         """End the chunk in progress and write everything to the file.
@@ -621,6 +991,20 @@ class BagWriter:
         self._writer.flush()
         if sync:
             os.fsync(self._file.fileno())
+        self._write_bag_metadata(sync)
+
+    def bag_metadata(self) -> dict:
+        """What metadata.yaml says of the messages written so far (:func:`rosbag2_metadata`)."""
+        topics = [{"name": t, "type": i["type"], "qos": i["qos"], "type_hash": i["type_hash"],
+                   "count": self._topic_counts.get(t, 0)} for t, i in self._topic_info.items()]
+        return rosbag2_metadata(self.file_path.name, topics, start_ns=self._t0,
+                                end_ns=self._t1, custom_data=self._custom_data)
+
+    def _write_bag_metadata(self, sync: bool = False) -> None:
+        """Rewrite metadata.yaml of a folder bag (after the MCAP bytes it describes are in the
+        file: it never claims more than the file holds)."""
+        if self.folder is not None:
+            _write_metadata_file(self.folder, self.bag_metadata(), sync)
 
     def close(self) -> None:
         """Write the last chunk, the summary (with the Statistics record) and the footer, then
@@ -637,6 +1021,7 @@ class BagWriter:
                 pass
         finally:
             self._file.close()
+        self._write_bag_metadata(sync=True)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -779,6 +1164,7 @@ class BagReader:
     Parameters
     ----------
     path : str or os.PathLike
+        The ``.mcap`` file, or a rosbag2 bag folder (its file: :func:`bag_file`).
     verify : bool
         Check every chunk (decompress, size, CRC) and the data section's CRC at open even when
         the file looks complete; a damaged chunk then ends the readable part instead of
@@ -787,6 +1173,13 @@ class BagReader:
     Attributes
     ----------
     path : pathlib.Path
+        The ``.mcap`` file read.
+    bag_path : pathlib.Path
+        The path as given (the folder, for a folder bag).
+    folder : pathlib.Path or None
+        The bag folder, None for a bare file.
+    bag_info : dict or None
+        The folder's metadata.yaml (``rosbag2_bagfile_information``), None without one.
     complete : bool
         The file has its DataEnd, summary and footer, and nothing in it was found damaged.
     damage : str or None
@@ -802,7 +1195,10 @@ class BagReader:
     """
 
     def __init__(self, path: str | os.PathLike, *, verify: bool = False):
-        self.path = Path(path)
+        self.bag_path = Path(path)
+        self.path = bag_file(self.bag_path)
+        self.folder = self.bag_path if self.bag_path.is_dir() else None
+        self.bag_info = read_bag_metadata(self.folder) if self.folder is not None else None
         self.complete = False
         self.damage: str | None = None
         self.profile = ""
@@ -1085,6 +1481,36 @@ class BagReader:
         """Chunks in the readable part."""
         return self._chunk_count
 
+    def _folder_topic(self, topic: str) -> dict:
+        info = self.bag_info or {}
+        for entry in info.get("topics_with_message_count") or []:
+            meta = entry.get("topic_metadata") if isinstance(entry, dict) else None
+            if isinstance(meta, dict) and meta.get("name") == topic:
+                return meta
+        return {}
+
+    def qos_profiles(self, topic: str) -> list[dict]:
+        """The offered QoS profiles recorded for ``topic`` (:func:`qos_profile` dicts): from the
+        channel's ``offered_qos_profiles``, else the folder's metadata.yaml; ``[]`` when the
+        bag does not say (bags written before QoS was recorded) or it does not parse."""
+        for ch in self._channels.values():
+            if ch.topic == topic and ch.metadata.get(QOS_KEY):
+                try:
+                    return parse_qos_yaml(ch.metadata[QOS_KEY])
+                except ValueError:
+                    break
+        try:
+            return parse_qos_yaml(self._folder_topic(topic).get(QOS_KEY))
+        except ValueError:
+            return []
+
+    def type_hash(self, topic: str) -> str:
+        """The ``RIHS01_...`` type hash recorded for ``topic`` (``""`` when not recorded)."""
+        for ch in self._channels.values():
+            if ch.topic == topic and ch.metadata.get(TYPE_HASH_KEY):
+                return ch.metadata[TYPE_HASH_KEY]
+        return str(self._folder_topic(topic).get("type_description_hash") or "")
+
     def definition(self, msg_type: str) -> str:
         """The schema text stored in the bag for ``msg_type`` (KeyError if absent)."""
         for name, _enc, data in self._schemas.values():
@@ -1287,7 +1713,9 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str |
     Parameters
     ----------
     src, dst : str or os.PathLike
-        Must differ.
+        Must differ. Each a ``.mcap`` file or a bag folder (as for :class:`BagWriter`: a
+        ``dst`` not ending in ``.mcap`` is written as a bag folder, with its metadata.yaml,
+        and must not exist or be empty). A folder ``src`` is read through its ``.mcap`` file.
     compression : {"zstd", "lz4", None}
     cut_after_last : str, optional
         Drop every message after the last metadata record of this name (e.g. ``"episode"``:
@@ -1307,6 +1735,9 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str |
     src, dst = Path(src), Path(dst)
     if dst.exists() and src.resolve() == dst.resolve():
         raise ValueError("repair() needs a destination other than the source")
+    to_folder = dst.suffix != ".mcap"
+    if to_folder and dst.exists() and (not dst.is_dir() or any(dst.iterdir())):
+        raise BagError(f"{dst}: exists and is not an empty folder; repair() writes a new bag")
     r = BagReader(src, verify=True)
     defs: dict[str, str] = {}
     for name, enc, data in r._schemas.values():
@@ -1325,9 +1756,17 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str |
             if ev[0] == "metadata" and ev[1] == cut_after_last:
                 limit = i + 1
     tmp = dst.with_name(dst.name + ".partial")
+    if to_folder and tmp.is_dir():          # left by an interrupted repair
+        for leftover in tmp.iterdir():
+            leftover.unlink()
     n_msg = n_meta = dropped = 0
     try:
-        with BagWriter(tmp, compression=compression, metadata=None, definitions=defs) as w:
+        with BagWriter(tmp, compression=compression, metadata=None, definitions=defs,
+                       file_name=f"{dst.name}_0.mcap" if to_folder else None,
+                       folder=to_folder) as w:
+            if to_folder:                   # metadata.yaml's custom_data: the "bag" record
+                bag_records = r.metadata("bag")
+                w._custom_data = dict(bag_records[0][1]) if bag_records else {}
             meta_by_topic = {ch.topic: ch.metadata for ch in r._channels.values()}
             for i, ev in enumerate(events()):
                 kind = ev[0]
@@ -1341,6 +1780,8 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str |
                     w.write(topic, msg_type, data, log, pub)
                     n_msg += 1
                 elif kind == "metadata":
+                    if to_folder and ev[1] == "rosbag2":
+                        continue            # the new folder bag writes its own
                     w.write_metadata(ev[1], ev[2])
                     n_meta += 1
                 else:
@@ -1350,13 +1791,50 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str |
                 "damage": r.damage or "", "messages": str(n_msg),
                 "dropped_messages": str(dropped)})
         chunks = BagReader(tmp).chunk_count
+        if to_folder and dst.is_dir():
+            dst.rmdir()                     # empty (checked above)
         os.replace(tmp, dst)
     except BaseException:
         try:
-            tmp.unlink()
+            if tmp.is_dir():
+                for leftover in tmp.iterdir():
+                    leftover.unlink()
+                tmp.rmdir()
+            else:
+                tmp.unlink()
         except OSError:
             pass
         raise
     return RepairReport(src=src, dst=dst, was_complete=r.complete, damage=r.damage,
                         messages=n_msg, metadata_records=n_meta, chunks=chunks,
                         dropped_messages=dropped, bytes_used=r._data_end, bytes_total=r._size)
+
+
+def reindex(folder: str | os.PathLike) -> dict:
+    """Rewrite ``folder/metadata.yaml`` from what its ``.mcap`` file holds (the readable part:
+    a killed or cut bag too), like ``ros2 bag reindex``: the topics with their counts, QoS
+    profiles and type hashes from the channels, the time range, the ``"bag"`` record as
+    ``custom_data``. Returns the metadata written (:func:`rosbag2_metadata`).
+
+    Raises
+    ------
+    BagError
+        ``folder`` is not a folder, or holds no single ``.mcap`` file.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise BagError(f"{folder}: not a folder; reindex() rewrites a bag folder's "
+                       f"{METADATA_FILE}")
+    r = BagReader(folder)
+    topics, seen = [], set()
+    for ch in r._channels.values():
+        if ch.topic in seen:
+            continue
+        seen.add(ch.topic)
+        topics.append({"name": ch.topic, "type": r._type_of(ch), "qos": r.qos_profiles(ch.topic),
+                       "type_hash": r.type_hash(ch.topic), "count": r.message_count(ch.topic)})
+    bag = r.metadata("bag")
+    content = rosbag2_metadata(r.path.name, topics, start_ns=r.start_ns, end_ns=r.end_ns,
+                               custom_data=dict(bag[0][1]) if bag else None)
+    _write_metadata_file(folder, content, sync=True)
+    return content

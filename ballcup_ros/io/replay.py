@@ -20,7 +20,7 @@ Example
 -------
 >>> from ballcup_ros.io.bag import BagReader
 >>> from ballcup_ros.io import replay
->>> r = BagReader("runs/x/episodes.mcap")
+>>> r = BagReader("runs/x/episodes")        # the bag folder, or its .mcap file
 >>> eps = replay.list_episodes(r)                        # [EpisodeInfo, ...]
 >>> print(replay.listing(eps))
 >>> rec = replay.read_episode_record(r, eps[0])               # EpisodeRecord from the bag

@@ -107,7 +107,8 @@ def resumed_record(point: ResumePoint) -> dict[str, str]:
 
 
 def load_resume_point(path: str | os.PathLike) -> ResumePoint:
-    """Read where the run recorded in ``path`` stands (damaged bags too: a killed run).
+    """Read where the run recorded in ``path`` (the bag's folder or its .mcap file) stands
+    (damaged bags too: a killed run).
 
     Raises
     ------

@@ -40,24 +40,46 @@ class TopicRecorder:
     qos_of : mapping, optional
         ``{topic: QoSProfile}`` for topics subscribed otherwise (a best-effort sensor stream).
 
-    Messages are written under the topic names given, whatever they are remapped to.
+    Messages are written under the topic names given, whatever they are remapped to. Each
+    topic's subscription profile (:attr:`profiles`) is declared to the writer as the topic's
+    offered QoS (``BagWriter.declare_topic``) when the writer is set, so that the bag replays
+    it alike (the latched /dmp/weights: reliable, transient local, depth 1).
     """
 
     def __init__(self, node, topics: Mapping[str, str], log_time: Callable[[], Optional[int]],
                  writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None):
         self.types = dict(topics)
+        qos_of = dict(qos_of or {})
+        #: ``{topic: QoSProfile}`` of each subscription (recorded as the topic's offered QoS)
+        self.profiles = {
+            topic: qos_of.get(topic) or (qos("latched") if topic in latched else qos("stream"))
+            for topic in self.types}
+        self._writer = None
         self.writer = writer
         self.log_time = log_time
         self.screen = screen_nonfinite
         self.counts = {topic: 0 for topic in self.types}
         self.dropped: dict[str, int] = {}
         self._lock = threading.Lock()
-        qos_of = dict(qos_of or {})
         self.subscriptions = {
             topic: node.create_subscription(
                 message_class(type_name), topic, self._keeper(topic, type_name),
-                qos_of.get(topic) or (qos("latched") if topic in latched else qos("stream")), raw=True)
+                self.profiles[topic], raw=True)
             for topic, type_name in self.types.items()}
+
+    @property
+    def writer(self):
+        """The BagWriter messages go into (None: not recording). Setting one declares each
+        topic's type and QoS to it (writers without ``declare_topic`` are used as they are)."""
+        return self._writer
+
+    @writer.setter
+    def writer(self, writer) -> None:
+        declare = getattr(writer, "declare_topic", None)
+        if declare is not None:
+            for topic, type_name in self.types.items():
+                declare(topic, type_name, self.profiles[topic])
+        self._writer = writer
 
     def matched(self, topics) -> bool:
         """True when each of ``topics`` has a publisher matched (nothing sent is missed)."""

@@ -1,7 +1,7 @@
 """``fit`` - imitation: fit the initial DMP from a demonstration bag (no ROS graph needed).
 
 Reads
-  <bag>            MCAP bag with /joint_states (sensor_msgs/JointState), e.g. from ``teach_in``
+  <bag>            bag (its folder or .mcap file) with /joint_states (sensor_msgs/JointState), e.g. from ``teach_in``
                    or ``make_demo``; other topics are ignored
 Writes
   <output>         DMP file (YAML for .yaml/.yml, JSON otherwise) that the ``dmp`` node and the

@@ -57,7 +57,8 @@ or a pipe) that the ball hangs still; with stdin closed or at its end the learne
 (exit 1) unless unattended:=true. Every explored trajectory is checked against the limits
 (position_margin, velocity_margin, torques of config/dmp.yaml) before /dmp/start.
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
-  episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
+  episodes/            a rosbag2 bag folder (metadata.yaml + episodes_0.mcap): every topic of
+                       every episode (ros2 profile, cdr, each topic's QoS), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
   learning_curve.png   return and catches against episode
   best_episode.png     ball and rim paths of the best episode
@@ -65,7 +66,7 @@ Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   After each learning episode a metadata record ``state`` holds the optimizer's state
   (ballcup_ros.learning.resume).
 
-Resume: ``resume_from:=runs/.../episodes.mcap`` rebuilds the optimizer (mean, memory of best
+Resume: ``resume_from:=runs/.../episodes`` (the folder or its .mcap) rebuilds the optimizer (mean, memory of best
 rollouts, the Generator's state, the episode count k) from the bag's last ``state`` record and
 runs episodes k+1..``episodes`` (the total) into a new run folder whose bag names its parent;
 seed, algorithm and options are taken from the parent (the command line's are ignored), the
@@ -459,7 +460,7 @@ class LearnerRun:
                 "argv": json.dumps(self.argv), "started": _dt.datetime.now().isoformat(timespec="seconds")}
         if point is not None:
             meta.update(parent=str(point.bag), resumed_at=str(self.done))
-        self.writer = BagWriter(self.run_dir / "episodes.mcap", metadata=meta)
+        self.writer = BagWriter(self.run_dir / "episodes", metadata=meta)   # a rosbag2 bag folder
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
         qos_of = {t: profile for t, (profile, _) in self.client.sensor_qos.items()}

@@ -13,13 +13,17 @@ Modes (one per start; the core is ballcup_ros.io.replay / ballcup_ros.io.render,
                    DIR/episode_<n>.gif (or .mp4) and DIR/episode_<n>_keyframes.png
 
 Publishes (play)
-  every recorded topic of the selection (or ``topics``), with its recorded type: QoS reliable,
-  keep all (a slow reliable subscriber delays playback rather than losing messages);
-  /dmp/weights latched (transient local)
+  every recorded topic of the selection (or ``topics``), with its recorded type and, when the
+  bag recorded it (offered_qos_profiles), its recorded QoS: reliability, durability, deadline,
+  liveliness; history keep all (a slow reliable subscriber delays playback rather than losing
+  messages), except a transient local topic, which keeps its recorded depth (what a late
+  subscriber gets). Bags without recorded QoS: reliable, keep all; /dmp/weights latched
+  (reliable, transient local, depth 1)
   /clock   rosgraph_msgs/Clock   the recorded time of the message being played (reliable, keep
                                  all; use_sim_time's best-effort subscriptions match it)
 Parameters (config/replay.yaml)
-  bag          the .mcap file (required); a damaged bag (writer killed, file cut, a corrupt
+  bag          the bag: its folder (runs/<run>/episodes/, as ros2 bag takes it) or its .mcap
+               file (required); a damaged bag (writer killed, file cut, a corrupt
                chunk: every chunk is checked at open, except in list mode) is read up to the
                damage, which is reported, and its complete episodes are used
   episode      "all" | "4" | "3-7" | "1,3-5,final" (numbers as the learner prints them)
@@ -39,7 +43,7 @@ Exit status: 0 done (or stopped by SIGINT/SIGTERM), 2 bad parameter or a bag tha
 used as asked (not a bag, no such episode, another robot's joints, a missing topic: named),
 1 no offscreen OpenGL for video.
 
-usage: ros2 run ballcup_ros replay --ros-args -p bag:=runs/.../episodes.mcap [-p episode:=3-7]
+usage: ros2 run ballcup_ros replay --ros-args -p bag:=runs/.../episodes [-p episode:=3-7]
        [-p rate:=2.0] [-p loop:=true] [-p list:=true] [-p resimulate:=true] [-p video:=out/]
 """
 from __future__ import annotations
@@ -51,7 +55,8 @@ import time
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
@@ -79,7 +84,8 @@ def _selection(text: str):
 
 
 def _nonempty(text: str):
-    return None if text.strip() else "the path of a bag (.mcap), e.g. runs/<run>/episodes.mcap"
+    return None if text.strip() else ("the path of a bag (its folder or .mcap file), e.g. "
+                                      "runs/<run>/episodes")
 
 
 class _Text(Param):
@@ -92,7 +98,7 @@ class _Text(Param):
 
 
 SCHEMA = [
-    Param("bag", str, "the .mcap file", _nonempty),
+    Param("bag", str, "the bag folder or .mcap file", _nonempty),
     _Text("episode", str, "all | 4 | 3-7 | 1,3-5,final", _selection),
     Param("rate", float, "playback speed, 1.0 = recorded", in_range(1e-3, 1000.0)),
     Param("loop", bool, "play again and again"),
@@ -115,6 +121,40 @@ SCHEMA = [
 
 def _split(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
+
+
+_INFINITE_NS = 2**63 - 1
+
+
+def recorded_profile(profiles: list, fallback: QoSProfile) -> QoSProfile:
+    """The publisher profile for a topic recorded with ``profiles`` (the bag's offered QoS,
+    ``BagReader.qos_profiles``; the first when several): its reliability, durability,
+    deadline and liveliness; keep all, or for a transient local topic keep last its recorded
+    depth. ``fallback`` when the bag recorded none. The lifespan is not taken (recorded
+    messages are older than any lifespan by the time they are played)."""
+    if not profiles:
+        return fallback
+    p = profiles[0]
+    latched = p.get("durability") == "transient_local"
+    profile = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST if latched else HistoryPolicy.KEEP_ALL,
+        depth=max(1, int(p.get("depth") or 1)) if latched else 1,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if p.get("reliability") == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE))
+
+    def duration(key):
+        d = p.get(key) or {}
+        ns = int(d.get("sec", 0)) * 10**9 + int(d.get("nsec", 0))
+        return Duration(nanoseconds=ns) if 0 < ns < _INFINITE_NS else None
+    if duration("deadline") is not None:
+        profile.deadline = duration("deadline")
+    if p.get("liveliness") in ("automatic", "manual_by_topic"):
+        profile.liveliness = (LivelinessPolicy.AUTOMATIC if p["liveliness"] == "automatic"
+                              else LivelinessPolicy.MANUAL_BY_TOPIC)
+        if duration("liveliness_lease_duration") is not None:
+            profile.liveliness_lease_duration = duration("liveliness_lease_duration")
+    return profile
 
 
 def main(argv=None) -> int:
@@ -155,7 +195,8 @@ def _main(node, params: dict, stop: dict) -> int:
         # for the listing, which needs only the metadata records
         reader = BagReader(path, verify=not params["list"])
     except FileNotFoundError:
-        print(f"[replay] error: parameter 'bag' = {path!r}: no such file", file=sys.stderr)
+        print(f"[replay] error: parameter 'bag' = {path!r}: no such file or folder",
+              file=sys.stderr)
         return 2
     except BagError as exc:
         print(f"[replay] error: parameter 'bag' = {path!r}: {exc}", file=sys.stderr)
@@ -240,7 +281,8 @@ def _play(node, reader, chosen, params, stop) -> int:
     lossless = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {}
     for t in topics:
-        profile = qos("latched") if t == "/dmp/weights" else lossless
+        profile = recorded_profile(reader.qos_profiles(t),
+                                   qos("latched") if t == "/dmp/weights" else lossless)
         pubs[t] = node.create_publisher(message_class(have[t]), t, profile)
     clock_pub = node.create_publisher(Clock, "/clock", lossless) if params["clock"] else None
     clock = Clock()

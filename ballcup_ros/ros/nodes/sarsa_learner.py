@@ -32,7 +32,8 @@ Parameters (config/sarsa.yaml)
   lam, traces, q_init, decision_period, accelerations, direction, x_limit, swing_timeout,
   bins.{x,xd,phi,phid}, reward.*, catch.*
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
-  episodes.mcap        every topic of every episode (ros2 profile, cdr), an MCAP metadata
+  episodes/            a rosbag2 bag folder (metadata.yaml + episodes_0.mcap): every topic of
+                       every episode (ros2 profile, cdr, each topic's QoS), an MCAP metadata
                        record ``episode`` per episode and one ``run`` record
   q_table.npz          the learned table with its bins (or at q_table_out)
   learning_curve.png, best_episode.png, summary.txt, history.json
@@ -206,7 +207,7 @@ class SarsaLearnerRun:
 
     def _open_bag(self, run_dir: Path) -> None:
         p = self.params
-        self.writer = BagWriter(run_dir / "episodes.mcap", metadata={
+        self.writer = BagWriter(run_dir / "episodes", metadata={   # a rosbag2 bag folder
             "seed": str(self.seed), "algorithm": "sarsa", "options": json.dumps(self.options),
             "episodes": str(p["episodes"]), "use_sim": str(p["use_sim"]),
             "sim_overrides": p["sim_overrides"], "q_table_in": p["q_table_in"],
