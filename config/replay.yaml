@@ -19,3 +19,6 @@ replay:
     video_fps: 25.0
     video_width: 640
     video_height: 480
+    live_view: false            # play: also serve the episodes to Foxglove (docs/usage.md, Live view)
+    live_view.port: 8765        # TCP port of the live view; 0 = a free one (printed at start-up); in use -> exit 2
+    live_view.host: 127.0.0.1   # bind address; anything but localhost: warned, the protocol has no authentication

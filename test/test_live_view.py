@@ -224,18 +224,58 @@ def test_the_learner_serves_its_episodes(spawn, tmp_path):
 
 
 @pytest.mark.ros
+def test_the_replay_serves_the_episode_it_plays(spawn, tmp_path, recorded):
+    """``replay -p live_view:=true``: a client receives the played episode's recorded return
+    (0.5, written into the bag), its rim crossing as scored from the bag's poses, and the
+    arm's joint states."""
+    from _bags import write_episode_bag
+    from ballcup_ros.task.episode import default_dmp
+    ep, record = recorded
+    dmp = default_dmp()
+    bag = write_episode_bag(tmp_path / "one.mcap", record, dmp.weights, dmp)
+    child = spawn.exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "live_view:=true",
+                      "-p", "live_view.port:=0", "-p", "start_delay:=2.0", "-p", "rate:=0.5")
+    port = int(child.wait_for(r"live view \(Foxglove WebSocket\) on ws://127\.0\.0\.1:(\d+)", 40).group(1))
+
+    async def client():
+        s = await Session.open(f"ws://127.0.0.1:{port}")
+        got = await s.collect(lambda g: "/episode" in g and len(g.get("/joint_states", [])) >= 5, timeout=40)
+        await s.close()
+        return got
+    got = _run(client())
+    msg = json.loads(got["/episode"][0][1])
+    assert msg["return"] == 0.5 and msg["kind"] == "explore" and msg["run"]["bag"] == str(bag)
+    expected = ep.result.score.crossing.point
+    assert msg["crossing_point"] == pytest.approx(list(expected), abs=1e-6)
+    assert child.wait(timeout=60) == 0, child.output()
+
+
+@pytest.mark.ros
+def test_the_replay_refuses_live_view_with_video(spawn, tmp_path, recorded):
+    from _bags import write_episode_bag
+    from ballcup_ros.task.episode import default_dmp
+    ep, record = recorded
+    dmp = default_dmp()
+    bag = write_episode_bag(tmp_path / "one.mcap", record, dmp.weights, dmp)
+    child = spawn.run([*spawn_argv_of("replay"), "--ros-args", "-p", f"bag:={bag}", "-p", "live_view:=true",
+                       "-p", f"video:={tmp_path / 'v'}"], timeout=60)
+    assert child.returncode == 2, child.output()
+    assert "parameter 'live_view'" in child.stderr(), child.output()
+
+
+@pytest.mark.ros
 def test_the_learner_exits_2_on_a_port_in_use(spawn, tmp_path):
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         sock.listen()
         port = sock.getsockname()[1]
-        child = spawn.run([*spawn_argv(), "--ros-args", "-p", "live_view:=true",
+        child = spawn.run([*spawn_argv_of(), "--ros-args", "-p", "live_view:=true",
                            "-p", f"live_view.port:={port}", "-p", f"output_dir:={tmp_path / 'runs'}"],
                           timeout=60)
     assert child.returncode == 2, child.output()
     assert re.search(rf"parameter 'live_view.port' = {port}", child.stderr()), child.output()
 
 
-def spawn_argv():
+def spawn_argv_of(executable: str = "learner"):
     import sys
-    return [sys.executable, "-m", "ballcup_ros", "learner"]
+    return [sys.executable, "-m", "ballcup_ros", executable]

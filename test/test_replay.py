@@ -22,11 +22,10 @@ import pytest
 from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
+from _bags import write_episode_bag as _write_bag
 from _graph import dmp_file  # noqa: F401 (fixture)
 from ballcup_ros.io import replay
-from ballcup_ros.io.bag import BagReader, BagWriter
-from ballcup_ros.sim.config import load_sim_config
-from ballcup_ros.robot.description import robot_description
+from ballcup_ros.io.bag import BagReader
 
 PY = sys.executable
 SEED = 4
@@ -203,48 +202,6 @@ def test_resimulating_this_simulators_bag_departs_by_nothing(learned):
                                 "-p", "resimulate:=true"), capture_output=True, text=True,
                            timeout=90)
     assert child.returncode == 0 and "departs max 0.0000 cm" in child.stdout, child.stdout
-
-
-def _write_bag(path: Path, record, weights, dmp, *, joint_names=None, topics=None):
-    """A learner-format bag of one episode from an EpisodeRecord (as another robot or model
-    would record it): /joint_states, /ball/pose, /cup/pose by tick, then an episode record."""
-    import mujoco
-    names = joint_names or robot_description().joint_names
-    topics = topics or ["/joint_states", "/ball/pose", "/cup/pose"]
-    dt = 2_000_000
-    t0 = 10**9
-    with BagWriter(path, metadata={"seed": "0"}) as w:
-        axis_quat = np.empty(4)
-        for k in range(len(record.t)):
-            ns = t0 + k * dt
-            stamp = {"sec": ns // 10**9, "nanosec": ns % 10**9}
-            if "/joint_states" in topics:
-                q = list(record.q[k][: len(names)]) + [0.0] * max(0, len(names) - 7)
-                w.write("/joint_states", "sensor_msgs/msg/JointState",
-                        {"header": {"stamp": stamp}, "name": names, "position": q,
-                         "velocity": q, "effort": q}, ns)
-            if "/ball/pose" in topics:
-                b = record.ball_pos[k]
-                w.write("/ball/pose", "geometry_msgs/msg/PoseStamped",
-                        {"header": {"stamp": stamp, "frame_id": "world"},
-                         "pose": {"position": {"x": b[0], "y": b[1], "z": b[2]},
-                                  "orientation": {"w": 1.0}}}, ns)
-            if "/cup/pose" in topics:
-                c, a = record.cup_pos[k], record.cup_axis[k]
-                # a rotation whose z axis is the cup axis
-                mujoco.mju_quatZ2Vec(axis_quat, np.ascontiguousarray(a))
-                w.write("/cup/pose", "geometry_msgs/msg/PoseStamped",
-                        {"header": {"stamp": stamp, "frame_id": "world"},
-                         "pose": {"position": {"x": c[0], "y": c[1], "z": c[2]},
-                                  "orientation": {"x": axis_quat[1], "y": axis_quat[2],
-                                                  "z": axis_quat[3], "w": axis_quat[0]}}}, ns)
-        w.write_metadata("episode", {k: json.dumps(v) for k, v in {
-            "index": 0, "kind": "explore", "return": 0.5, "success": False, "t_c": None,
-            "first_stamp_ns": t0, "last_stamp_ns": t0 + (len(record.t) - 2) * dt,
-            "dmp": {"start": dmp.start.tolist(), "goal": dmp.goal.tolist(),
-                    "duration": dmp.duration, "n_basis": dmp.n_basis, "dmp_file": ""},
-            "weights": weights.ravel().tolist()}.items()})
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -39,9 +39,18 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ballcup_ros.common.params import ParameterError
+from ballcup_ros.common.params import Param, ParameterError, in_range
 
-__all__ = ["LiveView", "from_parameters", "layout", "EPISODE_SCHEMA", "TOPICS"]
+__all__ = ["LiveView", "from_parameters", "layout", "EPISODE_SCHEMA", "TOPICS", "PARAMETERS"]
+
+#: the live view's parameters, part of the learner's and the replay's schemas (their defaults
+#: in config/learner.yaml and config/replay.yaml)
+PARAMETERS = [
+    Param("live_view", bool, "serve the episodes to Foxglove (foxglove-sdk WebSocket server, see "
+          "ballcup_ros.ros.live_view)"),
+    Param("live_view.port", int, "TCP port of the live view, 0 = a free one (logged)", in_range(0, 65535)),
+    Param("live_view.host", str, "address the live view binds to (beyond localhost: no authentication)"),
+]
 
 #: the topics a LiveView serves, and their schema names
 TOPICS = {"/episode": "ballcup_ros.Episode", "/scene": "foxglove.SceneUpdate",
@@ -162,6 +171,8 @@ class LiveView:
         The learning curve before the first episode (a resumed run).
     info, warn : callable, optional
         Where the start-up line (the URL) and warnings go; default stderr.
+    name : str
+        The server's name, as the Foxglove app shows it.
 
     Raises
     ------
@@ -173,7 +184,7 @@ class LiveView:
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, robot=None, ball_radius: float = 0.02,
                  rate_hz: float = 30.0, speed: float = 1.0, run: Optional[dict] = None,
                  returns=(), successes=(), info: Optional[Callable[[str], None]] = None,
-                 warn: Optional[Callable[[str], None]] = None):
+                 warn: Optional[Callable[[str], None]] = None, name: str = "ballcup_ros learner"):
         if not rate_hz > 0 or not speed > 0:
             raise ValueError(f"rate_hz and speed must be > 0, got {rate_hz!r}, {speed!r}")
         self.info = info or (lambda m: print(f"[live_view] {m}", file=sys.stderr, flush=True))
@@ -200,10 +211,12 @@ class LiveView:
         self._shown: Optional[_Episode] = None         # the episode replayed last
         self._resend = False
         self._stopping = False
+        self._idle = threading.Event()                 # nothing to publish, no episode replaying
+        self._idle.set()
         listener = self._listener()
         try:
             self.server = foxglove.start_server(
-                name="ballcup_ros learner", host=self.host, port=int(port), capabilities=[],
+                name=str(name), host=self.host, port=int(port), capabilities=[],
                 server_listener=listener, context=self._context)
         except RuntimeError as exc:   # FoxgloveError: Failed to bind port: ...
             text = str(exc)
@@ -276,7 +289,13 @@ class LiveView:
             self._pending.append(item)
             if item.t is not None:
                 self._next_replay = item
+            self._idle.clear()
             self._cond.notify_all()
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until every episode handed over is published and the last
+        one's replay has ended (the replay's end of playback); True when it has."""
+        return self._idle.wait(timeout)
 
     def _snapshot(self, ep, record) -> _Episode:
         score = getattr(getattr(ep, "result", None), "score", None)
@@ -363,6 +382,9 @@ class LiveView:
             except Exception as exc:  # noqa: BLE001
                 self._failed(exc)
                 playing = None
+            with self._cond:
+                if playing is None and not self._pending and self._next_replay is None:
+                    self._idle.set()
 
     def _now(self):
         ns = time.time_ns()
@@ -384,7 +406,10 @@ class LiveView:
         if item.crossing is not None:
             c = item.crossing
             s = item.summary
-            label = f"t_c {s['t_c']:.3f} s, miss {100 * s['miss_distance']:.1f} cm, return {s['return']:.3f}"
+            label = ", ".join(part for part in (
+                None if s["t_c"] is None else f"t_c {s['t_c']:.3f} s",
+                None if s["miss_distance"] is None else f"miss {100 * s['miss_distance']:.1f} cm",
+                f"return {s['return']:.3f}") if part)
             pose = m.Pose(position=m.Vector3(x=float(c[0]), y=float(c[1]), z=float(c[2])),
                           orientation=m.Quaternion(w=1.0))
             entities.append(m.SceneEntity(
@@ -449,16 +474,19 @@ class LiveView:
 
 
 def from_parameters(params: dict, *, robot=None, run: Optional[dict] = None, returns=(), successes=(),
-                    info=None, warn=None) -> Optional[LiveView]:
-    """The learner's live view from its validated parameters (``live_view``, ``live_view.port``,
-    ``live_view.host``), or None when ``live_view`` is false. The ball's radius is the shipped
-    sim's (``config/sim.yaml``), the embedded sim's. Raises ParameterError (see :class:`LiveView`)."""
+                    info=None, warn=None, speed: float = 1.0,
+                    name: str = "ballcup_ros learner") -> Optional[LiveView]:
+    """The learner's (or the replay's) live view from its validated parameters (``live_view``,
+    ``live_view.port``, ``live_view.host``), or None when ``live_view`` is false. The ball's radius
+    is the shipped sim's (``config/sim.yaml``), the embedded sim's. Raises ParameterError (see
+    :class:`LiveView`)."""
     if not params.get("live_view"):
         return None
     from ballcup_ros.common.params import load_defaults
     radius = float(load_defaults("sim").get("ball.radius", 0.02))
     return LiveView(params["live_view.host"], params["live_view.port"], robot=robot, ball_radius=radius,
-                    run=run, returns=returns, successes=successes, info=info, warn=warn)
+                    run=run, returns=returns, successes=successes, info=info, warn=warn, speed=speed,
+                    name=name)
 
 
 def layout(joint_names=None) -> dict:

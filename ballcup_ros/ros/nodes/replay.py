@@ -38,6 +38,9 @@ Parameters (config/replay.yaml)
   dmp_file     DMP file for resimulate, "" = the recorded one
   video_format gif | mp4 (mp4 needs imageio-ffmpeg);  video_speed (0.5 = slow motion), video_fps,
   video_width, video_height
+  live_view    (play) also serve each episode as it starts to Foxglove, as the learner's live
+               view does (ballcup_ros.ros.live_view; the scene at ``rate`` times real time);
+               live_view.port (0 = a free one, logged), live_view.host (localhost)
 
 Exit status: 0 done (or stopped by SIGINT/SIGTERM), 2 bad parameter or a bag that cannot be
 used as asked (not a bag, no such episode, another robot's joints, a missing topic: named),
@@ -67,10 +70,15 @@ from ballcup_ros.common.params import in_range, json_object, one_of
 from ballcup_ros.io import render, replay
 from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.io.replay import parse_selection
+from ballcup_ros.learning.loop import EpisodeLog
+from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import message_class
+from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
+from ballcup_ros.ros.live_view import from_parameters
 from ballcup_ros.ros.nodes._ros import (
     _wants_help, declare_and_validate, ns_to_stamp, qos, stray_arguments, teardown)
+from ballcup_ros.task.episode import evaluate
 
 
 def _selection(text: str):
@@ -116,6 +124,7 @@ SCHEMA = [
     Param("video_fps", float, "frames per second", in_range(1.0, 120.0)),
     Param("video_width", int, "pixels", in_range(16, 640)),
     Param("video_height", int, "pixels", in_range(16, 480)),
+    *live_view_parameters,
 ]
 
 
@@ -212,12 +221,18 @@ def _main(node, params: dict, stop: dict) -> int:
         chosen = replay.select(episodes, params["episode"])
         if not chosen:
             raise replay.ReplayError(f"{path}: no complete episode to replay")
+        if params["live_view"] and (params["resimulate"] or params["video"]):
+            raise PE("live_view", True, "false with resimulate or video (the live view serves "
+                     "the episodes being played)")
         if params["resimulate"]:
             return _resimulate(reader, chosen, params, stop)
         if params["video"]:
             return _video(reader, chosen, params, stop)
         return _play(node, reader, chosen, params, stop)
     except BagError as exc:          # ReplayError included: no such episode, other robot, ...
+        print(f"[replay] error: {exc}", file=sys.stderr)
+        return 2
+    except PE as exc:
         print(f"[replay] error: {exc}", file=sys.stderr)
         return 2
 
@@ -268,8 +283,58 @@ def _video(reader, chosen, params, stop) -> int:
     return 0
 
 
-def _play(node, reader, chosen, params, stop) -> int:
+class EpisodeShow:
+    """The replay's side of the live view: each played episode's record, read from the bag and
+    scored as the learner scored it, handed to a :class:`~ballcup_ros.ros.live_view.LiveView`."""
 
+    def __init__(self, view, reader, cup):
+        self.view, self.reader, self.cup = view, reader, cup
+
+    def show(self, info) -> None:
+        """Serve episode ``info`` (an :class:`~ballcup_ros.io.replay.EpisodeInfo`); a record that
+        cannot be assembled is only summarised."""
+        try:
+            record = replay.read_episode_record(self.reader, info)
+            result = evaluate(record, self.cup)
+        except BagError as exc:
+            print(f"[replay] live view: episode {info.label}: {exc}", file=sys.stderr)
+            record, result = None, None
+        def recorded(value, scored):          # the bag's figure, else the one scored from its poses
+            return value if value is not None else (None if result is None else scored(result))
+        ep = EpisodeLog(index=-1 if info.number is None else info.number - 1, params=None,
+                        reward=recorded(info.ret, lambda r: r.reward) or 0.0,
+                        success=bool(recorded(info.success, lambda r: r.success)),
+                        t_c=recorded(info.t_c, lambda r: r.t_c),
+                        miss_distance=recorded(info.miss_distance, lambda r: r.miss_distance),
+                        kind="explore" if info.kind == "explore" else "evaluate",
+                        attempts=int(info.attempts or 1), wall_time=0.0, result=result)
+        self.view.episode(ep, record)
+
+
+def _live_view(reader, params):
+    if not params["live_view"]:
+        return None
+    robot = robot_description()
+    view = from_parameters(params, robot=robot, run={"bag": str(reader.path)}, speed=params["rate"],
+                           name="ballcup_ros replay", info=lambda m: print(f"[replay] {m}", flush=True))
+    return EpisodeShow(view, reader, robot.cup)
+
+
+def _play(node, reader, chosen, params, stop) -> int:
+    show = _live_view(reader, params)
+    try:
+        status = _play_topics(node, reader, chosen, params, stop, show)
+        if show is not None:        # the view's own replay of the last episode to its end
+            deadline = time.monotonic() + 120.0
+            while not stop["flag"] and not show.view.wait_idle(0.1) and time.monotonic() < deadline:
+                pass
+        return status
+    finally:
+        if show is not None:
+            show.view.close()
+
+
+def _play_topics(node, reader, chosen, params, stop, show) -> int:
     have = reader.topics()
     topics = _split(params["topics"]) or sorted(have)
     missing = [t for t in topics if t not in have]
@@ -314,6 +379,8 @@ def _play(node, reader, chosen, params, stop) -> int:
             if info is not current:
                 current = info
                 print(f"[replay] episode {info.label}", flush=True)
+                if show is not None:
+                    show.show(info)
             _sleep_until(t0 + offset, stop)
             if clock_pub is not None and log != last_clock:
                 ns_to_stamp(log, clock.clock)
