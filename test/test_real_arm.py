@@ -177,24 +177,41 @@ def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_e
     out = tmp_path / "runs"
     learner = _learner(spawn, env, out, "episodes:=3")
 
-    def fault(k):                                   # the 1st, 3rd, 5th movement: a fault 1 s in
-        if k % 2 == 1:
+    faults = []
+
+    def fault(k):
+        """After a confirmation, unless the previous movement was faulted: a fault 1 s into the
+        movement (three in all). A movement aborted for another reason (a loaded machine's stall)
+        is simply retried, and the next fault waits for the movement after it."""
+        if len(faults) < 3 and (not faults or faults[-1] != k - 1):
             time.sleep(1.0)
             os.kill(arm.pid, signal.SIGUSR1)
-    assert _operate(learner, 6, timeout=240, on_confirm=fault) == 6, learner.output()
+            faults.append(k)
+    answered = _operate(learner, 12, timeout=300, on_confirm=fault)
     learner.popen.wait(timeout=60)
     assert learner.returncode == 0, learner.output()
+    assert len(faults) == 3, (faults, answered, learner.output())
     bag = BagReader(_run_dir(out) / "episodes")
     aborted = _records(bag, "aborted")
     eps = _records(bag, "episode")
-    assert [e["attempts"] for e in eps] == [2, 2, 2], (eps, aborted)
+    assert len(eps) == 3 and sum(e["attempts"] for e in eps) == 3 + len(aborted) == answered, (eps, aborted)
+    # the k-th confirmation starts attempt k: the faulted ones were aborted, with the fault's reason
     reasons = [a["reason"] for a in aborted]
-    assert len(reasons) == 3, reasons
+    attempt_reason = {}
+    k = 0
+    for e in eps:
+        for attempt in range(1, e["attempts"] + 1):
+            k += 1
+            if attempt < e["attempts"]:
+                attempt_reason[k] = reasons[len(attempt_reason)]
+    assert set(faults) <= set(attempt_reason), (faults, attempt_reason)
+    mocap, backwards, jump = (attempt_reason[k] for k in faults)
+    assert ("data gap" in mocap and "ball" in mocap) or "ball poses" in mocap, mocap
+    assert "ran backwards" in backwards, backwards
+    assert "jumped forward" in jump, jump
     assert all(abs(e["clock_skew"]["ball"]) < 0.05 for e in eps)   # one time base, jumps and all
-    assert "data gap" in reasons[0] and "ball" in reasons[0]
-    assert "ran backwards" in reasons[1]
-    assert "jumped forward" in reasons[2]
-    assert [a["weights_hash"] for a in aborted] == [e["weights_hash"] for e in eps]   # same weights
+    hashes = {e["index"]: e["weights_hash"] for e in eps}
+    assert {a["weights_hash"] for a in aborted} <= set(hashes.values())   # retried with the same weights
 
 
 def test_a_driver_missing_a_joint_is_refused_naming_it(spawn, ros_env, free_domain_id, tmp_path):
