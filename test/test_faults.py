@@ -315,7 +315,7 @@ def test_a_reference_beyond_the_velocity_margin_is_refused_below_the_limit(graph
     moves. (Tracking overshoots on a real arm then stay below the torque node's safety stop.)"""
     from ballcup_ros.robot.description import robot_description
     from ballcup_ros.robot.safety import TrajectoryRejected
-    from ballcup_ros.ros.nodes.learner import LimitCheck
+    from ballcup_ros.robot.safety import LimitCheck
     dmp = DMP.load(dmp_file)
     w, ratio = _weights_at_velocity_fraction(dmp, 3, 0.92, 0.98)
     with pytest.raises(TrajectoryRejected) as before_start:

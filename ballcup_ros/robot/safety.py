@@ -25,7 +25,7 @@ import numpy as np
 from ballcup_ros.robot.description import JointLimits, joint_limits
 
 __all__ = ["SafetyLimits", "Violation", "TrajectoryRejected", "check_trajectory", "check_dmp",
-           "ReferenceGuard", "StateGuard", "DEFAULT_POSITION_MARGIN"]
+           "ReferenceGuard", "StateGuard", "LimitCheck", "DEFAULT_POSITION_MARGIN"]
 
 #: rad kept free between a reference and each joint's position limit
 DEFAULT_POSITION_MARGIN = 0.05
@@ -278,3 +278,33 @@ class StateGuard:
         if inside and all(abs(x) <= c for c, x in zip(self._resume, vl)):
             self.tripped = None
         return self.tripped
+
+
+class LimitCheck:
+    """The robot's limits applied to explored weights before they are sent: the DMP's rollout
+    against the position limits less ``position_margin``, ``velocity_margin`` of the velocity
+    limits and the torque limits of its feed-forward torques - what the ``dmp`` node checks
+    with the shipped config/dmp.yaml, here before anything moves.
+
+    Parameters
+    ----------
+    dmp : DMP
+        The policy's DMP (a copy is rolled out).
+    robot : RobotDescription
+    """
+
+    def __init__(self, dmp, robot):
+        from ballcup_ros.common.params import load_defaults
+        from ballcup_ros.robot.dynamics import InverseDynamics
+        defaults = load_defaults("dmp")
+        self.dmp = dmp.copy()
+        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=float(defaults["position_margin"]),
+                                             velocity_fraction=float(defaults["velocity_margin"]))
+        self.dynamics = InverseDynamics(robot, kp=np.ones(robot.n_joints), kd=np.ones(robot.n_joints))
+        self.checked = 0
+
+    def __call__(self, weights) -> None:
+        w = np.asarray(weights, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
+        self.dmp.weights = w
+        self.checked += 1
+        check_dmp(self.dmp, self.limits, dynamics=self.dynamics)

@@ -8,7 +8,22 @@ import numpy as np
 
 __all__ = ["EpisodeRecord"]
 
-@dataclass
+_SERIES = ("t", "q", "qd", "effort", "q_ref", "ball_pos", "cup_pos", "cup_axis")
+
+
+def _same(a, b) -> bool:
+    """Equality of nested dicts, lists and arrays (arrays bit for bit, NaN equal to NaN)."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape
+                and np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return bool(a == b)
+
+
+@dataclass(eq=False)
 class EpisodeRecord:
     """Time series of one episode, one row per control tick (the reset state first).
 
@@ -40,3 +55,11 @@ class EpisodeRecord:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    def __eq__(self, other) -> bool:
+        """Equal when every series is equal bit for bit (NaN = NaN) and the infos are equal."""
+        if not isinstance(other, EpisodeRecord):
+            return NotImplemented
+        return all(_same(getattr(self, k), getattr(other, k)) for k in _SERIES) and _same(self.info, other.info)
+
+    __hash__ = None

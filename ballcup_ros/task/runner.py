@@ -24,7 +24,7 @@ import numpy as np
 from ballcup_ros.task.episode_record import EpisodeRecord
 from ballcup_ros.task.reward import quaternion_z_axis
 
-__all__ = ["Observation", "TrajectorySource", "run_episode", "observe", "axis_of_quaternion"]
+__all__ = ["Observation", "TrajectorySource", "EpisodeStepper", "run_episode", "observe", "axis_of_quaternion"]
 
 
 @dataclass
@@ -105,6 +105,92 @@ class TrajectorySource:
         return {}
 
 
+class EpisodeStepper:
+    """The episode loop's body, one control tick per :meth:`step`: what :func:`run_episode`
+    drives from a reference source, and what a step-based environment (``ballcup_ros.gym``)
+    drives from an agent. Rows are preallocated for ``max_ticks`` ticks.
+
+    Parameters
+    ----------
+    sim : BallCupSim
+    controller : InverseDynamics
+        ``computed_torque`` turns each reference into torques, saturated at the effort limits.
+    max_ticks : int
+        Most control ticks of an episode (>= 0).
+    on_torque : callable, optional
+        Called with each tick's torques (n_joints,) N m before saturation.
+    """
+
+    def __init__(self, sim, controller, max_ticks: int, on_torque: Optional[Callable[[np.ndarray], None]] = None):
+        if int(max_ticks) < 0:
+            raise ValueError(f"max_ticks must be >= 0, got {max_ticks!r}")
+        self.sim, self.controller, self.max_ticks = sim, controller, int(max_ticks)
+        self.on_torque = on_torque
+        self.n = 0
+        self.rec: dict[str, np.ndarray] = {}
+
+    def reset(self, q0=None) -> np.ndarray:
+        """Reset the sim to ``q0`` (default its start posture) and record row 0; returns the
+        measured start posture (n_joints,) rad."""
+        self.sim.reset(q0)
+        self.rec = _alloc(self.max_ticks + 1, self.sim.n_joints)
+        self.sim.write_observation(self.rec, 0)
+        self.n = 0
+        return self.rec["q"][0]
+
+    @property
+    def done(self) -> bool:
+        """All ``max_ticks`` ticks have run."""
+        return self.n >= self.max_ticks
+
+    def observation(self) -> Observation:
+        """The latest row as a reference source reads it (views into the record: copy to keep)."""
+        rec, n = self.rec, self.n
+        return Observation(q=rec["q"][n], qd=rec["qd"][n], ball_pos=rec["ball_pos"][n],
+                           cup_pos=rec["cup_pos"][n], cup_axis=axis_of_quaternion(self.sim.cup_quaternion))
+
+    def step(self, q, qd, qdd) -> None:
+        """One control tick towards the reference ``(q, qd, qdd)`` (each (n_joints,), rad,
+        rad/s, rad/s^2): computed torque from the latest row, physics step, next row recorded."""
+        rec, n = self.rec, self.n
+        if n >= self.max_ticks:
+            raise RuntimeError(f"the episode has run its {self.max_ticks} ticks")
+        rec["q_ref"][n] = q
+        # the state just stored is sim.q, sim.qd: reuse it rather than read it again
+        if self.on_torque is None:
+            tau = self.controller.computed_torque(rec["q"][n], rec["qd"][n], q, qd, qdd, check=False)
+        else:
+            tau = self.controller.computed_torque(rec["q"][n], rec["qd"][n], q, qd, qdd, saturate=False,
+                                                  check=False)
+            self.on_torque(tau)
+            tau = self.controller.saturate(tau)[0]
+        self.sim.step(tau)
+        self.n = n + 1
+        self.sim.write_observation(rec, n + 1)
+
+    def step_torque(self, tau) -> None:
+        """One control tick with joint torques ``tau`` (n_joints,) N m, saturated at the effort
+        limits (no reference: the row's reference is the measured posture)."""
+        rec, n = self.rec, self.n
+        if n >= self.max_ticks:
+            raise RuntimeError(f"the episode has run its {self.max_ticks} ticks")
+        rec["q_ref"][n] = rec["q"][n]
+        self.sim.step(self.controller.saturate(np.asarray(tau, dtype=float))[0])
+        self.n = n + 1
+        self.sim.write_observation(rec, n + 1)
+
+    def record(self, final_reference=None, info: Optional[dict] = None) -> EpisodeRecord:
+        """The rows so far as an EpisodeRecord; the last row's reference is ``final_reference``
+        (default the last one stepped to, or the start posture)."""
+        rec, n = self.rec, self.n
+        q_ref = rec["q_ref"]
+        q_ref[n] = final_reference if final_reference is not None else (q_ref[n - 1] if n else rec["q"][0])
+        out = {k: v[:n + 1] for k, v in rec.items()}
+        return EpisodeRecord(t=np.arange(n + 1) * self.sim.dt, **out,
+                             info={"transport": "direct", "episode_params": dict(self.sim.episode_params),
+                                   **(info or {})})
+
+
 def run_episode(sim, controller, source, *, q0=None, max_ticks: Optional[int] = None,
                 on_torque: Optional[Callable[[np.ndarray], None]] = None) -> EpisodeRecord:
     """Run one episode of ``source`` on ``sim`` through ``controller``.
@@ -129,38 +215,18 @@ def run_episode(sim, controller, source, *, q0=None, max_ticks: Optional[int] = 
     EpisodeRecord
         One row per observation: the reset state first, the state the episode ended on last.
     """
-    max_ticks = source.n_ticks if max_ticks is None else int(max_ticks)
-    sim.reset(q0)
-    rec = _alloc(max_ticks + 1, sim.n_joints)
-    sim.write_observation(rec, 0)
-    source.begin(rec["q"][0])
+    stepper = EpisodeStepper(sim, controller, source.n_ticks if max_ticks is None else int(max_ticks),
+                             on_torque=on_torque)
+    source.begin(stepper.reset(q0))
     observes = getattr(source, "wants_observation", True)
-    q, qd, q_ref = rec["q"], rec["qd"], rec["q_ref"]
-    n = 0
-    while n < max_ticks:
-        obs = (Observation(q=q[n], qd=qd[n], ball_pos=rec["ball_pos"][n], cup_pos=rec["cup_pos"][n],
-                           cup_axis=axis_of_quaternion(sim.cup_quaternion)) if observes else None)
-        ref = source.tick(obs)
+    while not stepper.done:
+        ref = source.tick(stepper.observation() if observes else None)
         if ref is None:
             break
-        q_ref[n] = ref[0]
-        # the state just stored is sim.q, sim.qd: reuse it rather than read it again
-        if on_torque is None:
-            tau = controller.computed_torque(q[n], qd[n], *ref, check=False)
-        else:
-            tau = controller.computed_torque(q[n], qd[n], *ref, saturate=False, check=False)
-            on_torque(tau)
-            tau = controller.saturate(tau)[0]
-        sim.step(tau)
-        n += 1
-        sim.write_observation(rec, n)
+        stepper.step(*ref)
     final = getattr(source, "final_reference", None)
-    q_ref[n] = final() if final is not None else (q_ref[n - 1] if n else q[0])
     info = getattr(source, "info", None)
-    out = {k: v[:n + 1] for k, v in rec.items()}
-    return EpisodeRecord(t=np.arange(n + 1) * sim.dt, **out,
-                         info={"transport": "direct", "episode_params": dict(sim.episode_params),
-                               **(info() if info is not None else {})})
+    return stepper.record(final() if final is not None else None, info() if info is not None else None)
 
 
 def _alloc(n: int, n_joints: int) -> dict[str, np.ndarray]:

@@ -403,8 +403,11 @@ class RosRobot:
         self.weights_pub.publish(self._weights_msg)
         return weights_hash(w)
 
-    def run(self, weights: np.ndarray, timeout: float = 60.0) -> EpisodeRecord:
+    def run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
         """One episode with ``weights``: reset, send, start, collect until done.
+
+        ``reset_info``: what :meth:`reset` returned when the caller has just brought the robot to
+        the start itself (the first try then starts from there; a retry resets again).
 
         Raises
         ------
@@ -417,7 +420,8 @@ class RosRobot:
             The dmp node refused the movement (a limit); the robot did not move.
         """
         for attempt in range(3):
-            reset_info = self.reset()
+            if attempt or reset_info is None:
+                reset_info = self.reset()
             digest = self.send_weights(weights)
             start_info = self._start_with(digest, timeout=5.0)
             expected = reset_info.get("episode_start_ns")
@@ -551,6 +555,17 @@ class RosRobot:
                     "stamp motion capture and joint states on one time base (synchronise the hosts' "
                     "clocks, e.g. with chrony, or stamp with the same host's clock)")
         return out
+
+    def start_observation(self, timeout: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+        """The robot's state now, after :meth:`reset`: the latest joint positions (n_joints,) rad
+        and ball position (3,) m (waits up to ``timeout`` s for a ball pose since the reset)."""
+        def ball_seen():
+            self._decode_raw()
+            return bool(self._decoded["ball"])
+        self.spin_until(lambda: bool(self._js), timeout, "/joint_states")
+        self.spin_until(ball_seen, timeout, "/ball/pose")
+        q, _ = self._mapper(self._js[-1][1].name, self._js[-1][1].position, self._js[-1][1].velocity)
+        return np.asarray(q, dtype=float), np.array(_position(self._decoded["ball"][-1][1]), dtype=float)
 
     def latest_state(self) -> Optional[JointState]:
         """The last /joint_states received (since the last reset), or None."""

@@ -104,9 +104,8 @@ from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_cl
 from ballcup_ros.learning.resume import (
     RESUMED_RECORD, ResumeError, load_resume_point, resume_optimizer, resumed_record, state_record)
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
-from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.kinematics import CupKinematics
-from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_dmp
+from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejected, check_dmp
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import (
@@ -114,6 +113,7 @@ from ballcup_ros.ros.interfaces import (
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.ros.nodes._ros import (
@@ -159,10 +159,7 @@ SCHEMA = [
           in_range(0.0, 600.0)),
     Param("record", bool, "write the MCAP bag"),
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
-    Param("live_view", bool, "serve the run to Foxglove (foxglove-sdk WebSocket server, see "
-          "ballcup_ros.ros.live_view)"),
-    Param("live_view.port", int, "TCP port of the live view, 0 = a free one (logged)", in_range(0, 65535)),
-    Param("live_view.host", str, "address the live view binds to (beyond localhost: no authentication)"),
+    *live_view_parameters,
 ]
 
 def optimizer_options(params: dict) -> dict:
@@ -227,34 +224,6 @@ def _gappy(info: dict) -> dict:
     late; lost samples are)."""
     rates, longest = info.get("rates_hz") or {}, info.get("longest_gap") or {}
     return {k: g for k, g in longest.items() if rates.get(k) and g > max(3.0 / rates[k], 0.01)}
-
-
-class LimitCheck:
-    """The robot's limits applied to explored weights before they are sent: the DMP's rollout
-    against the position limits less ``position_margin``, ``velocity_margin`` of the velocity
-    limits and the torque limits of its feed-forward torques - what the ``dmp`` node checks
-    with the shipped config/dmp.yaml, here before anything moves.
-
-    Parameters
-    ----------
-    dmp : DMP
-        The policy's DMP (a copy is rolled out).
-    robot : RobotDescription
-    """
-
-    def __init__(self, dmp, robot):
-        defaults = load_defaults("dmp")
-        self.dmp = dmp.copy()
-        self.limits = SafetyLimits.from_urdf(robot.urdf_path, margin=float(defaults["position_margin"]),
-                                             velocity_fraction=float(defaults["velocity_margin"]))
-        self.dynamics = InverseDynamics(robot, kp=np.ones(robot.n_joints), kd=np.ones(robot.n_joints))
-        self.checked = 0
-
-    def __call__(self, weights) -> None:
-        w = np.asarray(weights, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
-        self.dmp.weights = w
-        self.checked += 1
-        check_dmp(self.dmp, self.limits, dynamics=self.dynamics)
 
 
 def _resume_point(params: dict):
