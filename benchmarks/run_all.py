@@ -5,7 +5,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 BENCHMARKS = ["bench_sim.py", "bench_dmp.py", "bench_bag.py", "bench_graph.py", "bench_learning.py", "bench_algorithms.py",
-              "bench_robust.py", "bench_sarsa.py", "bench_soak.py", "bench_hardware.py"]
+              "bench_robust.py", "bench_sarsa.py", "bench_soak.py", "bench_hardware.py", "bench_gym.py"]
 
 if __name__ == "__main__":
     failed = []
