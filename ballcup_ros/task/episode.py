@@ -28,6 +28,7 @@ from ballcup_ros.robot.cup import CupGeometry
 from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.coupled import CoupledDMPSource, CoupledPolicy
 from ballcup_ros.task.episode_record import EpisodeRecord
 from ballcup_ros.task.reward import EpisodeScore, score_episode
 from ballcup_ros.task.runner import TrajectorySource, run_episode
@@ -146,7 +147,8 @@ class DirectRobot:
 
     def run(self, policy) -> EpisodeRecord:
         """Reset, run ``policy`` and return the recording: a DMP (its rollout, then the settle
-        time) or any reference source (:mod:`ballcup_ros.task.runner`; at most
+        time), a CoupledPolicy (the DMP closed over the ball, :mod:`ballcup_ros.task.coupled`) or
+        any reference source (:mod:`ballcup_ros.task.runner`; at most
         ``MAX_TICKS`` ticks unless it says how many).
 
         Raises
@@ -156,6 +158,9 @@ class DirectRobot:
             does not move).
         """
         sim, ctrl = self.sim, self.controller
+        coupled = policy if isinstance(policy, CoupledPolicy) else None
+        if coupled is not None:
+            policy = coupled.dmp
         if not isinstance(policy, DMP):
             return run_episode(sim, ctrl, policy, max_ticks=getattr(policy, "n_ticks", self.MAX_TICKS))
         dmp = policy
@@ -165,7 +170,11 @@ class DirectRobot:
         violations = check_trajectory(t_ref, q_ref, qd_ref, self.limits, qdd=qdd_ref, dynamics=ctrl)
         if violations:
             raise TrajectoryRejected(violations)
-        source = TrajectorySource(q_ref, qd_ref, qdd_ref, int(round(self.settle_time / sim.dt)))
+        settle = int(round(self.settle_time / sim.dt))
+        if coupled is not None:
+            source = CoupledDMPSource(coupled, settle, lower=self.limits.lower, upper=self.limits.upper)
+        else:
+            source = TrajectorySource(q_ref, qd_ref, qdd_ref, settle)
         return run_episode(sim, ctrl, source)
 
 

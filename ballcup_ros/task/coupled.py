@@ -1,0 +1,143 @@
+"""A perceptually coupled DMP as an episode's reference source (Kober, Mohler & Peters 2008):
+the DMP's open-loop reference plus the response to the coupling term
+(:mod:`ballcup_ros.motion.coupling`) driven by the ball's state relative to the cup against the
+state expected at that tick.
+
+The perceived features (6): the ball centre minus the rim centre (m, world) and its rate of
+change over the last tick (m/s), as poses on ``/ball/pose`` and ``/cup/pose`` give them. The
+expected ones come from a reference episode (:func:`expected_perception`: the imitated DMP on
+the nominal simulator). With all gains 0 the reference is the open-loop DMP's, bit for bit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ballcup_ros.motion.coupling import CouplingFilter, CouplingGains
+from ballcup_ros.motion.dmp import DMP
+
+__all__ = ["N_FEATURES", "CoupledPolicy", "CoupledDMPSource", "perception", "expected_perception", "zero_gains"]
+
+#: perceived features: ball minus rim centre (3, m) and its rate (3, m/s)
+N_FEATURES = 6
+
+
+def perception(ball_pos, cup_pos, dt: float) -> np.ndarray:
+    """Features (n, 6) of recorded poses: ``ball - cup`` (n, 3) m and its backward difference
+    over one tick (n, 3) m/s (0 at the first row)."""
+    rel = np.asarray(ball_pos, dtype=float) - np.asarray(cup_pos, dtype=float)
+    rate = np.zeros_like(rel)
+    rate[1:] = (rel[1:] - rel[:-1]) / dt
+    return np.hstack([rel, rate])
+
+
+def expected_perception(record, n_ticks: int) -> np.ndarray:
+    """The expected features (n_ticks, 6) from a reference episode's record (its first
+    ``n_ticks`` rows)."""
+    dt = float(record.t[1] - record.t[0])
+    feats = perception(record.ball_pos, record.cup_pos, dt)
+    if len(feats) < n_ticks:
+        raise ValueError(f"the reference record has {len(feats)} rows, the movement {n_ticks} ticks")
+    return feats[:n_ticks].copy()
+
+
+@dataclass
+class CoupledPolicy:
+    """A DMP and its coupling: what an episode runs.
+
+    Attributes
+    ----------
+    dmp : DMP
+    gains : CouplingGains
+        (n_joints, 6, n_basis) gains.
+    expected : ndarray, (n_move, 6)
+        The features expected at each tick of the movement (:func:`expected_perception`).
+    """
+
+    dmp: DMP
+    gains: CouplingGains
+    expected: np.ndarray
+
+    def __post_init__(self):
+        n_move = len(self.dmp.rollout()[0])
+        if self.gains.shape[:2] != (self.dmp.n_joints, N_FEATURES):
+            raise ValueError(f"gains: expected ({self.dmp.n_joints}, {N_FEATURES}, n_basis), got {self.gains.shape}")
+        if np.shape(self.expected) != (n_move, N_FEATURES):
+            raise ValueError(f"expected: shape ({n_move}, {N_FEATURES}) (the movement's ticks), "
+                             f"got {np.shape(self.expected)}")
+
+
+class CoupledDMPSource:
+    """The coupled reference, one tick at a time (a reference source of
+    :mod:`ballcup_ros.task.runner`): the movement, then ``settle_ticks`` of holding its last
+    posture.
+
+    Parameters
+    ----------
+    policy : CoupledPolicy
+    settle_ticks : int
+    lower, upper : ndarray, (n_joints,), optional
+        rad: the coupled positions are clipped into them (the open-loop part is checked before).
+    """
+
+    wants_observation = True
+
+    def __init__(self, policy: CoupledPolicy, settle_ticks: int = 0, lower=None, upper=None):
+        self.policy = policy
+        _, self.q, self.qd, self.qdd = policy.dmp.rollout()
+        self.n_move = len(self.q)
+        self.n_ticks = self.n_move + int(settle_ticks)
+        self.filter = CouplingFilter(policy.dmp.n_joints, policy.dmp.duration, policy.dmp.dt)
+        self.phi = policy.gains.basis(self.filter.phase(np.arange(self.n_move) * policy.dmp.dt))
+        self.lower, self.upper = lower, upper
+        self._zero = np.zeros(policy.dmp.n_joints)
+        self.k, self._prev_rel, self._hold = 0, None, None
+        self.clipped = 0
+
+    def begin(self, q0) -> None:
+        self.k, self._prev_rel, self._hold = 0, None, None
+        self.filter.reset()
+        self.clipped = 0
+
+    def _error(self, obs, k: int) -> np.ndarray:
+        rel = obs.ball_pos - obs.cup_pos
+        rate = self._zero[:3] if self._prev_rel is None else (rel - self._prev_rel) / self.policy.dmp.dt
+        self._prev_rel = rel.copy()
+        return np.concatenate([rel, rate]) - self.policy.expected[k]
+
+    def tick(self, obs):
+        k = self.k
+        if k >= self.n_ticks:
+            return None
+        self.k = k + 1
+        if k >= self.n_move:
+            if self._hold is None:
+                self._hold = self._clip(self.q[-1] + self.filter.y)
+            return self._hold, self._zero, self._zero
+        gains = self.policy.gains
+        c = gains.term(self.phi[k], self._error(obs, k)) if gains.active else self._zero
+        dy, dqd, dqdd = self.filter.reference(c)
+        q = self._clip(self.q[k] + dy)
+        ref = (q, self.qd[k] + dqd, self.qdd[k] + dqdd)
+        self.filter.step(c)
+        return ref
+
+    def _clip(self, q):
+        if self.lower is None:
+            return q
+        out = np.clip(q, self.lower, self.upper)
+        if not np.array_equal(out, q):
+            self.clipped += 1
+        return out
+
+    def final_reference(self) -> np.ndarray:
+        return self._hold if self._hold is not None else self.q[-1]
+
+    def info(self) -> dict:
+        return {"coupling": {"active": self.policy.gains.active, "clipped_ticks": self.clipped}}
+
+
+def zero_gains(dmp: DMP, n_basis: int = 5) -> CouplingGains:
+    """No coupling for ``dmp``: gains (n_joints, 6, n_basis) of 0."""
+    return CouplingGains(dmp.n_joints, N_FEATURES, n_basis)

@@ -1,0 +1,98 @@
+"""Perceptual coupling (ballcup_ros.motion.coupling, ballcup_ros.task.coupled): the coupling
+response against the critically damped system's analytic step response, gains 0 reproducing the
+open-loop episode bit for bit, the coupled reference moving the cup towards an offset ball
+(kinematics of the reference, Pinocchio), and bad shapes refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ballcup_ros.motion.canonical import ALPHA_Z, BETA_Z, TAU_PER_DURATION
+from ballcup_ros.motion.coupling import CouplingFilter, CouplingGains
+from ballcup_ros.robot.kinematics import CupKinematics
+from ballcup_ros.task.coupled import (
+    N_FEATURES, CoupledDMPSource, CoupledPolicy, expected_perception, zero_gains)
+from ballcup_ros.task.episode import DirectRobot, default_dmp
+from ballcup_ros.task.runner import Observation
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    """The shipped DMP, its episode on the nominal sim, and the expected features from it."""
+    dmp = default_dmp()
+    record = DirectRobot().run(dmp)
+    n_move = len(dmp.rollout()[0])
+    return dmp, record, expected_perception(record, n_move)
+
+
+def test_the_filter_follows_the_analytic_step_response():
+    """A constant input c on dz/dt = tau (alpha (-beta y - z) + c), dy/dt = tau z from rest:
+    y(t) = c / (alpha beta) (1 - (1 + w t) exp(-w t)), w = tau alpha / 2 (critically damped)."""
+    duration, dt, c = 3.0, 0.002, np.array([1.0, -2.0])
+    f = CouplingFilter(2, duration, dt)
+    tau = TAU_PER_DURATION / duration
+    w = tau * ALPHA_Z / 2
+    for k in range(1, 1501):
+        f.step(c)
+        t = k * dt
+        expected = c / (ALPHA_Z * BETA_Z) * (1 - (1 + w * t) * np.exp(-w * t))
+        assert np.allclose(f.y, expected, rtol=0, atol=1e-12), (k, f.y, expected)
+    y, qd, qdd = f.reference(c)
+    t = 1500 * dt
+    assert np.allclose(qd, c / (ALPHA_Z * BETA_Z) * w * w * t * np.exp(-w * t), atol=1e-12)
+
+
+def test_gains_zero_reproduce_the_open_loop_episode_bit_for_bit(nominal):
+    dmp, record, expected = nominal
+    coupled = DirectRobot().run(CoupledPolicy(dmp, zero_gains(dmp), expected))
+    for key in ("t", "q", "qd", "effort", "q_ref", "ball_pos", "cup_pos", "cup_axis"):
+        assert np.array_equal(getattr(coupled, key), getattr(record, key)), key
+    assert coupled.info["coupling"] == {"active": False, "clipped_ticks": 0}
+
+
+def test_the_coupled_reference_moves_the_cup_towards_an_offset_ball(nominal):
+    """Gains mapping the ball's position error through the pseudo-inverse of the cup's
+    Jacobian: with the ball held 3 cm off its expected place relative to the cup, the
+    reference's cup (Pinocchio forward kinematics) moves that way - what closes the miss."""
+    dmp, record, expected = nominal
+    kin = CupKinematics()
+    n_move = len(expected)
+    k_mid = n_move // 3
+    q_open = dmp.rollout()[1]
+    jac, _ = kin.jacobian_and_drift(q_open[k_mid], np.zeros(7))
+    pinv = np.linalg.pinv(jac[:3])                       # (7, 3): cup displacement -> joints
+    gains = CouplingGains(7, N_FEATURES, 5)
+    k = np.zeros(gains.shape)
+    k[:, :3, :] = 2000.0 * pinv[:, :, None]
+    gains.gains = k
+    source = CoupledDMPSource(CoupledPolicy(dmp, gains, expected))
+    source.begin(q_open[0])
+    offset = np.array([0.03, 0.0, 0.0])
+    cup = record.cup_pos
+    refs = []
+    for i in range(k_mid + 1):
+        ball = cup[i] + expected[i, :3] + offset
+        obs = Observation(q=q_open[i], qd=np.zeros(7), ball_pos=ball, cup_pos=cup[i], cup_axis=record.cup_axis[i])
+        refs.append(source.tick(obs)[0])
+    moved = kin.pose(refs[-1])[0] - kin.pose(q_open[k_mid])[0]
+    assert moved @ offset / np.linalg.norm(offset) > 0.005                   # > 5 mm towards the ball
+    assert moved @ offset / (np.linalg.norm(moved) * np.linalg.norm(offset)) > 0.8   # and mostly that way
+
+
+def test_bad_shapes_are_refused(nominal):
+    dmp, _, expected = nominal
+    with pytest.raises(ValueError, match="gains"):
+        CouplingGains(7, 6, 5, gains=np.zeros((7, 6, 4)))
+    with pytest.raises(ValueError, match="finite"):
+        CouplingGains(7, 6, 5, gains=np.full((7, 6, 5), np.nan))
+    with pytest.raises(ValueError, match="n_basis"):
+        CouplingGains(7, 6, 0)
+    with pytest.raises(ValueError, match="expected"):
+        CoupledPolicy(dmp, zero_gains(dmp), expected[:-1])
+    with pytest.raises(ValueError, match="gains"):
+        CoupledPolicy(dmp, CouplingGains(7, 3, 5), expected)
+    g = zero_gains(dmp)
+    with pytest.raises(ValueError, match="flat"):
+        g.flat = np.zeros(3)
+    g.flat = np.arange(g.flat.size, dtype=float)
+    assert np.array_equal(g.gains.ravel(), np.arange(g.flat.size))
