@@ -96,3 +96,44 @@ def test_bad_shapes_are_refused(nominal):
         g.flat = np.zeros(3)
     g.flat = np.arange(g.flat.size, dtype=float)
     assert np.array_equal(g.gains.ravel(), np.arange(g.flat.size))
+
+
+def test_the_parameter_vector_is_the_weights_then_the_gains(nominal):
+    dmp, _, expected = nominal
+    policy = CoupledPolicy(dmp.copy(), zero_gains(dmp), expected)
+    assert policy.n_params == 7 * 31 + 7 * 6 * 5
+    v = np.arange(policy.n_params, dtype=float)
+    policy.params_flat = v
+    assert np.array_equal(policy.dmp.weights_flat, v[:217]) and np.array_equal(policy.gains.flat, v[217:])
+    assert np.array_equal(policy.copy().params_flat, v)
+    with pytest.raises(ValueError, match="params_flat"):
+        policy.params_flat = v[:-1]
+
+
+def test_exploration_is_scaled_per_parameter_group(nominal):
+    from ballcup_ros.learning.exploration import coupled_exploration_sigma, exploration_sigma
+    dmp, _, expected = nominal
+    policy = CoupledPolicy(dmp.copy(), zero_gains(dmp), expected)
+    sigma = coupled_exploration_sigma(policy, 30.0, 300.0, "phase")
+    assert sigma.shape == (policy.n_params,)
+    assert np.array_equal(sigma[:217], exploration_sigma(dmp, 30.0, "phase"))
+    gains = sigma[217:].reshape(7, 6, 5)
+    assert np.allclose(gains * policy.gains.centres, 300.0)            # sigma / phase at each centre
+    assert np.all(coupled_exploration_sigma(policy, 30.0, 300.0, "uniform")[217:] == 300.0)
+
+
+def test_power_learns_weights_and_gains_together():
+    """learn(coupling=True): PoWER over the 427 parameters; the final mean policy is a
+    CoupledPolicy whose gains moved from 0, and rollout() runs it to the evaluation's return."""
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.task.episode import rollout
+    history = learn(8, seed=1, coupling=True)
+    policy = history.policy
+    assert isinstance(policy, CoupledPolicy) and policy.n_params == 427
+    assert np.any(policy.gains.gains != 0.0) and history.options["coupling_sigma"] == 300.0
+    assert rollout(policy).reward == history.evaluation.reward
+    assert np.array_equal(history.weights, policy.dmp.weights)
+    with pytest.raises(ValueError, match="coupling"):
+        learn(2, coupling={"gain": 1})
+    with pytest.raises(ValueError, match="coupling"):
+        learn(2, coupling=True, credit="time")

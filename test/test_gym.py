@@ -310,3 +310,12 @@ def test_the_step_env_over_ros_returns_what_the_direct_step_env_returns(spawn):
     out.append(obs.tolist())
     assert got["n"] == info["t"] and got["t_c"] == info["t_c"] and got["total"] == total
     assert got["obs"] == out
+
+
+def test_the_step_env_draws_what_rollout_draws_under_a_seed():
+    env = BallInCupStepEnv(perturbed=True)
+    for k in (3, 4):
+        obs, info = env.reset(seed=k)
+        expected = rollout(default_dmp(), seed=k).record
+        assert info["episode_params"] == expected.info["episode_params"]
+        assert np.array_equal(obs[14:17], expected.ball_pos[0])

@@ -10,8 +10,8 @@ import numpy as np
 from ballcup_ros.common.params import load_defaults
 from ballcup_ros.motion.dmp import DMP
 
-__all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "SIGMA_SCALINGS", "default_options",
-           "exploration_sigma", "optimizer_options"]
+__all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "DEFAULT_COUPLING_SIGMA", "SIGMA_SCALINGS",
+           "default_options", "exploration_sigma", "coupled_exploration_sigma", "optimizer_options"]
 
 _SHIPPED = load_defaults("learner")
 
@@ -21,6 +21,8 @@ DEFAULT_SIGMA = float(_SHIPPED["sigma"])
 #: how sigma is spread over the DMP weights: "phase" or "uniform"
 SIGMA_SCALINGS = ("phase", "uniform")
 DEFAULT_SIGMA_SCALING = _SHIPPED["sigma_scaling"]
+#: exploration std of the coupling gains (learn(coupling=...)): provisional, not yet measured
+DEFAULT_COUPLING_SIGMA = 300.0
 
 
 def default_options(algorithm: str) -> dict[str, Any]:
@@ -49,10 +51,29 @@ def exploration_sigma(dmp: DMP, sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> 
     return base
 
 
+def coupled_exploration_sigma(policy, sigma, coupling_sigma, scaling: str = DEFAULT_SIGMA_SCALING) -> np.ndarray:
+    """Per-parameter exploration std of a coupled policy (:class:`ballcup_ros.task.coupled.CoupledPolicy`),
+    shape (n_params,): the weights' (:func:`exploration_sigma`) then ``coupling_sigma`` for every
+    gain, divided like the weights' by the phase at its basis function's centre under "phase"
+    (a gain acts through the same normalised, phase-scaled basis)."""
+    weights = exploration_sigma(policy.dmp, sigma, scaling)
+    n_joints, n_features, n_basis = policy.gains.shape
+    gains = np.full((n_joints, n_features, n_basis), float(coupling_sigma))
+    if scaling == "phase" and n_basis > 1:
+        gains /= policy.gains.centres
+    return np.concatenate([weights, gains.ravel()])
+
+
 def optimizer_options(algorithm: str, dmp: DMP, options: dict) -> dict:
     """The optimizer's options: :func:`default_options` overlaid by ``options``, with
     ``sigma`` spread over the weights by ``sigma_scaling`` (popped from the options)."""
     opts = {**default_options(algorithm), **options}
     scaling = opts.pop("sigma_scaling", DEFAULT_SIGMA_SCALING)
-    opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
+    coupling_sigma = opts.pop("coupling_sigma", None)
+    if hasattr(dmp, "gains"):                   # a coupled policy: the gains are explored too
+        opts["sigma"] = coupled_exploration_sigma(
+            dmp, opts.get("sigma", DEFAULT_SIGMA),
+            DEFAULT_COUPLING_SIGMA if coupling_sigma is None else coupling_sigma, scaling)
+    else:
+        opts["sigma"] = exploration_sigma(dmp, opts.get("sigma", DEFAULT_SIGMA), scaling)
     return opts

@@ -13,16 +13,19 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
 from ballcup_ros.learning.exploration import (
-    DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma, optimizer_options)
+    DEFAULT_COUPLING_SIGMA, DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma,
+    optimizer_options)
 from ballcup_ros.learning.policy_search import EpisodicOptimizer, optimizer_class
 from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
+from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.safety import TrajectoryRejected
+from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, expected_perception
 from ballcup_ros.task.episode import (
     DirectRobot, EpisodeResult, default_crossing_offset, default_dmp, evaluate)
 from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
@@ -133,6 +136,9 @@ class History(CatchIndices):
     options : dict
     crossing_offset : float or None
         m, the reward's crossing plane above the rim plane (see :mod:`ballcup_ros.task.reward`).
+    policy : DMP or CoupledPolicy or None
+        The final mean policy, runnable (``rollout(history.policy, seed=k)``); None for an
+        optimizer that learns inside the episode.
     """
 
     returns: np.ndarray
@@ -144,6 +150,7 @@ class History(CatchIndices):
     algorithm: str
     options: dict
     crossing_offset: Optional[float] = None
+    policy: Optional[Any] = None
 
 
 
@@ -193,8 +200,8 @@ class LearningLoop:
                  max_attempts: int = 5, weights_only: bool = False,
                  crossing_offset: float | None = None, first_index: int = 0,
                  keep_records: bool = False):
-        if not optimizer.in_episode and optimizer.n_params != dmp.n_weights:
-            raise ValueError(f"optimizer has {optimizer.n_params} parameters, the DMP {dmp.n_weights} weights")
+        if not optimizer.in_episode and optimizer.n_params != dmp.n_params:
+            raise ValueError(f"optimizer has {optimizer.n_params} parameters, the policy {dmp.n_params}")
         self.robot, self.optimizer, self.cup = robot, optimizer, cup
         self.dmp = None if dmp is None else dmp.copy()
         self.on_episode, self.on_abort = on_episode, on_abort
@@ -210,7 +217,7 @@ class LearningLoop:
         optimizer's reference source itself."""
         if self.optimizer.in_episode:
             return params
-        self.dmp.weights_flat = params
+        self.dmp.params_flat = params
         return self.dmp.weights if self.weights_only else self.dmp
 
     def _run(self, params, index: int, kind: str) -> EpisodeLog:
@@ -267,15 +274,16 @@ class LearningLoop:
                       algorithm=algorithm, options=dict(options), crossing_offset=self.crossing_offset)
         fields.update(self.optimizer.history_fields(self.logs))
         if "weights" not in fields:
-            self.dmp.weights_flat = self.optimizer.mean
+            self.dmp.params_flat = self.optimizer.mean
             fields["weights"] = self.dmp.weights.copy()
+            fields["policy"] = self.dmp.copy()
         return (self.optimizer.history_class or History)(**fields)
 
 
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
-          record=None, resume_from=None,
+          record=None, resume_from=None, coupling=None,
           **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
@@ -315,6 +323,13 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         continue that run from its last recorded episode k (``episodes`` stays the total
         count: ``episodes - k`` more are run). The optimizer's options must be the same;
         ``seed`` is replaced by the recorded one. The history holds all episodes.
+    coupling : dict or bool, optional
+        Learn a perceptually coupled DMP (:mod:`ballcup_ros.task.coupled`): the weights and the
+        coupling gains together, from gains 0, the expected ball states taken from the initial
+        DMP's episode on the nominal simulator. ``True`` or ``{"n_basis": 5, "sigma": 300.0}``
+        (gains per joint and feature over ``n_basis`` phase basis functions, explored with std
+        ``sigma``, phase-scaled like the weights). Not with ``resume_from``/``record`` or
+        ``credit="time"`` yet.
     **options
         Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
         e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
@@ -332,6 +347,18 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     if not cls.resumable and (record is not None or resume_from is not None):
         raise ValueError(f"record/resume_from: the {algorithm!r} optimizer keeps no resumable state")
     dmp = default_dmp() if dmp is None else dmp
+    if coupling is not None and coupling is not False:
+        if record is not None or resume_from is not None or options.get("credit") == "time":
+            raise ValueError("coupling: not with record, resume_from or credit='time' (not built yet)")
+        spec = {} if coupling is True else dict(coupling)
+        unknown = set(spec) - {"n_basis", "sigma"}
+        if unknown:
+            raise ValueError(f"coupling: unknown keys {sorted(unknown)}; allowed: n_basis, sigma")
+        options["coupling_sigma"] = float(spec.get("sigma", DEFAULT_COUPLING_SIGMA))
+        reference = DirectRobot().run(dmp)                      # the nominal simulator
+        n_move = len(dmp.rollout()[0])
+        dmp = CoupledPolicy(dmp.copy(), CouplingGains(dmp.n_joints, N_FEATURES, int(spec.get("n_basis", 5))),
+                            expected_perception(reference, n_move))
     robot = DirectRobot(sim)
     point = None
     if resume_from is not None:

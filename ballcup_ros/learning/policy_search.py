@@ -187,7 +187,7 @@ class EpisodicOptimizer(Optimizer):
         ``config/learner.yaml`` under ``options`` and the exploration std spread over the
         weights by ``sigma_scaling`` (:mod:`ballcup_ros.learning.exploration`)."""
         recorded = {**default_options(cls.name), "sigma_scaling": DEFAULT_SIGMA_SCALING, **options}
-        return cls(dmp.weights_flat, rng, **optimizer_options(cls.name, dmp, options)), recorded
+        return cls(dmp.params_flat, rng, **optimizer_options(cls.name, dmp, options)), recorded
 
     def greedy(self) -> np.ndarray:
         """The current mean (:attr:`mean`)."""

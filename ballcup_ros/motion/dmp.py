@@ -209,6 +209,20 @@ class DMP:
         self._weights = flat.reshape(self._n_joints, self._n_basis)
         self._changed()
 
+    @property
+    def n_params(self) -> int:
+        """Parameters a learner varies: the weights (a coupled policy adds its gains)."""
+        return self.n_weights
+
+    @property
+    def params_flat(self) -> np.ndarray:
+        """The learner's parameter vector: :attr:`weights_flat`."""
+        return self.weights_flat
+
+    @params_flat.setter
+    def params_flat(self, value: Any) -> None:
+        self.weights_flat = value
+
     def get_weights(self) -> np.ndarray:
         """Copy of the flat weight vector, (n_joints * n_basis,) (movement_primitives API)."""
         return self._weights.reshape(-1).copy()

@@ -67,6 +67,36 @@ class CoupledPolicy:
             raise ValueError(f"expected: shape ({n_move}, {N_FEATURES}) (the movement's ticks), "
                              f"got {np.shape(self.expected)}")
 
+    # -- the learner's view: one parameter vector, the DMP's weights then the gains ----------
+    @property
+    def n_params(self) -> int:
+        """``dmp.n_weights`` + the number of gains."""
+        return self.dmp.n_weights + self.gains.flat.size
+
+    @property
+    def params_flat(self) -> np.ndarray:
+        """The weights (joint after joint) followed by the gains (:attr:`CouplingGains.flat`)."""
+        return np.concatenate([self.dmp.weights_flat, self.gains.flat])
+
+    @params_flat.setter
+    def params_flat(self, value) -> None:
+        v = np.asarray(value, dtype=float)
+        if v.shape != (self.n_params,):
+            raise ValueError(f"params_flat: expected {self.n_params} numbers ({self.dmp.n_weights} weights, "
+                             f"{self.n_params - self.dmp.n_weights} gains), got shape {v.shape}")
+        n = self.dmp.n_weights
+        self.dmp.weights_flat = v[:n]
+        self.gains.flat = v[n:]
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The DMP's weights (n_joints, n_basis)."""
+        return self.dmp.weights
+
+    def copy(self) -> "CoupledPolicy":
+        return CoupledPolicy(self.dmp.copy(), CouplingGains(*self.gains.shape, gains=self.gains.gains),
+                             self.expected.copy())
+
 
 class CoupledDMPSource:
     """The coupled reference, one tick at a time (a reference source of
