@@ -8,6 +8,7 @@ import json
 import time
 from pathlib import Path
 
+from rclpy.exceptions import InvalidHandle
 from std_msgs.msg import String
 
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotTimeout
@@ -90,7 +91,10 @@ def drain(executor, seconds: float = 0.3) -> None:
     """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
     until = time.monotonic() + seconds
     while time.monotonic() < until:
-        executor.spin_once(timeout_sec=0.02)
+        try:
+            executor.spin_once(timeout_sec=0.02)
+        except InvalidHandle:          # an event of a subscription destroyed meanwhile
+            pass
 
 
 def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:

@@ -37,6 +37,8 @@ from typing import Callable, Optional
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
@@ -124,7 +126,7 @@ class RosRobot:
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
-                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0)
+                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stale_events=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         self._qos_choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
@@ -161,12 +163,16 @@ class RosRobot:
         if old is not None:
             self.node.destroy_subscription(old)
         profile = self.sensor_qos[topic][0]
+        # no QoS event handlers: a subscription replaced after the QoS is settled must leave no
+        # event behind in the executor (the choice of QoS is logged by the learner instead)
+        quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
         if topic == JOINT_STATES:
-            sub = self.node.create_subscription(JointState, topic, self._keeper(topic), profile)
+            sub = self.node.create_subscription(JointState, topic, self._keeper(topic), profile,
+                                                event_callbacks=quiet)
         else:
             key = "ball" if topic == BALL_POSE else "cup"
             sub = self.node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
-                                                profile, raw=True)
+                                                profile, raw=True, event_callbacks=quiet)
         self._sensor_subs[topic] = sub
 
     def _choose_cup_source(self) -> None:
@@ -288,10 +294,15 @@ class RosRobot:
                                 f"last stamp {self.latest_js_ns} ns, {len(self._js)} states this episode")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out after {timeout:.1f} s waiting for {what}")
-            if wake is not None and not wake.done():
-                self.executor.spin_until_future_complete(wake, timeout_sec=0.1)
-            else:
-                self.executor.spin_once(timeout_sec=0.05)
+            try:
+                if wake is not None and not wake.done():
+                    self.executor.spin_until_future_complete(wake, timeout_sec=0.1)
+                else:
+                    self.executor.spin_once(timeout_sec=0.05)
+            except InvalidHandle:
+                # an event queued for a subscription destroyed meanwhile (a resubscription with
+                # the publisher's QoS): nothing to deliver
+                self.faults["stale_events"] += 1
 
     def call(self, client, timeout: float = 5.0):
         """Call a Trigger service and spin until its response."""
