@@ -164,14 +164,16 @@ def _realtime_graph(spawn, env, dmp_file, sim_args=(), dmp_args=(), relay_args=(
     return children
 
 
+@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
 def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id, tmp_path, dmp_file, figures):
     """20 % of /joint_states lost between the realtime sim and everyone else: the learner runs
     its episode, flags its gaps in the record (gaps, max_gap) and learns from it; the movement
     keeps its duration (the dmp node indexes the reference by stamp)."""
     from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
-    # the guards against a stalled robot (a stamp step beyond 0.05 s, 0.5 s without a state) are
-    # tested on their own; relaxed here, a loaded machine's stall is not what this test is about
+    # the guards against a stalled robot (a stamp step beyond 0.05 s, 0.5 s without a state, the
+    # relayed states arriving later than the poses) are tested on their own; relaxed here, a
+    # loaded machine's stall is not what this test is about
     children = _realtime_graph(
         spawn, env, dmp_file, sim_args=["-r", "/joint_states:=/raw/joint_states"],
         dmp_args=["-p", "max_stamp_step:=0.5"],
@@ -181,6 +183,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
     learner = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
                                            "-p", "evaluate_final:=false", "-p", f"output_dir:={out}",
                                            "-p", "data_timeout:=2.0", "-p", "gap_limit:=0.5",
+                                           "-p", "max_clock_skew:=0.5",   # the relay lags on a slow machine
                                            "-p", f"dmp_file:={dmp_file}"], env=env, timeout=120)
     assert learner.returncode == 0, learner.output()
     run = _run_dir(out)

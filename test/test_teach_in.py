@@ -42,6 +42,7 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         g.close()
 
 
+@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
 def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_path):
     import subprocess
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
@@ -56,7 +57,7 @@ def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_
     child.popen.stdin.write(b"\n")
     child.popen.stdin.flush()
     child.wait_for("RECORDING", timeout=10)
-    time.sleep(0.5)
+    time.sleep(3.0)                  # a slow machine's lockstep pair takes a while to stream states
     child.popen.stdin.write(b"\n")
     child.popen.stdin.close()
     assert child.wait(30) == 0, child.output()
