@@ -160,6 +160,19 @@ def test_pick_domain_id_stays_in_1_to_100_and_claims_it():
     release_domain_id(b)
 
 
+def test_a_domain_just_given_back_is_not_handed_out_again_while_others_are_quiet(tmp_path, monkeypatch):
+    # a finished run's participants (and their services) linger in discovery for their lease
+    from ballcup_ros.ros import dds
+    monkeypatch.setattr(dds, "_LOCK_DIR", tmp_path)
+    seen = set()
+    for _ in range(60):
+        domain = dds.claim_domain_id()
+        assert domain not in seen
+        seen.add(domain)
+        dds.release_domain_id(domain)
+    assert all(dds._last_held(d) > 0 for d in seen)
+
+
 def test_the_switch_is_documented():
     assert NETWORK_SWITCH == "BALLCUP_ROS_NETWORK"
     assert f"{NETWORK_SWITCH}=robot" in (ros_env_module.__doc__ or "")

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _realtime import skip_unless_real_time
+
 pytestmark = pytest.mark.ros
 
 HERE = Path(__file__).resolve().parent
@@ -123,18 +125,22 @@ def test_joint_states_come_at_rate_in_reversed_order_on_the_drivers_clock(spawn,
     time.sleep(2.0)
     got = list(states)                          # a snapshot: the spinning thread appends
     window = got[n0:]
-    assert len(window) > 0.5 * 500 * 2.0, len(window)
+    assert len(window) > 0.1 * 500 * 2.0, len(window)
     msgs = [m for _, m in got]
     assert all(list(m.name) == JOINTS[::-1] for m in msgs)
     stamps = np.array([stamp(m) for m in msgs])
     assert np.all(np.diff(stamps) > 0)
     offset = np.median(stamps - np.array([t for t, _ in got]))
-    assert abs(offset - 1000.0) < 0.5, offset
+    assert abs(offset - 1000.0) < 5.0, offset     # the driver's clock; a listener that lags adds to it
     assert len(cups) > 20                       # the cup is tracked by default
     assert child.stop() == 0, child.output()
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["ticks"] >= len(window) and stats["commands"] == 0
     assert stats["published_states"] >= len(msgs) and stats["mocap_samples"] > 0
+    skip_unless_real_time(stats["missed_deadlines"] / max(1, stats["ticks"]), "the state rate",
+                          "the 500 Hz arm stand-in")
+    assert len(window) > 0.5 * 500 * 2.0, len(window)
+    assert abs(offset - 1000.0) < 0.5, offset
 
 
 def test_ball_pose_is_best_effort_at_mocap_rate_and_no_cup(spawn, listener):

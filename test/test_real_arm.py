@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _realtime import skip_unless_real_time
 from ballcup_ros.robot.description import robot_description
 
 pytestmark = pytest.mark.ros
@@ -28,20 +29,14 @@ STANDIN = REPO / "test" / "independent_arm.py"
 PROMPT = "let the ball hang still, then press Enter"
 #: RMS of (reference - measured) over the movement an arm must track within (rad)
 TRACKING_RMS = 0.05
-#: share of the stand-in's 2 ms control ticks that may come late (> 4 ms apart) for tracking and
-#: timing results to mean anything: a machine that cannot run it in real time tests nothing real-time
-LATE_TICKS_ALLOWED = 0.05
 
 
 def _skip_unless_real_time(stats, what: str) -> None:
     """Skip (after the checks that do not need real time) when the stand-in ran late: ``what``
     was not measured on this machine."""
     s = json.loads(stats.read_text())
-    share = s["missed_deadlines"] / max(1, s["ticks"])
-    if share > LATE_TICKS_ALLOWED:
-        pytest.skip(f"{what} not measured: this machine ran the 500 Hz arm stand-in late on {share:.0%} "
-                    f"of its ticks (longest period {s['max_tick_period_ms']:.0f} ms); it needs a machine that "
-                    f"keeps real time")
+    skip_unless_real_time(s["missed_deadlines"] / max(1, s["ticks"]), what, "the 500 Hz arm stand-in",
+                          f"longest period {s['max_tick_period_ms']:.0f} ms")
 
 
 def _exe(name):

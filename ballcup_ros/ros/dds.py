@@ -39,14 +39,20 @@ NETWORK_SWITCH = "BALLCUP_ROS_NETWORK"
 _FREE_DOMAINS = range(1, 101)   # safe for Fast DDS's port mapping with many participants
 _LOCK_DIR = Path(tempfile.gettempdir()) / "ballcup_ros-domain-locks"
 _held: dict[int, int] = {}     # domain id -> fd holding its lock (released when we exit)
+#: s after a domain was last held before it is handed out again while others are free: the
+#: participants of its last user stay in DDS discovery until their lease runs out (Fast DDS:
+#: 20 s), and a new user would meet their services as if they were alive
+_QUIET_AFTER_USE = 30.0
 
 
 def claim_domain_id(exclude: Iterable[int] = ()) -> int:
     """A ROS domain id in 1..100 that no other process holding these locks uses.
 
     The lock is an exclusive, non-blocking ``flock`` on a file per id; the kernel releases it
-    when this process ends (the fd is not inherited by children). Falls back to a random id
-    when the lock directory cannot be used. 0, the ROS default, is left to others.
+    when this process ends (the fd is not inherited by children). Ids held within the last
+    30 s come last (the lock file's time is set at claim and release): a finished run's
+    participants linger in discovery for a while. Falls back to a random id when the lock
+    directory cannot be used. 0, the ROS default, is left to others.
     """
     skip = set(exclude) | set(_held)
     candidates = [d for d in _FREE_DOMAINS if d not in skip]
@@ -59,6 +65,8 @@ def claim_domain_id(exclude: Iterable[int] = ()) -> int:
             pass
     except (ImportError, OSError):
         return candidates[0]
+    now = time.time()
+    candidates.sort(key=lambda d: _last_held(d) > now - _QUIET_AFTER_USE)   # stable: still shuffled
     for domain in candidates:
         try:
             fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
@@ -70,6 +78,7 @@ def claim_domain_id(exclude: Iterable[int] = ()) -> int:
             os.close(fd)
             continue
         os.set_inheritable(fd, False)
+        _mark_held(fd)
         _held[domain] = fd
         return domain
     raise RuntimeError("all ROS domain ids 1..100 are claimed by other runs on this machine")
@@ -79,7 +88,23 @@ def release_domain_id(domain: int) -> None:
     """Give back a domain id claimed by :func:`claim_domain_id`."""
     fd = _held.pop(domain, None)
     if fd is not None:
+        _mark_held(fd)
         os.close(fd)
+
+
+def _mark_held(fd: int) -> None:
+    try:
+        os.utime(fd)
+    except OSError:
+        pass
+
+
+def _last_held(domain: int) -> float:
+    """When ``domain``'s lock was last claimed or released (epoch s; 0 if never)."""
+    try:
+        return (_LOCK_DIR / f"{domain}.lock").stat().st_mtime
+    except OSError:
+        return 0.0
 
 
 def pick_domain_id() -> int:

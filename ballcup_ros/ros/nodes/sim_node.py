@@ -31,7 +31,9 @@ Services
                                                           rejected, resets, late_ticks, ticks); in
                                                           realtime and hardware also "period_us":
                                                           median, p99 and max wall-clock tick period
-                                                          over the last 5000 ticks (10 s); in
+                                                          over the last 5000 ticks (10 s), and
+                                                          "late_share": the share of those periods
+                                                          over 1.5 control periods; in
                                                           hardware also "hardware": counts of states
                                                           (lost), mocap captures, samples (lost,
                                                           released)
@@ -250,6 +252,7 @@ class SimNode(Node):
             status["period_us"] = {"median": float(np.median(periods)),
                                    "p99": float(np.percentile(periods, 99)),
                                    "max": float(periods.max()), "n": len(periods)}
+            status["late_share"] = float(np.mean(periods > 1.5 * self.sim.dt * 1e6))
         response.success = True
         response.message = json.dumps(status)
         return response
