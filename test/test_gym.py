@@ -241,6 +241,15 @@ def test_render_gives_an_rgb_frame():
     step.close()
 
 
+def _child_result(spawn, code: str, timeout: float):
+    """Run ``code`` in a fresh interpreter (one ROS graph per process) and return the JSON it
+    printed after ``RESULT ``."""
+    import json
+    child = spawn.run([sys.executable, "-c", code], timeout=timeout)
+    assert child.returncode == 0, child.output()
+    return json.loads(child.stdout().split("RESULT ", 1)[1])
+
+
 @pytest.mark.ros
 def test_the_ros_env_returns_what_the_direct_env_returns(spawn):
     """BallInCupRos-v0 on the lockstep sim composed in a child process: the same observations
@@ -259,10 +268,7 @@ def test_the_ros_env_returns_what_the_direct_env_returns(spawn):
         "    out.append({'obs': obs.tolist(), 'r': r, 'term': term, 't_c': info['t_c'], 'refused': info['refused']})\n"
         "env.close()\n"
         "print('RESULT ' + json.dumps(out))\n")
-    child = spawn.run([sys.executable, "-c", code], timeout=240)
-    assert child.returncode == 0, child.output()
-    import json
-    got = json.loads(child.stdout().split("RESULT ", 1)[1])
+    got = _child_result(spawn, code, timeout=240)
     direct = BallInCupEnv()
     rng = np.random.default_rng(7)
     actions = [np.zeros(217), rng.normal(0.0, 30.0, 217)]
@@ -292,10 +298,7 @@ def test_the_step_env_over_ros_returns_what_the_direct_step_env_returns(spawn):
         "out.append(obs.tolist())\n"
         "env.close()\n"
         "print('RESULT ' + json.dumps({'obs': out, 'total': total, 't_c': info['t_c'], 'n': info['t']}))\n")
-    child = spawn.run([sys.executable, "-c", code], timeout=300)
-    assert child.returncode == 0, child.output()
-    import json
-    got = json.loads(child.stdout().split("RESULT ", 1)[1])
+    got = _child_result(spawn, code, timeout=300)
     env = BallInCupStepEnv(residual=True)
     rng = np.random.default_rng(3)
     obs, _ = env.reset(seed=0)

@@ -21,16 +21,11 @@ from __future__ import annotations
 from typing import Callable, Optional
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.learning.swingup import SwingUpCatch
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
-from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, JOINT_STATES
-from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
-from ballcup_ros.task.reward import quaternion_z_axis
+from ballcup_ros.ros.clients.lockstep_io import SENSOR_TOPICS, ReferencePublisher, SameStampSensors, cup_axis
 from ballcup_ros.task.runner import Observation
 from ballcup_ros.task.timeline import StreamFault
 
@@ -56,22 +51,16 @@ class SarsaRosRobot:
 
         # lockstep only (it answers every state itself): every sample, reliably
         self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt, confirm_reset=confirm_reset,
-                              qos_choice={t: "reliable" for t in (JOINT_STATES, BALL_POSE, CUP_POSE)})
+                              qos_choice={t: "reliable" for t in SENSOR_TOPICS})
         self.node, self.executor = node, executor
         self.joint_names = list(joint_names)
         self._mapper = JointStateMapper(self.joint_names)
-        self._pending: dict[int, dict] = {}
         self.episode: Optional[SwingUpCatch] = None
         self.start_ns: Optional[int] = None
         self.done_ns: Optional[int] = None
         self.answered = 0
-        self.ref_pub = node.create_publisher(JointTrajectory, "/dmp/reference", qos("stream"))
-        self._msg = JointTrajectory(joint_names=self.joint_names)
-        self._pt = JointTrajectoryPoint()
-        self._msg.points = [self._pt]
-        node.create_subscription(JointState, "/joint_states", self._keep("js"), qos("state"))
-        node.create_subscription(PoseStamped, "/ball/pose", self._keep("ball"), qos("state"))
-        node.create_subscription(PoseStamped, "/cup/pose", self._keep("cup"), qos("state"))
+        self.references = ReferencePublisher(node, self.joint_names)
+        self.sensors = SameStampSensors(node, on_complete=self._answer, keep=50)
 
     @property
     def should_stop(self):
@@ -86,41 +75,21 @@ class SarsaRosRobot:
         return self.robot.latest_js_ns
 
     # -- the closed loop -------------------------------------------------------------------------
-    def _keep(self, key):
-        def keep(msg):
-            ns = stamp_to_ns(msg.header.stamp)
-            entry = self._pending.setdefault(ns, {})
-            entry[key] = msg
-            if len(self._pending) > 100:
-                for old in sorted(self._pending)[:-50]:
-                    del self._pending[old]
-            if len(entry) == 3:
-                self._answer(ns)
-        return keep
-
     def _observation(self, entry) -> Observation:
         js, ball, cup = entry["js"], entry["ball"].pose, entry["cup"].pose
         q, qd = self._mapper(js.name, js.position, js.velocity)
-        o = cup.orientation
-        axis = quaternion_z_axis(np.array([[o.x, o.y, o.z, o.w]]))[0]
         return Observation(q=q, qd=qd, ball_pos=np.array([ball.position.x, ball.position.y, ball.position.z]),
-                           cup_pos=np.array([cup.position.x, cup.position.y, cup.position.z]), cup_axis=axis)
+                           cup_pos=np.array([cup.position.x, cup.position.y, cup.position.z]), cup_axis=cup_axis(cup))
 
     def _answer(self, ns: int) -> None:
         ep = self.episode
         if ep is None or not ep.active or self.start_ns is None or ns < self.start_ns or self.done_ns is not None:
             return
-        entry = self._pending.pop(ns)
-        ref = ep.tick(self._observation(entry))
+        ref = ep.tick(self._observation(self.sensors.pop(ns)))
         if ref is None:
             self.done_ns = ns
             return
-        pt = self._pt
-        pt.positions, pt.velocities, pt.accelerations = ref[0].tolist(), ref[1].tolist(), ref[2].tolist()
-        elapsed = ns - self.start_ns
-        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(elapsed, 1_000_000_000)
-        self._msg.header.stamp = entry["js"].header.stamp
-        self.ref_pub.publish(self._msg)
+        self.references.publish(ns, self.start_ns, *ref)
         self.answered += 1
 
     # -- the robot -----------------------------------------------------------------------------------
@@ -143,10 +112,10 @@ class SarsaRosRobot:
         self.episode, self.start_ns, self.done_ns = None, None, None
         reset_info = robot.reset()
         start = reset_info.get("episode_start_ns", robot.latest_js_ns)
-        robot.spin_until(lambda: len(self._pending.get(start, {})) == 3, 10.0, "the first state of the episode (joint states, ball and cup poses)")
-        for old in [s for s in self._pending if s < start]:
-            del self._pending[old]
-        js = self._pending[start]["js"]
+        robot.spin_until(lambda: self.sensors.complete(start), 10.0,
+                         "the first state of the episode (joint states, ball and cup poses)")
+        self.sensors.drop_before(start)
+        js = self.sensors.pending[start]["js"]
         q0, _ = self._mapper(js.name, js.position, js.velocity)
         episode.begin(q0, learn=learn, explore=explore)
         self.episode, self.start_ns = episode, start

@@ -17,16 +17,12 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.robot.joint_map import JointStateMapper
-from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RosRobot
-from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, DMP_REFERENCE, JOINT_STATES
-from ballcup_ros.ros.nodes._ros import qos, stamp_to_ns
+from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
+from ballcup_ros.ros.clients.lockstep_io import SENSOR_TOPICS, ReferencePublisher, SameStampSensors, cup_axis
+from ballcup_ros.ros.nodes._ros import stamp_to_ns
 from ballcup_ros.task.episode_record import EpisodeRecord
-from ballcup_ros.task.reward import quaternion_z_axis
 from ballcup_ros.task.runner import _alloc
 
 __all__ = ["RosStepper"]
@@ -50,40 +46,25 @@ class RosStepper:
 
     def __init__(self, node, executor, joint_names, dt: float, max_ticks: int, timeout: float = 10.0):
         self.robot = RosRobot(node, executor, joint_names, n_basis=1, dt=dt,
-                              qos_choice={t: "reliable" for t in (JOINT_STATES, BALL_POSE, CUP_POSE)})
+                              qos_choice={t: "reliable" for t in SENSOR_TOPICS})
         self.joint_names, self.dt, self.max_ticks = list(joint_names), float(dt), int(max_ticks)
         self.dt_ns = int(round(dt * 1e9))
         self.timeout = float(timeout)
         self._mapper = JointStateMapper(self.joint_names)
-        self._pending: dict[int, dict] = {}
-        self.ref_pub = node.create_publisher(JointTrajectory, DMP_REFERENCE, qos("stream"))
-        self._msg = JointTrajectory(joint_names=self.joint_names)
-        self._pt = JointTrajectoryPoint()
-        self._msg.points = [self._pt]
-        node.create_subscription(JointState, JOINT_STATES, self._keep("js"), qos("state"))
-        node.create_subscription(PoseStamped, BALL_POSE, self._keep("ball"), qos("state"))
-        node.create_subscription(PoseStamped, CUP_POSE, self._keep("cup"), qos("state"))
+        self.sensors = SameStampSensors(node, keep=100)
+        self.references = ReferencePublisher(node, self.joint_names)
         self.n, self.rec = 0, {}
         self._stamp: Optional[int] = None
         self.start_ns: Optional[int] = None
-
-    def _keep(self, key):
-        def keep(msg):
-            entry = self._pending.setdefault(stamp_to_ns(msg.header.stamp), {})
-            entry[key] = msg
-            if len(self._pending) > 200:
-                for old in sorted(self._pending)[:-100]:
-                    del self._pending[old]
-        return keep
 
     def wait_for_robot(self, timeout: float = 10.0) -> None:
         """Wait for the robot's first joint states."""
         self.robot.wait_for_robot(timeout)
 
     def _wait_for(self, stamp: int) -> dict:
-        self.robot.spin_until(lambda: len(self._pending.get(stamp, {})) == 3, self.timeout,
+        self.robot.spin_until(lambda: self.sensors.complete(stamp), self.timeout,
                               f"the state of stamp {stamp} ns (joint states, ball and cup poses)")
-        return self._pending.pop(stamp)
+        return self.sensors.pop(stamp)
 
     def _write(self, entry: dict, i: int) -> None:
         js, ball, cup = entry["js"], entry["ball"].pose, entry["cup"].pose
@@ -94,8 +75,7 @@ class RosStepper:
         rec["effort"][i] = effort[self._mapper._index] if effort.size == len(js.name) else np.nan
         rec["ball_pos"][i] = (ball.position.x, ball.position.y, ball.position.z)
         rec["cup_pos"][i] = (cup.position.x, cup.position.y, cup.position.z)
-        o = cup.orientation
-        rec["cup_axis"][i] = quaternion_z_axis(np.array([[o.x, o.y, o.z, o.w]]))[0]
+        rec["cup_axis"][i] = cup_axis(cup)
         self._stamp = stamp_to_ns(js.header.stamp)
 
     # -- EpisodeStepper's interface ------------------------------------------------------------
@@ -105,7 +85,7 @@ class RosStepper:
             raise ValueError("q0: the simulated graph resets to its configured start posture")
         info = self.robot.reset()
         start = info.get("episode_start_ns", self.robot.latest_js_ns)
-        self._pending = {s: e for s, e in self._pending.items() if s >= start}
+        self.sensors.drop_before(start)
         self.rec = _alloc(self.max_ticks + 1, len(self.joint_names))
         self.n, self.start_ns = 0, start
         self._write(self._wait_for(start), 0)
@@ -121,18 +101,8 @@ class RosStepper:
         if n >= self.max_ticks:
             raise RuntimeError(f"the episode has run its {self.max_ticks} ticks")
         self.rec["q_ref"][n] = q
-        pt = self._pt
-        pt.positions, pt.velocities, pt.accelerations = (np.asarray(q, dtype=float).tolist(),
-                                                         np.asarray(qd, dtype=float).tolist(),
-                                                         np.asarray(qdd, dtype=float).tolist())
-        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(self._stamp - self.start_ns, 1_000_000_000)
-        self._msg.header.stamp.sec, self._msg.header.stamp.nanosec = divmod(self._stamp, 1_000_000_000)
-        self.ref_pub.publish(self._msg)
-        nxt = self._stamp + self.dt_ns
-        try:
-            entry = self._wait_for(nxt)
-        except RobotError:
-            raise
+        self.references.publish(self._stamp, self.start_ns, q, qd, qdd)
+        entry = self._wait_for(self._stamp + self.dt_ns)
         self.n = n + 1
         self._write(entry, n + 1)
 
