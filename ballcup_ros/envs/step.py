@@ -54,6 +54,8 @@ __all__ = ["BallInCupStepEnv", "DEFAULT_FLOOR_HEIGHT"]
 #: m (world z): a ball below this is lost (it starts hanging at 0.72 m)
 DEFAULT_FLOOR_HEIGHT = 0.3
 _CONTROLS = ("acceleration", "torque")
+#: m: two samples this far on one side of a plane cannot cross it (the axis is unit to ~1e-15)
+_MARGIN = 1e-6
 
 
 class BallInCupStepEnv(gym.Env):
@@ -163,13 +165,18 @@ class BallInCupStepEnv(gym.Env):
             st.step(*self._reference(st.n, a))
         n, rec, dt = st.n, st.rec, self.sim.dt
         reward = 0.0
-        if self._crossing is None:
+        # heights above the rim plane: the full scoring only near a crossing or inside the cup
+        h0, h1 = (float(np.dot(rec["ball_pos"][i] - rec["cup_pos"][i], rec["cup_axis"][i])) for i in (n - 1, n))
+        off = self.crossing_offset
+        near_plane = not ((h0 > off + _MARGIN and h1 > off + _MARGIN) or (h0 < off - _MARGIN and h1 < off - _MARGIN))
+        if self._crossing is None and near_plane:
             c = rim_reward(np.array([(n - 1) * dt, n * dt]), rec["ball_pos"][n - 1:n + 1],
                            rec["cup_pos"][n - 1:n + 1], rec["cup_axis"][n - 1:n + 1],
                            crossing_offset=self.crossing_offset)
             if c.t_c is not None:
                 self._crossing, reward = c, c.reward
-        in_cup = bool(ball_in_cup(rec["ball_pos"][n:n + 1], rec["cup_pos"][n], rec["cup_axis"][n], self.cup)[0])
+        in_cup = h1 <= _MARGIN and bool(ball_in_cup(rec["ball_pos"][n:n + 1], rec["cup_pos"][n], rec["cup_axis"][n],
+                                                     self.cup)[0])
         self._in_cup_since = (self._in_cup_since if self._in_cup_since is not None else n) if in_cup else None
         success = in_cup and (n - self._in_cup_since) * dt >= DEFAULT_SUCCESS_WINDOW - 1e-9
         lost = rec["ball_pos"][n][2] < self.floor_height

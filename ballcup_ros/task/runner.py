@@ -16,7 +16,6 @@ None (it plays a fixed trajectory), which keeps that loop lean.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
@@ -27,7 +26,6 @@ from ballcup_ros.task.reward import quaternion_z_axis
 __all__ = ["Observation", "TrajectorySource", "EpisodeStepper", "run_episode", "observe", "axis_of_quaternion"]
 
 
-@dataclass
 class Observation:
     """What a reference source reads at one tick (the runner fills it from the sim, the episode
     clients from topics).
@@ -40,14 +38,30 @@ class Observation:
         Ball centre and rim centre (m, world).
     cup_axis : ndarray, (3,)
         Unit vector out of the cup's opening, from the cup's orientation quaternion (as
-        ``/cup/pose`` carries it), so both transports see the same bits.
+        ``/cup/pose`` carries it), so both transports see the same bits. Given, or computed
+        from ``cup_quaternion`` (w, x, y, z) when first read: most sources never read it, and
+        at every tick it cost as much as the rest of the observation.
     """
 
-    q: np.ndarray
-    qd: np.ndarray
-    ball_pos: np.ndarray
-    cup_pos: np.ndarray
-    cup_axis: np.ndarray
+    __slots__ = ("q", "qd", "ball_pos", "cup_pos", "_cup_axis", "_cup_quaternion")
+
+    def __init__(self, q: np.ndarray, qd: np.ndarray, ball_pos: np.ndarray, cup_pos: np.ndarray,
+                 cup_axis: Optional[np.ndarray] = None, *, cup_quaternion: Optional[np.ndarray] = None):
+        if (cup_axis is None) == (cup_quaternion is None):
+            raise ValueError("Observation: give exactly one of cup_axis and cup_quaternion")
+        self.q, self.qd, self.ball_pos, self.cup_pos = q, qd, ball_pos, cup_pos
+        self._cup_axis = cup_axis
+        self._cup_quaternion = cup_quaternion
+
+    @property
+    def cup_axis(self) -> np.ndarray:
+        if self._cup_axis is None:
+            self._cup_axis = axis_of_quaternion(self._cup_quaternion)
+        return self._cup_axis
+
+    def __repr__(self) -> str:
+        return (f"Observation(q={self.q!r}, qd={self.qd!r}, ball_pos={self.ball_pos!r}, "
+                f"cup_pos={self.cup_pos!r}, cup_axis={self.cup_axis!r})")
 
 
 def axis_of_quaternion(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -59,7 +73,7 @@ def axis_of_quaternion(quat_wxyz: np.ndarray) -> np.ndarray:
 def observe(sim) -> Observation:
     """The observation of a BallCupSim now, as the topics would carry it."""
     return Observation(q=sim.q, qd=sim.qd, ball_pos=sim.ball_pos, cup_pos=sim.cup_pos,
-                       cup_axis=axis_of_quaternion(sim.cup_quaternion))
+                       cup_quaternion=sim.cup_quaternion)
 
 
 class TrajectorySource:
@@ -147,7 +161,7 @@ class EpisodeStepper:
         """The latest row as a reference source reads it (views into the record: copy to keep)."""
         rec, n = self.rec, self.n
         return Observation(q=rec["q"][n], qd=rec["qd"][n], ball_pos=rec["ball_pos"][n],
-                           cup_pos=rec["cup_pos"][n], cup_axis=axis_of_quaternion(self.sim.cup_quaternion))
+                           cup_pos=rec["cup_pos"][n], cup_quaternion=self.sim.cup_quaternion)
 
     def step(self, q, qd, qdd) -> None:
         """One control tick towards the reference ``(q, qd, qdd)`` (each (n_joints,), rad,
