@@ -37,6 +37,10 @@ sim:
       joint_position_noise_std: 0.0005   # rad, white noise on measured joint positions
       joint_velocity_noise_std: 0.005    # rad/s, white noise on measured joint velocities
       command_delay_max: 1      # control periods; each episode draws a delay in 0..max
+      distribution: normal      # normal | uniform: ball start, string length, ball mass (same stds)
+      pose_noise_std: 0.0       # m, white noise on the measured ball and rim positions (/ball/pose, /cup/pose)
+      pose_delay_max: 0         # control periods; each episode draws how old those are, in 0..max
+      pose_loss: 0.0            # fraction of ticks whose ball and rim sample is lost (the last one repeats)
     hardware:                   # mode hardware only; jitter and loss drawn from generators seeded by seed
       stamp_jitter: 0.0002      # s, std of the Gaussian jitter on every /joint_states and mocap stamp
       mocap_rate: 200.0         # Hz, motion capture samples (real systems: 100-360 Hz)

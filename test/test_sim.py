@@ -184,6 +184,67 @@ def test_perturbations_are_seeded_and_vary_episodes():
     assert nominal.episode_params["string_length"] == 0.40
 
 
+def _poses_over(sim, ctrl, ticks):
+    """(true, measured) ball and rim positions (ticks + 1, 6) holding the start posture."""
+    from ballcup_ros.task.runner import _alloc
+    rec = _alloc(ticks + 1, 7)
+    true = np.empty((ticks + 1, 6))
+    for i in range(ticks + 1):
+        if i:
+            sim.step(ctrl.gravity(sim.q))
+        sim.write_observation(rec, i)
+        true[i] = np.concatenate([sim.ball_pos, sim.cup_pos])
+    return true, np.hstack([rec["ball_pos"], rec["cup_pos"]])
+
+
+def test_measured_poses_are_late_by_the_drawn_delay_and_the_shipped_set_leaves_them_true(ctrl):
+    nominal = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(0))
+    true, measured = _poses_over(nominal, ctrl, 20)
+    assert np.array_equal(true, measured) and "pose_delay_steps" not in nominal.episode_params
+    delays = set()
+    for seed in range(6):
+        sim = BallCupSim({"perturbation": {"enabled": True, "pose_delay_max": 4, "ball_start_std": 0.02}},
+                         rng=np.random.default_rng(seed))
+        d = sim.episode_params["pose_delay_steps"]
+        delays.add(d)
+        true, measured = _poses_over(sim, ctrl, 30)
+        np.testing.assert_array_equal(measured[d:], true[:len(true) - d])     # d ticks old ...
+        np.testing.assert_array_equal(measured[:d + 1], np.tile(true[0], (d + 1, 1)))  # ... the first held
+        assert np.array_equal(sim.measured_ball_pos, measured[-1, :3])
+    assert len(delays) > 1 and max(delays) <= 4
+
+
+def test_lost_pose_samples_repeat_the_last_one_and_noise_has_the_given_std(ctrl):
+    lossy = BallCupSim({"perturbation": {"enabled": True, "pose_loss": 0.3, "ball_start_std": 0.02}},
+                       rng=np.random.default_rng(1))
+    true, measured = _poses_over(lossy, ctrl, 400)
+    repeated = np.all(np.diff(measured, axis=0) == 0, axis=1)
+    moving = np.any(np.diff(true, axis=0) != 0, axis=1)
+    assert 0.2 < np.mean(repeated[moving]) < 0.4
+    kept = ~np.r_[False, repeated]
+    np.testing.assert_array_equal(measured[kept], true[kept])
+    noisy = BallCupSim({"perturbation": {"enabled": True, "pose_noise_std": 0.001}}, rng=np.random.default_rng(2))
+    true, measured = _poses_over(noisy, ctrl, 400)
+    assert np.std(measured - true) == pytest.approx(0.001, rel=0.1)
+    assert abs(np.mean(measured - true)) < 2e-4
+
+
+def test_uniform_perturbations_stay_within_sqrt3_std_with_that_std():
+    sim = BallCupSim({"perturbation": {"enabled": True, "distribution": "uniform", "string_length_std": 0.01,
+                                       "ball_mass_std": 0.1}}, rng=np.random.default_rng(3))
+    lengths, masses = [], []
+    for _ in range(400):
+        sim.reset()
+        lengths.append(sim.episode_params["string_length"] - 0.40)
+        masses.append(sim.episode_params["ball_mass"] / 0.02 - 1.0)
+    half = math.sqrt(3.0) * 0.01
+    assert max(np.abs(lengths)) <= half and max(np.abs(lengths)) > 0.9 * half
+    assert np.std(lengths) == pytest.approx(0.01, rel=0.1)
+    assert np.std(masses) == pytest.approx(0.1, rel=0.1)
+    with pytest.raises(ParameterError, match="distribution"):
+        BallCupSim({"perturbation": {"distribution": "cauchy"}})
+
+
 def test_joint_sensing_noise_only_when_enabled(ctrl):
     quiet = BallCupSim()
     assert np.array_equal(quiet.q, quiet.data.qpos[:7])

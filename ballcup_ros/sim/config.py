@@ -15,7 +15,17 @@ from ballcup_ros.common.params import (
     Param, ParameterError, flatten, in_range, load_defaults, non_negative, one_of, unflatten, validate)
 from ballcup_ros.robot.description import MOVED_TO_ROBOT, ROBOT_CONFIG, robot_description, robot_from_file
 
-__all__ = ["SIM_SCHEMA", "load_sim_config"]
+__all__ = ["SIM_SCHEMA", "load_sim_config", "HARDER_PERTURBATION"]
+
+#: A harder perturbation set than config/sim.yaml's (docs/robustness.md): uniform draws, string
+#: length +-5 %, ball mass +-20 %, ball start offset up to 2 cm per horizontal axis, command delay
+#: 0-2 ticks, ball and rim positions with 1 mm noise, 0-10 ms late, 5 % of the samples lost.
+#: ``BallCupSim(HARDER_PERTURBATION, rng=...)``.
+HARDER_PERTURBATION = {"perturbation": {
+    "enabled": True, "distribution": "uniform",
+    "string_length_std": 0.05 * 0.40 / 3 ** 0.5, "ball_mass_std": 0.20 / 3 ** 0.5,
+    "ball_start_std": 0.02 / 3 ** 0.5, "command_delay_max": 2,
+    "pose_noise_std": 0.001, "pose_delay_max": 5, "pose_loss": 0.05}}
 
 SIM_SCHEMA = [
     Param("mode", str, "lockstep, realtime or hardware (sim node)",
@@ -41,6 +51,15 @@ SIM_SCHEMA = [
     Param("perturbation.joint_position_noise_std", float, "rad", non_negative),
     Param("perturbation.joint_velocity_noise_std", float, "rad/s", non_negative),
     Param("perturbation.command_delay_max", int, "control periods", in_range(0, 50)),
+    Param("perturbation.distribution", str, "normal: ball start, string length and ball mass drawn "
+          "from normal distributions of the given stds; uniform: from uniform ones of the same stds "
+          "(+-sqrt(3) std)", one_of("normal", "uniform")),
+    Param("perturbation.pose_noise_std", float, "m, white noise on the measured ball and rim positions",
+          in_range(0.0, 0.05)),
+    Param("perturbation.pose_delay_max", int, "control periods; each episode draws how old the "
+          "measured ball and rim positions are, in 0..max", in_range(0, 50)),
+    Param("perturbation.pose_loss", float, "fraction of ticks whose ball and rim sample is lost (the "
+          "previous one is measured again)", in_range(0.0, 0.5)),
     Param("hardware.stamp_jitter", float,
           "s, std of the Gaussian jitter on the /joint_states and motion capture stamps (mode hardware)",
           in_range(0.0, 0.002)),

@@ -93,6 +93,12 @@ class BallCupSim:
                              inertia=m.body_inertia[self._ball_body].copy())
         self._delay: deque = deque()
         self._delay_steps = 0
+        # measured ball and rim positions (6,): late, lost and noisy where perturbations say so
+        self._pose_effects = self._pert["enabled"] and (
+            self._pert["pose_noise_std"] > 0 or self._pert["pose_delay_max"] > 0 or self._pert["pose_loss"] > 0)
+        self._poses: deque = deque()
+        self._pose_delay = 0
+        self._measured_pose: np.ndarray | None = None
         self.steps = 0                  # control steps since reset
         self._step1_done = False        # mj_step1 has run on the current state
         self.episode_params: dict[str, float] = {}
@@ -114,7 +120,7 @@ class BallCupSim:
         anchor = d.site_xpos[self._anchor_site].copy()
         offset = np.zeros(2)
         if self._pert["enabled"] and self._pert["ball_start_std"] > 0:
-            offset = self.rng.normal(0.0, self._pert["ball_start_std"], size=2)
+            offset = self._draw(self._pert["ball_start_std"], size=2)
         length = m.tendon_range[self._string, 1]
         down = np.array([offset[0], offset[1], -length])
         down *= length / np.linalg.norm(down)
@@ -123,13 +129,17 @@ class BallCupSim:
         self.steps = 0
         if self._noisy:
             self._draw_sensor_noise()
+        if self._pose_effects:
+            self._poses.clear()
+            self._measured_pose = None
+            self._measure_pose()
 
     def _apply_episode_perturbations(self) -> None:
         m, p, nom = self.model, self._pert, self._nominal
         length, mass, delay = nom["length"], nom["mass"], 0
         if p["enabled"]:
-            length = nom["length"] + self.rng.normal(0.0, p["string_length_std"])
-            mass = nom["mass"] * max(0.2, 1.0 + self.rng.normal(0.0, p["ball_mass_std"]))
+            length = nom["length"] + self._draw(p["string_length_std"])
+            mass = nom["mass"] * max(0.2, 1.0 + self._draw(p["ball_mass_std"]))
             delay = int(self.rng.integers(0, p["command_delay_max"] + 1))
         m.tendon_range[self._string] = [0.0, length]
         m.body_mass[self._ball_body] = mass
@@ -139,6 +149,9 @@ class BallCupSim:
         self._delay_steps = delay
         self.episode_params = {"string_length": float(length), "ball_mass": float(mass),
                                "command_delay_steps": delay}
+        if p["enabled"] and p["pose_delay_max"] > 0:
+            self._pose_delay = int(self.rng.integers(0, p["pose_delay_max"] + 1))
+            self.episode_params["pose_delay_steps"] = self._pose_delay
         if p["enabled"]:
             mujoco.mj_setConst(m, self.data)
 
@@ -182,6 +195,8 @@ class BallCupSim:
             raise SimulationDiverged(f"MuJoCo bad acceleration (diverged) after t = {t_before:.4f} s")
         if self._noisy:
             self._draw_sensor_noise()
+        if self._pose_effects:
+            self._measure_pose()
 
     def write_observation(self, out, i: int) -> None:
         """Write the measured state into row ``i`` of preallocated arrays, without copies.
@@ -200,9 +215,13 @@ class BallCupSim:
             out["q"][i] = d.qpos[:self.n_joints]
             out["qd"][i] = d.qvel[:self.n_joints]
         out["effort"][i] = d.actuator_force
-        qa = self._ball_qadr
-        out["ball_pos"][i] = d.qpos[qa:qa + 3]
-        out["cup_pos"][i] = d.site_xpos[self._rim_site]
+        if self._pose_effects:
+            out["ball_pos"][i] = self._measured_pose[:3]
+            out["cup_pos"][i] = self._measured_pose[3:]
+        else:
+            qa = self._ball_qadr
+            out["ball_pos"][i] = d.qpos[qa:qa + 3]
+            out["cup_pos"][i] = d.site_xpos[self._rim_site]
         out["cup_axis"][i] = d.site_xmat[self._rim_site, 2::3]
 
     def set_ball(self, pos, vel) -> None:
@@ -256,6 +275,18 @@ class BallCupSim:
         """Ball velocity (3,) m/s, world frame."""
         va = self._ball_vadr
         return self.data.qvel[va:va + 3].copy()
+
+    @property
+    def measured_ball_pos(self) -> np.ndarray:
+        """Ball centre (3,) m, world, as motion capture measures it: :attr:`ball_pos`, or with
+        the pose perturbations on (``pose_noise_std``, ``pose_delay_max``, ``pose_loss``) a
+        late, lost or noisy sample of it."""
+        return self.ball_pos if not self._pose_effects else self._measured_pose[:3].copy()
+
+    @property
+    def measured_cup_pos(self) -> np.ndarray:
+        """Rim centre (3,) m, world, as motion capture measures it (see :attr:`measured_ball_pos`)."""
+        return self.cup_pos if not self._pose_effects else self._measured_pose[3:].copy()
 
     @property
     def anchor_pos(self) -> np.ndarray:
@@ -313,6 +344,30 @@ class BallCupSim:
         if self._kinematics_stale:
             mujoco.mj_kinematics(self.model, self.data)
             self._kinematics_stale = False
+
+    def _draw(self, std: float, size=None):
+        """A zero-mean draw of standard deviation ``std``: normal, or uniform in +-sqrt(3) std."""
+        if self._pert["distribution"] == "uniform":
+            half = math.sqrt(3.0) * std
+            return self.rng.uniform(-half, half, size=size)
+        return self.rng.normal(0.0, std, size=size)
+
+    def _measure_pose(self) -> None:
+        """This tick's measured ball and rim positions: the true ones ``pose_delay`` ticks ago
+        (the oldest kept at an episode's start), the previous measurement when this tick's
+        sample is lost, plus white noise."""
+        p = self._pert
+        self._update_kinematics()
+        qa = self._ball_qadr
+        self._poses.append(np.concatenate([self.data.qpos[qa:qa + 3], self.data.site_xpos[self._rim_site]]))
+        while len(self._poses) > self._pose_delay + 1:
+            self._poses.popleft()
+        if p["pose_loss"] > 0 and self._measured_pose is not None and self.rng.random() < p["pose_loss"]:
+            return
+        sample = self._poses[0].copy()
+        if p["pose_noise_std"] > 0:
+            sample += self.rng.normal(0.0, p["pose_noise_std"], 6)
+        self._measured_pose = sample
 
     def _draw_sensor_noise(self) -> None:
         p = self._pert

@@ -276,9 +276,9 @@ class SimNode(Node):
         js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
         ball, cup = self._ball, self._cup
         ball.header.stamp = cup.header.stamp = stamp
-        b = sim.ball_pos
+        b = sim.measured_ball_pos
         ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = b[0], b[1], b[2]
-        c = sim.cup_pos
+        c = sim.measured_cup_pos
         cup.pose.position.x, cup.pose.position.y, cup.pose.position.z = c[0], c[1], c[2]
         o = cup.pose.orientation
         o.x, o.y, o.z, o.w = _quat_xyzw(sim.cup_orientation)
