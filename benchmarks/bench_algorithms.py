@@ -46,17 +46,23 @@ EVAL_SEED0 = 10_000
 TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
 
 
-def perturbed_success_rate(weights, n_eval: int) -> float:
-    """Share of ``n_eval`` perturbed episodes (perturbation seeds EVAL_SEED0 + j) the policy
-    with ``weights`` (n_joints, n_basis) catches."""
+def perturbed_success_rate(policy, n_eval: int, perturbation=None) -> float:
+    """Share of ``n_eval`` perturbed episodes (perturbation seeds EVAL_SEED0 + j) a policy
+    catches: the shipped DMP with weights ``policy`` (n_joints, n_basis), or a policy itself
+    (a DMP or a CoupledPolicy, e.g. ``History.policy``). ``perturbation``: a sim configuration
+    (default the shipped perturbation set, ``{"perturbation": {"enabled": True}}``)."""
     from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
     from ballcup_ros.sim.simulator import BallCupSim
-    dmp = default_dmp()
-    dmp.weights = np.asarray(weights)
+    if isinstance(policy, np.ndarray) or isinstance(policy, list):
+        dmp = default_dmp()
+        dmp.weights = np.asarray(policy)
+    else:
+        dmp = policy
     from ballcup_ros.robot.safety import TrajectoryRejected
     caught = 0
     for j in range(n_eval):
-        sim = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(EVAL_SEED0 + j))
+        sim = BallCupSim(perturbation or {"perturbation": {"enabled": True}},
+                         rng=np.random.default_rng(EVAL_SEED0 + j))
         robot = DirectRobot(sim)
         try:
             caught += evaluate(robot.run(dmp), robot.cup_geometry).success

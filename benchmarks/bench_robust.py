@@ -1,16 +1,21 @@
 """Does learning on the perturbed simulator give policies that survive perturbations? (direct path)
 
-PoWER with the shipped settings from the shipped demonstration, on the same seeds, learned two
-ways: on the deterministic simulator (what docs/learning.md measures) and on the simulator with
-its seeded episode-to-episode perturbations on (ball start offset, string length, ball mass,
-sensor noise, command delay; a new draw every episode, seeded by the run's seed). Each final
-mean policy is then run on the same 20 perturbed simulators as in docs/algorithms.md
-(perturbation seeds 10000..10019) and on the nominal one.
+PoWER with the shipped settings from the shipped demonstration, on the same seeds, learned
+several ways (``--variants``): the plain DMP or the perceptually coupled one (``coupled``:
+weights and coupling gains together, ``learn(coupling=True)``), on the deterministic simulator
+(what docs/learning.md measures) or on the simulator with its seeded episode-to-episode
+perturbations on (ball start offset, string length, ball mass, sensor noise, command delay; a new
+draw every episode, seeded by the run's seed), and on the perturbed one with ``k`` episodes per
+explored parameter vector, their mean return told to PoWER (``/k3``: ``rollouts_per_sample=3``,
+the same episode budget). Each final mean policy is then run on the same 20 perturbed simulators
+as in docs/algorithms.md (perturbation seeds 10000..10019) and on the nominal one.
 
 Writes docs/robustness.md and docs/robustness.json (the hand-written text after the
-``bench_robust:end`` marker is kept).
+``bench_robust:end`` marker is kept). ``--reuse`` keeps the runs of the previous json that match
+(same seed, episodes, evaluation, variant, simulator: learning is deterministic under its seed)
+and runs only the rest.
 usage: python benchmarks/bench_robust.py [--seeds 10] [--first-seed 10] [--episodes 100] [--eval 20] [--workers 2]
-       [--out docs/robustness.md]
+       [--variants plain,coupled,plain/k3,coupled/k3] [--reuse] [--out docs/robustness.md]
 """
 from __future__ import annotations
 
@@ -33,59 +38,209 @@ MARKER = "<!-- bench_robust:end -->"
 LEARN_SIM_SEED0 = 20_000
 
 
+#: variant name -> (coupled, rollouts per sample)
+VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3)}
+
+
 def one_run(job):
-    seed, episodes, perturbed, n_eval = job
-    from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
+    seed, episodes, perturbed, variant, n_eval = job
     from ballcup_ros.learning.loop import learn
+    from ballcup_ros.sim.config import HARDER_PERTURBATION
     from ballcup_ros.sim.simulator import BallCupSim
+    from ballcup_ros.task.episode import DirectRobot, evaluate
+    coupled, k = VARIANTS[variant]
     t0 = time.perf_counter()
     sim = (BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(LEARN_SIM_SEED0 + seed))
            if perturbed else BallCupSim())
-    h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False)
-    dmp = default_dmp()
-    dmp.weights = h.weights
+    h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, coupling=coupled or None,
+              rollouts_per_sample=k)
     robot = DirectRobot(BallCupSim())
-    nominal = bool(evaluate(robot.run(dmp), robot.cup_geometry).success)
-    return {"seed": seed, "perturbed": perturbed, "successes": h.successes.astype(int).tolist(),
+    nominal = bool(evaluate(robot.run(h.policy), robot.cup_geometry).success)
+    return {"seed": seed, "perturbed": perturbed, "variant": variant, "episodes": episodes, "eval": n_eval,
+            "successes": h.successes.astype(int).tolist(),
             "first_catch": h.first_catch, "regular_success": h.regular_success,
-            "nominal_success": nominal, "eval_success_rate": perturbed_success_rate(h.weights, n_eval),
+            "nominal_success": nominal, "eval_success_rate": perturbed_success_rate(h.policy, n_eval),
+            "eval_hard_success_rate": perturbed_success_rate(h.policy, n_eval, HARDER_PERTURBATION),
+            "policy_params": h.policy.params_flat.tolist(),
             "wall_time": time.perf_counter() - t0}
 
 
+def final_policy(run):
+    """The final mean policy of a run of the json (a DMP or a CoupledPolicy)."""
+    from ballcup_ros.learning.loop import initial_coupled_policy
+    from ballcup_ros.task.episode import default_dmp
+    policy = default_dmp()
+    if VARIANTS[run.get("variant", "plain")][0]:
+        policy = initial_coupled_policy(policy)
+    policy.params_flat = np.asarray(run["policy_params"])
+    return policy
+
+
+#: perturbation sizes of the figure: factors on every std (and the command delay's maximum) of
+#: the shipped perturbation set
+SIZE_SCALES = (0.0, 0.5, 1.0, 2.0, 3.0)
+
+
+def scaled_perturbation(scale: float) -> dict:
+    """The shipped perturbation set with every spread multiplied by ``scale``."""
+    from ballcup_ros.sim.config import load_sim_config
+    p = load_sim_config({})["perturbation"]
+    return {"perturbation": {
+        "enabled": True, "ball_start_std": p["ball_start_std"] * scale,
+        "string_length_std": p["string_length_std"] * scale,
+        "ball_mass_std": min(0.5, p["ball_mass_std"] * scale),
+        "joint_position_noise_std": p["joint_position_noise_std"] * scale,
+        "joint_velocity_noise_std": p["joint_velocity_noise_std"] * scale,
+        "command_delay_max": int(round(p["command_delay_max"] * scale))}}
+
+
+def size_curve(job):
+    """Catch rate of a run's final policy on ``n`` episodes per perturbation size: size 0 is the
+    nominal simulator (its run's ``nominal_success``), size 1 the shipped set (its
+    ``eval_success_rate``, on the same seeds)."""
+    run, n = job
+    policy = final_policy(run)
+    curve = {"0": float(run["nominal_success"]), "1": run["eval_success_rate"]}
+    curve.update({f"{scale:g}": perturbed_success_rate(policy, n, scaled_perturbation(scale))
+                  for scale in SIZE_SCALES if scale not in (0.0, 1.0)})
+    return curve
+
+
+def plot_size_curves(results, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for variant in VARIANTS:
+        for perturbed, style in ((False, "-"), (True, "--")):
+            rs = [r for r in results if r.get("variant") == variant and r["perturbed"] == perturbed
+                  and "size_curve" in r]
+            if not rs:
+                continue
+            curves = 100 * np.array([[r["size_curve"][f"{sc:g}"] for sc in SIZE_SCALES] for r in rs])
+            q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+            line, = ax.plot(SIZE_SCALES, med, style, marker="o", label=f"{_label(variant, perturbed)} ({len(rs)} seeds)")
+            ax.fill_between(SIZE_SCALES, q1, q3, color=line.get_color(), alpha=0.12)
+    ax.set_xlabel("perturbation size (x the shipped set's spreads; 1 = docs/algorithms.md's set)")
+    ax.set_ylabel("final mean policy catches [%]")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, title="variant, learned on (median, IQR band)", title_fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _key(run) -> tuple:
+    return (run["seed"], run.get("episodes"), run.get("eval"), run.get("variant", "plain"), run["perturbed"])
+
+
+def _jobs(args) -> list[tuple]:
+    """(seed, episodes, perturbed, variant, eval) per run: every variant on the perturbed
+    simulator, those with one rollout per sample on the deterministic one too (more rollouts of
+    the same parameters on a deterministic simulator repeat the same return)."""
+    jobs = []
+    for variant in args.variants:
+        for perturbed in (False, True):
+            if not perturbed and VARIANTS[variant][1] > 1:
+                continue
+            jobs += [(s, args.episodes, perturbed, variant, args.eval)
+                     for s in range(args.first_seed, args.first_seed + args.seeds)]
+    return jobs
+
+
+def _percent(rate) -> str:
+    return "-" if rate is None or not np.isfinite(rate) else f"{100 * rate:.0f} %"
+
+
+def _rates(rates: np.ndarray) -> str:
+    """Median [IQR] (mean) of catch rates, in %."""
+    rates = rates[np.isfinite(rates)]
+    if not len(rates):
+        return "-"
+    q1, med, q3 = np.percentile(100 * rates, [25, 50, 75])
+    return f"{med:.0f} % [{q1:.0f}-{q3:.0f}] ({100 * np.mean(rates):.0f} %)"
+
+
+def _label(variant: str, perturbed: bool) -> str:
+    return f"{variant}, {'perturbed' if perturbed else 'deterministic'}"
+
+
 def report(results, args, wall) -> str:
-    rows = []
-    for perturbed, name in ((False, "deterministic simulator"), (True, "perturbed simulator")):
-        rs = [r for r in results if r["perturbed"] == perturbed]
-        fc = censored_quartiles([r["first_catch"] for r in rs], args.episodes)
-        rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
-        ev = [r["eval_success_rate"] for r in rs]
-        rows.append((name, f"{sum(r['first_catch'] is not None for r in rs)}/{len(rs)}",
-                     f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
-                     f"{np.median([sum(r['successes']) for r in rs]):.0f}",
-                     f"{sum(r['nominal_success'] for r in rs)}/{len(rs)}",
-                     f"{100 * np.mean(ev):.0f} % (median {100 * np.median(ev):.0f} %)"))
-    per_seed = [(r["seed"], "perturbed" if r["perturbed"] else "deterministic", r["first_catch"] or "-",
-                 r["regular_success"] or "-", sum(r["successes"]), "yes" if r["nominal_success"] else "no",
-                 f"{100 * r['eval_success_rate']:.0f} %") for r in sorted(results, key=lambda r: (r["perturbed"], r["seed"]))]
+    rows, per_seed = [], []
+    for variant in args.variants:
+        for perturbed in (False, True):
+            rs = sorted((r for r in results if r.get("variant", "plain") == variant and r["perturbed"] == perturbed),
+                        key=lambda r: r["seed"])
+            if not rs:
+                continue
+            fc = censored_quartiles([r["first_catch"] for r in rs], args.episodes)
+            rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
+            ev = np.array([r["eval_success_rate"] for r in rs])
+            hard = np.array([r.get("eval_hard_success_rate", np.nan) for r in rs])
+            rows.append((variant, "perturbed" if perturbed else "deterministic",
+                         f"{sum(r['first_catch'] is not None for r in rs)}/{len(rs)}",
+                         f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
+                         f"{np.median([sum(r['successes']) for r in rs]):.0f}",
+                         f"{sum(r['nominal_success'] for r in rs)}/{len(rs)}",
+                         _rates(ev), _rates(hard)))
+            per_seed += [(r["seed"], _label(variant, perturbed), r["first_catch"] or "-", r["regular_success"] or "-",
+                          sum(r["successes"]), "yes" if r["nominal_success"] else "no",
+                          f"{100 * r['eval_success_rate']:.0f} %", _percent(r.get("eval_hard_success_rate")),
+                          f"{r['wall_time']:.0f}") for r in rs]
+    cmd = (f"python benchmarks/bench_robust.py --seeds {args.seeds} --first-seed {args.first_seed} "
+           f"--episodes {args.episodes} --eval {args.eval} --variants {','.join(args.variants)}"
+           + (f" --figure --figure-eval {args.figure_eval}" if args.figure else ""))
     return "\n".join([
         "# Learning on the perturbed simulator (PoWER, direct path)",
         "",
-        f"Generated by `python benchmarks/bench_robust.py --seeds {args.seeds} --first-seed {args.first_seed} "
-        f"--episodes {args.episodes} --eval {args.eval}` on {machine()}, {wall / 60:.1f} min wall time with "
-        f"{args.workers} workers. PoWER with the shipped settings from the shipped demonstration, seeds "
-        f"{args.first_seed}..{args.first_seed + args.seeds - 1}; learning on the perturbed simulator draws new "
-        f"perturbations every episode (simulator seed {LEARN_SIM_SEED0} + run seed). Every final mean policy "
-        f"is run on the nominal simulator and on the same {args.eval} perturbed simulators "
+        f"Generated by `{cmd}` on {machine()}; this run took {wall / 60:.1f} min wall time with "
+        f"{args.workers} workers ({args.reused} runs reused from the previous run's json, the wall time per run "
+        "is in the last table). PoWER with the shipped settings from the shipped demonstration, seeds "
+        f"{args.first_seed}..{args.first_seed + args.seeds - 1}. Variants: `plain` the DMP's weights, "
+        "`coupled` the weights and the perceptual coupling gains together (`learn(coupling=True)`, "
+        "docs/dmp.md), `/k3` three episodes per explored parameter vector, their mean return told to "
+        "PoWER (`rollouts_per_sample=3`, same episode budget). Learning on the perturbed simulator draws "
+        f"new perturbations every episode (simulator seed {LEARN_SIM_SEED0} + run seed). Every final mean "
+        f"policy is run on the nominal simulator and on the same {args.eval} perturbed simulators "
         "(perturbation seeds 10000.., as in docs/algorithms.md). Episode counts: median [IQR] over seeds, "
         f"a run that never got there counts as later than {args.episodes}.",
         "",
-        table(["learned on", "seeds that caught", "first catch", "regular success (8 of 10)",
+        table(["variant", "learned on", "seeds that caught", "first catch", "regular success (8 of 10)",
                "catches per run", "final mean policy catches (nominal sim)",
-               f"final mean policy, {args.eval} perturbed episodes caught"], rows),
+               f"final mean policy, {args.eval} episodes of the shipped perturbation set caught",
+               f"final mean policy, {args.eval} episodes of the harder set caught"], rows),
         "",
-        table(["seed", "learned on", "first catch", "regular success", "catches", "nominal", "perturbed"], per_seed),
+        "Catch rates: median over seeds [IQR] (mean). The harder set is `ballcup_ros.sim.config.HARDER_PERTURBATION`: "
+        "uniform draws, string length +-5 %, ball mass +-20 %, ball start up to 2 cm per axis, command delay "
+        "0-2 ticks, ball and rim positions with 1 mm noise, 0-10 ms late, 5 % of the samples lost (the same "
+        f"{args.eval} seeds).",
+        "",
+        *_size_section(results, args),
+        table(["seed", "learned", "first catch", "regular success", "catches", "nominal", "shipped set",
+               "harder set", "wall time [s]"], per_seed),
         "",
     ])
+
+
+def _size_section(results, args) -> list[str]:
+    rows = []
+    for variant in args.variants:
+        for perturbed in (False, True):
+            rs = [r for r in results if r.get("variant") == variant and r["perturbed"] == perturbed and "size_curve" in r]
+            if rs:
+                rows.append((_label(variant, perturbed), *(
+                    _rates(np.array([r["size_curve"][f"{sc:g}"] for r in rs])) for sc in SIZE_SCALES)))
+    if not rows:
+        return []
+    n = rows and next(r["size_eval"] for r in results if "size_curve" in r)
+    return ["![catch rate against perturbation size](figures/robustness_vs_size.png)", "",
+            f"Catch rate of the final mean policies against the size of the perturbations ({n} episodes per size "
+            f"and policy, perturbation seeds 10000..; x0 is the nominal simulator, x1 the {args.eval} episodes of "
+            "the table above; size = a factor on every spread of the shipped set, the command delay's maximum "
+            "rounded): median over seeds [IQR] (mean).", "",
+            table(["variant, learned on", *(f"x{sc:g}" for sc in SIZE_SCALES)], rows), ""]
 
 
 def main(argv=None) -> int:
@@ -95,19 +250,58 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--eval", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--variants", default=",".join(VARIANTS),
+                    help=f"comma-separated, of {', '.join(VARIANTS)}")
+    ap.add_argument("--reuse", action="store_true", help="keep the matching runs of the previous json")
+    ap.add_argument("--figure", action="store_true",
+                    help="catch rate against perturbation size (docs/figures/robustness_vs_size.png)")
+    ap.add_argument("--figure-eval", type=int, default=10, help="episodes per perturbation size and policy")
     ap.add_argument("--out", default=str(DOCS / "robustness.md"), help="markdown output (a .json beside it)")
     args = ap.parse_args(argv)
+    args.variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in args.variants if v not in VARIANTS]
+    if unknown or not args.variants:
+        ap.error(f"--variants: unknown {unknown}; allowed: {', '.join(VARIANTS)}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    jobs = _jobs(args)
+    known = {}
+    if args.reuse and out.with_suffix(".json").exists():
+        for run in json.loads(out.with_suffix(".json").read_text()):
+            if "eval_hard_success_rate" in run:         # runs of this version (the harder set, the policy)
+                known[_key(run)] = run
+    reused = [known[(s, e, n, v, p)] for s, e, p, v, n in jobs if (s, e, n, v, p) in known]
+    todo = [j for j in jobs if (j[0], j[1], j[4], j[3], j[2]) not in known]
+    args.reused = len(reused)
+    print(f"{len(jobs)} runs: {len(reused)} reused, {len(todo)} to run", flush=True)
     t0 = time.perf_counter()
-    jobs = [(s, args.episodes, p, args.eval) for p in (False, True)
-            for s in range(args.first_seed, args.first_seed + args.seeds)]
-    if args.workers > 1:
+    if args.workers > 1 and len(todo) > 1:
         with mp.get_context("spawn").Pool(args.workers) as pool:
-            results = pool.map(one_run, jobs, chunksize=1)
+            results = []
+            for r in pool.imap_unordered(one_run, todo, chunksize=1):
+                results.append(r)
+                print(f"  {len(results)}/{len(todo)}: seed {r['seed']} {_label(r['variant'], r['perturbed'])}: "
+                      f"{sum(r['successes'])} catches, {100 * r['eval_success_rate']:.0f} % perturbed, "
+                      f"{r['wall_time']:.0f} s", flush=True)
     else:
-        results = [one_run(j) for j in jobs]
+        results = [one_run(j) for j in todo]
+    results = reused + results
+    if args.figure:
+        todo = [r for r in results if "size_curve" not in r or r.get("size_eval") != args.figure_eval]
+        print(f"perturbation sizes: {len(todo)} policies x {len(SIZE_SCALES)} sizes x {args.figure_eval} episodes",
+              flush=True)
+        jobs = [(r, args.figure_eval) for r in todo]
+        if args.workers > 1 and len(jobs) > 1:
+            with mp.get_context("spawn").Pool(args.workers) as pool:
+                curves = pool.map(size_curve, jobs, chunksize=1)
+        else:
+            curves = [size_curve(j) for j in jobs]
+        for r, curve in zip(todo, curves):
+            r["size_curve"], r["size_eval"] = curve, args.figure_eval
+        plot_size_curves(results, DOCS / "figures" / "robustness_vs_size.png" if args.out == str(DOCS / "robustness.md")
+                         else out.with_name("robustness_vs_size.png"))
     wall = time.perf_counter() - t0
     text = report(results, args, wall)
-    out = Path(args.out)
     old = out.read_text() if out.exists() else ""
     out.write_text(text + "\n" + MARKER + (old.split(MARKER, 1)[1] if MARKER in old else "\n"))
     out.with_suffix(".json").write_text(json.dumps(results))

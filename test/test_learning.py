@@ -72,6 +72,35 @@ def test_aborted_episodes_are_retried_with_the_same_weights_and_not_learned_from
     assert [log.attempts for log in loop.logs] == [1, 2, 1]
 
 
+def test_k_rollouts_per_sample_run_the_same_parameters_and_tell_their_mean_return():
+    from ballcup_ros.sim.simulator import BallCupSim
+    dmp = swing_dmp()
+    sim = BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(3))
+    opt = make_optimizer("power", dmp.weights_flat, np.random.default_rng(0), sigma=5.0)
+    told = []
+    tell = opt.tell
+    opt.tell = lambda params, ret, **kw: (told.append((params.copy(), ret)), tell(params, ret, **kw))
+    loop = LearningLoop(DirectRobot(sim), dmp, opt, DirectRobot().cup_geometry, rollouts_per_sample=3,
+                        keep_records=True)
+    loop.step()
+    loop.step()
+    assert len(loop.logs) == 6 and [log.index for log in loop.logs] == list(range(6))
+    for j, (params, ret) in enumerate(told):
+        group = loop.logs[3 * j:3 * j + 3]
+        assert all(np.array_equal(log.params, params) for log in group)
+        assert ret == pytest.approx(np.mean([log.reward for log in group]))
+    # the toy varied: the same parameters did not all give one miss distance
+    assert len({tuple(log.result.record.ball_pos[-1]) for log in loop.logs[:3]}) == 3
+    # learn() counts episodes, not samples; and refuses what it cannot resume
+    h = learn(episodes=5, seed=1, dmp=dmp, sim=sim, evaluate_final=False, rollouts_per_sample=2)
+    assert len(h.episodes) == 5 and np.array_equal(h.episodes[0].params, h.episodes[1].params)
+    with pytest.raises(ValueError, match="rollouts_per_sample"):
+        LearningLoop(DirectRobot(), dmp, opt, DirectRobot().cup_geometry, rollouts_per_sample=0)
+    with pytest.raises(ValueError, match="credit"):
+        LearningLoop(DirectRobot(), dmp, make_optimizer("power", dmp.weights_flat, 0, sigma=5.0, credit="time"),
+                     DirectRobot().cup_geometry, rollouts_per_sample=2)
+
+
 def test_phase_scaled_exploration_gives_each_basis_a_comparable_effect():
     from ballcup_ros.learning.loop import exploration_sigma
     dmp = swing_dmp()

@@ -32,7 +32,8 @@ from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_su
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
            "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
-           "regular_success_index", "first_catch_index", "default_options", "reward_credit"]
+           "regular_success_index", "first_catch_index", "default_options", "reward_credit",
+           "initial_coupled_policy"]
 
 def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
     """Share of each DMP weight's influence that precedes the reward at ``t_c``.
@@ -193,15 +194,25 @@ class LearningLoop:
         Keep each learning episode's time series in ``logs[i].result.record`` (default False:
         ``on_episode`` receives it, the logs keep only the score, so memory stays flat over
         long runs).
+    rollouts_per_sample : int
+        Episodes run with each asked parameter vector, >= 1 (default 1): the optimizer is told
+        their mean return, a less noisy one where the robot or the toy varies from episode
+        to episode. Each is an episode of its own in the logs. Only with ``credit="episode"``.
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
                  max_attempts: int = 5, weights_only: bool = False,
                  crossing_offset: float | None = None, first_index: int = 0,
-                 keep_records: bool = False):
+                 keep_records: bool = False, rollouts_per_sample: int = 1):
         if not optimizer.in_episode and optimizer.n_params != dmp.n_params:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the policy {dmp.n_params}")
+        if (isinstance(rollouts_per_sample, bool) or not isinstance(rollouts_per_sample, (int, np.integer))
+                or rollouts_per_sample < 1):
+            raise ValueError(f"rollouts_per_sample must be an integer >= 1, got {rollouts_per_sample!r}")
+        if rollouts_per_sample > 1 and (optimizer.in_episode or getattr(optimizer, "uses_credit", False)):
+            raise ValueError("rollouts_per_sample > 1: only for an episodic optimizer with credit='episode'")
+        self.rollouts_per_sample = int(rollouts_per_sample)
         self.robot, self.optimizer, self.cup = robot, optimizer, cup
         self.dmp = None if dmp is None else dmp.copy()
         self.on_episode, self.on_abort = on_episode, on_abort
@@ -247,13 +258,19 @@ class LearningLoop:
         return log
 
     def step(self) -> EpisodeLog:
-        """One learning episode: ask, run (retrying aborts), score, tell."""
+        """One learning sample: ask, run (retrying aborts) ``rollouts_per_sample`` episodes,
+        score, tell; returns the last episode's log."""
         params = self.optimizer.ask()
-        log = self._run(params, self.first_index + len(self.logs), "explore")
+        logs = [self._episode(params) for _ in range(self.rollouts_per_sample)]
         if getattr(self.optimizer, "uses_credit", False):
+            (log,) = logs
             self.optimizer.tell(params, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
         else:
-            self.optimizer.tell(params, max(log.reward, 0.0))
+            self.optimizer.tell(params, float(np.mean([max(log.reward, 0.0) for log in logs])))
+        return logs[-1]
+
+    def _episode(self, params) -> EpisodeLog:
+        log = self._run(params, self.first_index + len(self.logs), "explore")
         if not self.keep_records and log.result.record is not None:
             # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
             # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)
@@ -280,10 +297,32 @@ class LearningLoop:
         return (self.optimizer.history_class or History)(**fields)
 
 
+def initial_coupled_policy(dmp: DMP, coupling=True) -> CoupledPolicy:
+    """The coupled policy :func:`learn` starts from with ``coupling``: ``dmp``'s weights, gains 0,
+    the expected ball states from ``dmp``'s episode on the nominal simulator (deterministic:
+    set ``params_flat`` of a learned run on it to rebuild that run's policy).
+
+    Parameters
+    ----------
+    dmp : DMP
+    coupling : True or dict
+        ``{"n_basis": 5, "sigma": 300.0}`` or a part of it (``sigma`` is the exploration's,
+        not used here).
+    """
+    spec = {} if coupling is True else dict(coupling)
+    unknown = set(spec) - {"n_basis", "sigma"}
+    if unknown:
+        raise ValueError(f"coupling: unknown keys {sorted(unknown)}; allowed: n_basis, sigma")
+    reference = DirectRobot().run(dmp)                      # the nominal simulator
+    n_move = len(dmp.rollout()[0])
+    return CoupledPolicy(dmp.copy(), CouplingGains(dmp.n_joints, N_FEATURES, int(spec.get("n_basis", 5))),
+                         expected_perception(reference, n_move))
+
+
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
-          record=None, resume_from=None, coupling=None,
+          record=None, resume_from=None, coupling=None, rollouts_per_sample: int = 1,
           **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
@@ -330,6 +369,10 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         (gains per joint and feature over ``n_basis`` phase basis functions, explored with std
         ``sigma``, phase-scaled like the weights). Not with ``resume_from``/``record`` or
         ``credit="time"`` yet.
+    rollouts_per_sample : int
+        Episodes per explored parameter vector, their mean return told to the optimizer
+        (:class:`LearningLoop`); ``episodes`` stays the count of episodes run (the last sample
+        may be cut short). Not with ``resume_from``/``record`` yet.
     **options
         Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
         e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
@@ -347,18 +390,14 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     if not cls.resumable and (record is not None or resume_from is not None):
         raise ValueError(f"record/resume_from: the {algorithm!r} optimizer keeps no resumable state")
     dmp = default_dmp() if dmp is None else dmp
+    if rollouts_per_sample != 1 and (record is not None or resume_from is not None):
+        raise ValueError("rollouts_per_sample: not with record or resume_from (not built yet)")
     if coupling is not None and coupling is not False:
         if record is not None or resume_from is not None or options.get("credit") == "time":
             raise ValueError("coupling: not with record, resume_from or credit='time' (not built yet)")
-        spec = {} if coupling is True else dict(coupling)
-        unknown = set(spec) - {"n_basis", "sigma"}
-        if unknown:
-            raise ValueError(f"coupling: unknown keys {sorted(unknown)}; allowed: n_basis, sigma")
-        options["coupling_sigma"] = float(spec.get("sigma", DEFAULT_COUPLING_SIGMA))
-        reference = DirectRobot().run(dmp)                      # the nominal simulator
-        n_move = len(dmp.rollout()[0])
-        dmp = CoupledPolicy(dmp.copy(), CouplingGains(dmp.n_joints, N_FEATURES, int(spec.get("n_basis", 5))),
-                            expected_perception(reference, n_move))
+        dmp = initial_coupled_policy(dmp, coupling)
+        options["coupling_sigma"] = float(({} if coupling is True else dict(coupling)).get(
+            "sigma", DEFAULT_COUPLING_SIGMA))
     robot = DirectRobot(sim)
     point = None
     if resume_from is not None:
@@ -376,8 +415,10 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
                                                      options=recorded, parent=point)
     try:
         loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
-                            crossing_offset=crossing_offset, first_index=done)
-        for _ in range(episodes - done):
+                            crossing_offset=crossing_offset, first_index=done,
+                            rollouts_per_sample=rollouts_per_sample)
+        while len(loop.logs) < episodes - done:
+            loop.rollouts_per_sample = min(rollouts_per_sample, episodes - done - len(loop.logs))
             log = loop.step()
             if writer is not None:
                 writer.write_state(log, optimizer)
