@@ -1,5 +1,5 @@
 """The graph on a robot it did not write: the independent stand-in of a real arm
-(test/independent_arm.py: Pinocchio forward dynamics of the URDF on the wall clock, its own
+(test/independent_arm.py: Pinocchio forward dynamics of the URDF on the wall clock at 250 Hz, its own
 clock for the stamps with an offset and jitter, joints in another order plus a gripper joint,
 motion capture at 120 Hz on a separate timer, best effort, 4 ms late) with the project's own
 ``torque`` (realtime), ``dmp`` and ``learner`` (``use_sim:=false``), the operator's Enter presses
@@ -29,13 +29,18 @@ STANDIN = REPO / "test" / "independent_arm.py"
 PROMPT = "let the ball hang still, then press Enter"
 #: RMS of (reference - measured) over the movement an arm must track within (rad)
 TRACKING_RMS = 0.05
+#: the stand-in driver's control rate (Hz): a rate of its own, not the sim's 500 Hz (the graph
+#: follows the driver's stamps), and one a shared 2-core machine keeps in real time next to the
+#: torque, dmp and learner processes of a test (at 500 Hz the stand-in came late on 25-90 % of
+#: its ticks there, at 250 Hz on under 2 %). BALLCUP_TEST_ARM_RATE=500 runs the WAM's own rate.
+ARM_HZ = float(os.environ.get("BALLCUP_TEST_ARM_RATE", "250"))
 
 
 def _skip_unless_real_time(stats, what: str) -> None:
     """Skip (after the checks that do not need real time) when the stand-in ran late: ``what``
     was not measured on this machine."""
     s = json.loads(stats.read_text())
-    skip_unless_real_time(s["missed_deadlines"] / max(1, s["ticks"]), what, "the 500 Hz arm stand-in",
+    skip_unless_real_time(s["missed_deadlines"] / max(1, s["ticks"]), what, f"the {ARM_HZ:g} Hz arm stand-in",
                           f"longest period {s['max_tick_period_ms']:.0f} ms")
 
 
@@ -51,7 +56,7 @@ def _arm(spawn, env, tmp_path, *extra, name="arm"):
     stats = tmp_path / f"{name}.json"
     child = spawn([sys.executable, str(STANDIN), "--urdf", str(robot_description().urdf_path),
                    "--joint-order", "reversed", "--extra-joint", "gripper_finger",
-                   "--stats-file", str(stats), *extra], env=env, name=name)
+                   "--stats-file", str(stats), *extra, "--rate", f"{ARM_HZ:g}"], env=env, name=name)
     child.wait_for("arm_driver ready", timeout=30, stream="stderr")
     return child, stats
 
@@ -150,7 +155,8 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
     rms = _tracking_rms(run / "episodes")
     s = json.loads(stats.read_text())
     figures["independent arm: tracking RMS per episode [rad]"] = [round(r, 4) for r in rms]
-    figures["independent arm: missed 2 ms deadlines / ticks"] = (s["missed_deadlines"], s["ticks"])
+    figures[f"independent arm at {ARM_HZ:g} Hz: missed deadlines (ticks over 2 periods apart) / ticks"] = (
+        s["missed_deadlines"], s["ticks"])
     assert len(rms) == 2 and max(rms) <= TRACKING_RMS, rms
     assert "safety stop" not in "".join(c.stderr() for c in controllers)
     for child in (*controllers, arm):
@@ -337,6 +343,6 @@ def test_the_gymnasium_env_runs_an_episode_on_the_independent_arm(spawn, ros_env
     from ballcup_ros.task.episode import default_dmp
     assert np.abs(np.array(got["obs"][:7]) - default_dmp().start).max() < 0.05   # goto_start reached
     assert np.isfinite(got["obs"][7:]).all() and 0.0 < got["obs"][9] < 2.0     # the mocap ball (z, m)
-    assert got["term"] and 0.0 <= got["r"] <= 1.0 and got["n"] > 2000
-    assert 100 < got["rates"]["ball"] < 140 and got["rates"]["joint_states"] > 400   # mocap at 120 Hz
+    assert got["term"] and 0.0 <= got["r"] <= 1.0 and got["n"] > 3.9 * ARM_HZ      # 3 s movement + 1 s settle
+    assert 100 < got["rates"]["ball"] < 140 and got["rates"]["joint_states"] > 0.8 * ARM_HZ   # mocap at 120 Hz
     assert got["r_bad"] == 0.0 and "wam_j4" in got["refused"]
