@@ -39,7 +39,13 @@ LEARN_SIM_SEED0 = 20_000
 
 
 #: variant name -> (coupled, rollouts per sample)
-VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3)}
+VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3),
+            "plain+gains": (True, 1), "plain+gains/s30": (True, 1)}
+#: the gains' exploration std of a variant, where not the default (DEFAULT_COUPLING_SIGMA)
+COUPLING_SIGMA = {"plain+gains/s30": 30.0}
+#: variants that first learn the plain DMP on the deterministic simulator (``--episodes``), then
+#: only the coupling gains from that policy (the weights' exploration off) for ``--episodes`` more
+TWO_STAGE = ("plain+gains", "plain+gains/s30")
 
 
 def one_run(job):
@@ -52,8 +58,14 @@ def one_run(job):
     t0 = time.perf_counter()
     sim = (BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(LEARN_SIM_SEED0 + seed))
            if perturbed else BallCupSim())
-    h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, coupling=coupled or None,
-              rollouts_per_sample=k)
+    if variant in TWO_STAGE:
+        first = learn(episodes=episodes, seed=seed, sim=BallCupSim(), evaluate_final=False)
+        h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, dmp=first.policy,
+                  coupling={"sigma": COUPLING_SIGMA[variant]} if variant in COUPLING_SIGMA else True, sigma=0.0)
+        h.successes = np.concatenate([first.successes, h.successes])     # both stages, in order
+    else:
+        h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, coupling=coupled or None,
+                  rollouts_per_sample=k)
     robot = DirectRobot(BallCupSim())
     nominal = bool(evaluate(robot.run(h.policy), robot.cup_geometry).success)
     return {"seed": seed, "perturbed": perturbed, "variant": variant, "episodes": episodes, "eval": n_eval,
@@ -70,7 +82,12 @@ def final_policy(run):
     from ballcup_ros.learning.loop import initial_coupled_policy
     from ballcup_ros.task.episode import default_dmp
     policy = default_dmp()
-    if VARIANTS[run.get("variant", "plain")][0]:
+    variant = run.get("variant", "plain")
+    if variant in TWO_STAGE:            # its coupling was learned from the first stage's policy
+        policy = default_dmp()
+        policy.params_flat = np.asarray(run["policy_params"])[:policy.n_params]
+        policy = initial_coupled_policy(policy)
+    elif VARIANTS[variant][0]:
         policy = initial_coupled_policy(policy)
     policy.params_flat = np.asarray(run["policy_params"])
     return policy
@@ -138,12 +155,13 @@ def _key(run) -> tuple:
 
 def _jobs(args) -> list[tuple]:
     """(seed, episodes, perturbed, variant, eval) per run: every variant on the perturbed
-    simulator, those with one rollout per sample on the deterministic one too (more rollouts of
-    the same parameters on a deterministic simulator repeat the same return)."""
+    simulator, those with one rollout per sample and one stage on the deterministic one too (more
+    rollouts of the same parameters on a deterministic simulator repeat the same return; the
+    two-stage variants' first stage is the deterministic one)."""
     jobs = []
     for variant in args.variants:
         for perturbed in (False, True):
-            if not perturbed and VARIANTS[variant][1] > 1:
+            if not perturbed and (VARIANTS[variant][1] > 1 or variant in TWO_STAGE):
                 continue
             jobs += [(s, args.episodes, perturbed, variant, args.eval)
                      for s in range(args.first_seed, args.first_seed + args.seeds)]
@@ -200,7 +218,9 @@ def report(results, args, wall) -> str:
         "is in the last table). PoWER with the shipped settings from the shipped demonstration, seeds "
         f"{args.first_seed}..{args.first_seed + args.seeds - 1}. Variants: `plain` the DMP's weights, "
         "`coupled` the weights and the perceptual coupling gains together (`learn(coupling=True)`, "
-        "docs/dmp.md), `/k3` three episodes per explored parameter vector, their mean return told to "
+        "docs/dmp.md), `plain+gains` the plain DMP on the deterministic simulator, then from its final "
+        "policy only the gains (the weights' exploration off; `/s30`: gains' std 30 instead of 300) for as many episodes again on the simulator "
+        "named (its episode counts run over both stages, 2x the budget), `/k3` three episodes per explored parameter vector, their mean return told to "
         "PoWER (`rollouts_per_sample=3`, same episode budget). Learning on the perturbed simulator draws "
         f"new perturbations every episode (simulator seed {LEARN_SIM_SEED0} + run seed). Every final mean "
         f"policy is run on the nominal simulator and on the same {args.eval} perturbed simulators "
