@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
            "DMP_WEIGHTS", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash"]
 
@@ -38,6 +38,9 @@ SIM_RESET = "/sim/reset"
 DMP_START = "/dmp/start"
 DMP_GOTO_START = "/dmp/goto_start"
 DMP_STOP = "/dmp/stop"
+#: /dmp/goto_start's refusal while the dmp node has not had a /joint_states yet (it just started,
+#: or its subscription has not matched the driver's publisher): worth asking again shortly
+GOTO_NO_STATE_YET = "no /joint_states received yet"
 
 TOPIC_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",

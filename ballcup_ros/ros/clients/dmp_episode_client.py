@@ -49,7 +49,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
-from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE, DMP_REFERENCE, JOINT_STATES, weights_hash
+from ballcup_ros.ros.interfaces import (
+    BALL_POSE, CUP_POSE, DMP_REFERENCE, GOTO_NO_STATE_YET, JOINT_STATES, weights_hash)
 from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
 from ballcup_ros.task.episode import EpisodeRecord
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, check_monotonic, pose_rows
@@ -378,6 +379,12 @@ class RosRobot:
             self.spin_until(lambda: self.newest_js_ns >= start, timeout, "the state after /sim/reset")
             return info
         reply = self.call(self.goto_client)
+        deadline = time.monotonic() + 5.0
+        while not reply.success and reply.message == GOTO_NO_STATE_YET and time.monotonic() < deadline:
+            # the dmp node has not had a state yet (just started, or not matched to the driver)
+            resume = time.monotonic() + 0.1
+            self.spin_until(lambda: time.monotonic() >= resume, 1.0, "a pause before asking again")
+            reply = self.call(self.goto_client)
         if not reply.success:
             raise RobotError(f"/dmp/goto_start failed: {reply.message}")
         motion = json.loads(reply.message)["motion_id"]

@@ -76,7 +76,8 @@ from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
-    DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP, DMP_WEIGHTS, JOINT_STATES, weights_hash)
+    DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES,
+    weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
@@ -289,7 +290,7 @@ class DmpNode(Node):
         if self.player.active:
             return self._busy(response)
         if self.latest is None:
-            response.success, response.message = False, "no /joint_states received yet"
+            response.success, response.message = False, GOTO_NO_STATE_YET
             return response
         q_now, target = self.latest[2], self.dmp.start
         outside = [f"{n} {x:.3f} rad not in [{a:.3f}, {b:.3f}]" for n, x, a, b in
