@@ -53,7 +53,7 @@ def perturbed_success_rate(policy, n_eval: int, perturbation=None) -> float:
     (default the shipped perturbation set, ``{"perturbation": {"enabled": True}}``)."""
     from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
     from ballcup_ros.sim.simulator import BallCupSim
-    if isinstance(policy, np.ndarray) or isinstance(policy, list):
+    if isinstance(policy, (np.ndarray, list)):
         dmp = default_dmp()
         dmp.weights = np.asarray(policy)
     else:

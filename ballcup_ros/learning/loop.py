@@ -297,6 +297,14 @@ class LearningLoop:
         return (self.optimizer.history_class or History)(**fields)
 
 
+def _coupling_spec(coupling) -> dict:
+    spec = {} if coupling is True else dict(coupling)
+    unknown = set(spec) - {"n_basis", "sigma"}
+    if unknown:
+        raise ValueError(f"coupling: unknown keys {sorted(unknown)}; allowed: n_basis, sigma")
+    return spec
+
+
 def initial_coupled_policy(dmp: DMP, coupling=True) -> CoupledPolicy:
     """The coupled policy :func:`learn` starts from with ``coupling``: ``dmp``'s weights, gains 0,
     the expected ball states from ``dmp``'s episode on the nominal simulator (deterministic:
@@ -309,10 +317,7 @@ def initial_coupled_policy(dmp: DMP, coupling=True) -> CoupledPolicy:
         ``{"n_basis": 5, "sigma": 300.0}`` or a part of it (``sigma`` is the exploration's,
         not used here).
     """
-    spec = {} if coupling is True else dict(coupling)
-    unknown = set(spec) - {"n_basis", "sigma"}
-    if unknown:
-        raise ValueError(f"coupling: unknown keys {sorted(unknown)}; allowed: n_basis, sigma")
+    spec = _coupling_spec(coupling)
     reference = DirectRobot().run(dmp)                      # the nominal simulator
     n_move = len(dmp.rollout()[0])
     return CoupledPolicy(dmp.copy(), CouplingGains(dmp.n_joints, N_FEATURES, int(spec.get("n_basis", 5))),
@@ -396,8 +401,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         if record is not None or resume_from is not None or options.get("credit") == "time":
             raise ValueError("coupling: not with record, resume_from or credit='time' (not built yet)")
         dmp = initial_coupled_policy(dmp, coupling)
-        options["coupling_sigma"] = float(({} if coupling is True else dict(coupling)).get(
-            "sigma", DEFAULT_COUPLING_SIGMA))
+        options["coupling_sigma"] = float(_coupling_spec(coupling).get("sigma", DEFAULT_COUPLING_SIGMA))
     robot = DirectRobot(sim)
     point = None
     if resume_from is not None:
