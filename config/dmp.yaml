@@ -13,3 +13,8 @@ dmp:
     max_stamp_step: 0.05         # s: a /joint_states stamp this far after the previous aborts the motion (a clock jump, lost states)
     qos:
       joint_states: reliable     # reliable | best_effort (a driver publishing best effort)
+      poses: reliable            # /ball/pose and /cup/pose: reliable | best_effort (motion capture publishing best effort)
+    coupling:                    # a perceptually coupled DMP (weights with gains on /dmp/weights)
+      sync: same_stamp           # same_stamp (lockstep sim: the poses of the state's stamp) | latest (mocap at its own rate)
+      wait: 1.0                  # s a state waits for its poses (same_stamp) before the movement is aborted
+      max_age: 0.05              # s: latest poses stamped this long before the state abort the movement

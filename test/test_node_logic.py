@@ -97,3 +97,54 @@ def test_the_command_hold_brakes_until_a_valid_command_then_keeps_the_last_valid
     assert hold.tick()[1] is False and hold.tick()[1] is True                  # fresh, then late
     hold.reset()
     assert hold.tick() == (None, False)
+
+
+# -- the dmp node's perception for a coupled movement ---------------------------------------------
+
+def test_perception_same_stamp_waits_for_both_poses_of_the_stamp():
+    from ballcup_ros.ros.logic.perception_join import PerceptionJoin
+    join = PerceptionJoin("same_stamp")
+    join.ball.add(100, (1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0))
+    assert join.lookup(100) is None                         # the cup of that stamp is not here yet
+    join.cup.add(98, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    assert join.lookup(100) is None                         # another stamp's cup is not used
+    join.cup.add(100, (0.5, 0.5, 0.5, 0.0, 1.0, 0.0, 0.0))
+    ball, cup, quat = join.lookup(100)
+    assert ball.tolist() == [1.0, 2.0, 3.0] and cup.tolist() == [0.5, 0.5, 0.5] and quat.tolist() == [0, 1, 0, 0]
+
+
+def test_perception_latest_takes_the_newest_sample_before_the_state_and_names_an_old_one():
+    from ballcup_ros.ros.logic.perception_join import PerceptionJoin
+    join = PerceptionJoin("latest", max_age=0.01)
+    assert "no /ball/pose" in join.too_old(1_000_000_000)
+    for stamp in (990_000_000, 995_000_000, 1_004_000_000):        # mocap at its own rate, one ahead
+        join.ball.add(stamp, (stamp / 1e9, 0, 0, 1, 0, 0, 0))
+        join.cup.add(stamp, (0, 0, 0, 1, 0, 0, 0))
+    ball, _, _ = join.lookup(1_000_000_000)
+    assert ball[0] == 0.995                                 # not the later sample
+    assert join.too_old(1_000_000_000) is None
+    assert "older than the joint state" in join.too_old(1_020_000_000)
+    with pytest.raises(ValueError, match="sync"):
+        PerceptionJoin("nearest")
+
+
+def test_a_coupled_motion_is_sampled_from_its_source_and_lost_states_step_it():
+    class CountingSource:
+        def __init__(self):
+            self.k, self.seen = 0, []
+
+        def tick(self, obs):
+            self.seen.append(obs)
+            self.k += 1
+            return np.full(7, float(self.k)), np.zeros(7), np.zeros(7)
+
+        def info(self):
+            return {"coupling": {"active": True}}
+    player = MotionPlayer(0.002, settle_ticks=0)
+    source = CountingSource()
+    player.begin("movement", trajectory(), source=source)
+    assert player.wants_observation
+    assert player.answer(1_000_000, "o0").q[0] == 1.0
+    assert player.answer(1_000_000 + 3 * 2_000_000, "o3").q[0] == 4.0     # two states lost: stepped too
+    assert source.seen == ["o0", "o3", "o3", "o3"]
+    assert player.answer(1_000_000 + 2_000_000, "late") is None          # already answered

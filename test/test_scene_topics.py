@@ -122,7 +122,7 @@ def test_the_scene_topics_and_the_rate_parameter():
     has_tf = i.message_available("tf2_msgs/msg/TFMessage")
     assert ({i.TF, i.TF_STATIC} <= set(i.RECORDED)) == has_tf
     assert not set(i.STREAMED) & {i.TF, i.TF_STATIC, i.ROBOT_DESCRIPTION, i.SCENE_MARKERS}
-    assert set(i.LATCHED) == {i.DMP_WEIGHTS, i.ROBOT_DESCRIPTION} | ({i.TF_STATIC} if has_tf else set())
+    assert set(i.LATCHED) == {i.DMP_WEIGHTS, i.DMP_EXPECTED_PERCEPTION, i.ROBOT_DESCRIPTION} | ({i.TF_STATIC} if has_tf else set())
     for topic in i.RECORDED:                                     # the recorder can subscribe each
         i.message_class(i.TOPIC_TYPES[topic])
     assert load_sim_config()["scene"]["tf_every"] == 10

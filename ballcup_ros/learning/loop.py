@@ -229,7 +229,9 @@ class LearningLoop:
         if self.optimizer.in_episode:
             return params
         self.dmp.params_flat = params
-        return self.dmp.weights if self.weights_only else self.dmp
+        if not self.weights_only:
+            return self.dmp
+        return self.dmp.rows if isinstance(self.dmp, CoupledPolicy) else self.dmp.weights
 
     def _run(self, params, index: int, kind: str) -> EpisodeLog:
         policy = self._policy(params)

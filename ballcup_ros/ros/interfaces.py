@@ -13,8 +13,8 @@ import importlib.util
 import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
-           "DMP_WEIGHTS", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
+           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "START_NO_EXPECTED_YET", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash"]
 
@@ -25,6 +25,9 @@ CUP_POSE = "/cup/pose"                            # geometry_msgs/PoseStamped, m
 DMP_REFERENCE = "/dmp/reference"                  # trajectory_msgs/JointTrajectory, one point
 EFFORT_COMMANDS = "/effort_controller/commands"   # std_msgs/Float64MultiArray, N m per joint
 DMP_WEIGHTS = "/dmp/weights"                      # std_msgs/Float64MultiArray, joints x basis, latched
+#: a coupled DMP's expected ball state per tick (std_msgs/Float64MultiArray, ticks x features, latched);
+#: both layouts in ballcup_ros.ros.logic.policy_message
+DMP_EXPECTED_PERCEPTION = "/dmp/expected_perception"
 DMP_DONE = "/dmp/done"                            # std_msgs/String (JSON), movement finished
 LEARNER_EPISODE = "/learner/episode"              # std_msgs/String (JSON), one per episode
 # the 3D scene for Foxglove and RViz (sim node; every scene.tf_every ticks, stamped as /joint_states)
@@ -41,6 +44,9 @@ DMP_STOP = "/dmp/stop"
 #: /dmp/goto_start's refusal while the dmp node has not had a /joint_states yet (it just started,
 #: or its subscription has not matched the driver's publisher): worth asking again shortly
 GOTO_NO_STATE_YET = "no /joint_states received yet"
+#: /dmp/start's refusal of coupled weights before their /dmp/expected_perception arrived (latched,
+#: on a topic of its own: it may come after the weights): worth asking again shortly
+START_NO_EXPECTED_YET = "coupled weights need a /dmp/expected_perception"
 
 TOPIC_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -49,6 +55,7 @@ TOPIC_TYPES = {
     DMP_REFERENCE: "trajectory_msgs/msg/JointTrajectory",
     EFFORT_COMMANDS: "std_msgs/msg/Float64MultiArray",
     DMP_WEIGHTS: "std_msgs/msg/Float64MultiArray",
+    DMP_EXPECTED_PERCEPTION: "std_msgs/msg/Float64MultiArray",
     DMP_DONE: "std_msgs/msg/String",
     LEARNER_EPISODE: "std_msgs/msg/String",
     TF: "tf2_msgs/msg/TFMessage",
@@ -68,10 +75,10 @@ def message_available(type_name: str) -> bool:
 #: what the learner records from the graph (/learner/episode it writes itself)
 #: (the scene topics too; /tf and /tf_static only where tf2_msgs is installed)
 RECORDED = tuple(t for t in (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS,
-                             DMP_WEIGHTS, DMP_DONE, TF, TF_STATIC, ROBOT_DESCRIPTION, SCENE_MARKERS)
+                             DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION, DMP_DONE, TF, TF_STATIC, ROBOT_DESCRIPTION, SCENE_MARKERS)
                  if message_available(TOPIC_TYPES[t]))
 #: the recorded topics published once and latched (QoS reliable, transient local, depth 1)
-LATCHED = tuple(t for t in (DMP_WEIGHTS, TF_STATIC, ROBOT_DESCRIPTION) if t in RECORDED)
+LATCHED = tuple(t for t in (DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION, TF_STATIC, ROBOT_DESCRIPTION) if t in RECORDED)
 #: the recorded topics that stream once per control tick
 STREAMED = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS)
 

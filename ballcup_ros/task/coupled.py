@@ -11,13 +11,14 @@ the nominal simulator). With all gains 0 the reference is the open-loop DMP's, b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 from ballcup_ros.motion.coupling import CouplingFilter, CouplingGains
 from ballcup_ros.motion.dmp import DMP
 
-__all__ = ["N_FEATURES", "CoupledPolicy", "CoupledDMPSource", "perception", "expected_perception", "zero_gains"]
+__all__ = ["N_FEATURES", "CoupledPolicy", "policy_rows", "CoupledDMPSource", "perception", "expected_perception", "zero_gains"]
 
 #: perceived features: ball minus rim centre (3, m) and its rate (3, m/s)
 N_FEATURES = 6
@@ -40,6 +41,19 @@ def expected_perception(record, n_ticks: int) -> np.ndarray:
     if len(feats) < n_ticks:
         raise ValueError(f"the reference record has {len(feats)} rows, the movement {n_ticks} ticks")
     return feats[:n_ticks].copy()
+
+
+def policy_rows(weights: np.ndarray, gains: Optional[np.ndarray] = None) -> np.ndarray:
+    """One row per joint: its weights (n_joints, n_basis), followed by its flattened gains
+    (n_joints, n_features, n_gain_basis, feature after feature) when given -> (n_joints, width):
+    how a policy travels on ``/dmp/weights`` (:mod:`ballcup_ros.ros.logic.policy_message`)."""
+    w = np.asarray(weights, dtype=np.float64)
+    if gains is None:
+        return np.ascontiguousarray(w)
+    k = np.asarray(gains, dtype=np.float64)
+    if k.ndim != 3 or k.shape[0] != w.shape[0]:
+        raise ValueError(f"gains: expected shape ({w.shape[0]}, n_features, n_gain_basis), got {k.shape}")
+    return np.ascontiguousarray(np.hstack([w, k.reshape(k.shape[0], -1)]))
 
 
 @dataclass
@@ -92,6 +106,12 @@ class CoupledPolicy:
     def weights(self) -> np.ndarray:
         """The DMP's weights (n_joints, n_basis)."""
         return self.dmp.weights
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Weights and gains as ``/dmp/weights`` carries them (:func:`policy_rows`),
+        (n_joints, n_basis + 6 n_gain_basis)."""
+        return policy_rows(self.dmp.weights, self.gains.gains)
 
     def copy(self) -> "CoupledPolicy":
         return CoupledPolicy(self.dmp.copy(), CouplingGains(*self.gains.shape, gains=self.gains.gains),

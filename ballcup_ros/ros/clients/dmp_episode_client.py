@@ -50,7 +50,9 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, DMP_REFERENCE, GOTO_NO_STATE_YET, JOINT_STATES, weights_hash)
+    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
+    weights_hash)
+from ballcup_ros.ros.logic.policy_message import expected_layout, policy_layout
 from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
 from ballcup_ros.task.episode import EpisodeRecord
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, check_monotonic, pose_rows
@@ -148,10 +150,8 @@ class RosRobot:
         self._cup_choice = cup_source
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
+        self.expected_pub = node.create_publisher(Float64MultiArray, DMP_EXPECTED_PERCEPTION, qos("latched"))
         self._weights_msg = Float64MultiArray()
-        self._weights_msg.layout.dim = [
-            MultiArrayDimension(label="joints", size=len(self.joint_names), stride=len(self.joint_names) * n_basis),
-            MultiArrayDimension(label="basis", size=n_basis, stride=n_basis)]
         self.reset_client = node.create_client(Trigger, "/sim/reset")
         self.start_client = node.create_client(Trigger, "/dmp/start")
         self.goto_client = node.create_client(Trigger, "/dmp/goto_start")
@@ -413,13 +413,30 @@ class RosRobot:
         return done
 
     def send_weights(self, weights: np.ndarray) -> str:
-        """Publish the weights (n_joints, n_basis); returns their hash as the dmp node computes it."""
+        """Publish the weights (n_joints, n_basis), or a coupled DMP's weights and gains
+        (n_joints, n_basis + 6 n_gain_basis, :func:`ballcup_ros.ros.logic.policy_message.policy_rows`);
+        returns their hash as the dmp node computes it."""
         w = np.ascontiguousarray(weights, dtype=np.float64)
-        if w.shape != (len(self.joint_names), self.n_basis):
-            raise ValueError(f"weights must have shape ({len(self.joint_names)}, {self.n_basis}), got {w.shape}")
+        n = len(self.joint_names)
+        coupled = w.ndim == 2 and w.shape[0] == n and w.shape[1] > self.n_basis and (w.shape[1] - self.n_basis) % 6 == 0
+        if w.shape != (n, self.n_basis) and not coupled:
+            raise ValueError(f"weights must have shape ({n}, {self.n_basis}), or ({n}, {self.n_basis} + 6 "
+                             f"n_gain_basis) with coupling gains, got {w.shape}")
+        self._weights_msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c)
+                                        for a, b, c in policy_layout(n, w.shape[1], coupled)]
         self._weights_msg.data = w.ravel().tolist()
         self.weights_pub.publish(self._weights_msg)
         return weights_hash(w)
+
+    def send_expected_perception(self, expected: np.ndarray) -> None:
+        """Publish a coupled DMP's expected features (n_ticks, 6) (latched: sent once)."""
+        e = np.ascontiguousarray(expected, dtype=np.float64)
+        if e.ndim != 2 or e.shape[1] != 6:
+            raise ValueError(f"expected perception must have shape (n_ticks, 6), got {e.shape}")
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in expected_layout(*e.shape)]
+        msg.data = e.ravel().tolist()
+        self.expected_pub.publish(msg)
 
     def run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
         """One episode with ``weights``: reset, send, start, collect until done.
@@ -499,6 +516,9 @@ class RosRobot:
             reply = self.call(self.start_client)
             if not reply.success:
                 refused = _refusal(reply.message)
+                if refused is None and reply.message.startswith(START_NO_EXPECTED_YET) and time.monotonic() < deadline:
+                    self.executor.spin_once(timeout_sec=0.05)   # the latched perception is on its way
+                    continue
                 if refused is None:
                     raise RobotError(f"/dmp/start failed: {reply.message}")
                 if refused.get("weights_hash") == digest:

@@ -5,11 +5,16 @@ The sample of a state is index ``k = round((stamp - first stamp) / dt)``: lost s
 skip samples instead of stretching the movement; a repeated or reordered state (``k`` not past
 the last one answered) gets no answer. After the trajectory the final posture is held for the
 settle ticks; then the motion is done. Stamps running backwards abort the motion.
+
+A movement of a perceptually coupled DMP has a reference *source*
+(:class:`ballcup_ros.task.coupled.CoupledDMPSource`, the direct path's own): its samples are
+computed tick by tick from the observation of the answered state, the same calls as the
+direct episode loop makes, so lockstep answers are bit for bit the direct references.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -34,6 +39,9 @@ class Motion:
     weights_seq : int
     weights_hash : str
         The weights the motion runs (movements), for the done record.
+    source : reference source, optional
+        Computes the samples from observations (a coupled movement); ``q`` etc. are then its
+        open-loop part, used only for the length.
     """
 
     kind: str
@@ -45,6 +53,7 @@ class Motion:
     n_ticks: int
     weights_seq: int
     weights_hash: str
+    source: Any = None
     hold: np.ndarray = field(init=False)
     k: int = 0                       # next sample index
     first: Optional[int] = None      # ns, stamp of the first answered state
@@ -55,8 +64,11 @@ class Motion:
 
     def record(self, **extra) -> dict:
         """The ``/dmp/done`` record of this motion."""
-        return {"kind": self.kind, "motion_id": self.motion_id, "weights_seq": self.weights_seq,
-                "weights_hash": self.weights_hash, **extra}
+        out = {"kind": self.kind, "motion_id": self.motion_id, "weights_seq": self.weights_seq,
+               "weights_hash": self.weights_hash, **extra}
+        if self.source is not None:
+            out.update(self.source.info())
+        return out
 
 
 @dataclass
@@ -93,18 +105,26 @@ class MotionPlayer:
     def active(self) -> bool:
         return self.motion is not None
 
-    def begin(self, kind: str, traj, weights_seq: int = 0, weights_hash: str = "") -> Motion:
-        """Start a motion on ``traj = (t, q, qd, qdd)``; returns it (its id is the next one)."""
+    def begin(self, kind: str, traj, weights_seq: int = 0, weights_hash: str = "", source=None) -> Motion:
+        """Start a motion on ``traj = (t, q, qd, qdd)`` (or, with a reference ``source``
+        begun by the caller, its samples); returns it (its id is the next one)."""
         t, q, qd, qdd = traj
         self.motion_id += 1
         self.motion = Motion(kind, self.motion_id, t, q, qd, qdd, len(t) + self.settle_ticks,
-                             weights_seq, weights_hash)
+                             weights_seq, weights_hash, source)
         return self.motion
 
-    def answer(self, stamp_ns: int) -> Optional[Sample]:
+    @property
+    def wants_observation(self) -> bool:
+        """The active motion's samples depend on the observation (a coupled movement)."""
+        return self.motion is not None and self.motion.source is not None
+
+    def answer(self, stamp_ns: int, observation=None) -> Optional[Sample]:
         """The sample for the state stamped ``stamp_ns``, or None (no motion, or the state was
         answered already). When the answer is the motion's last tick, the motion ends and
-        :attr:`done` holds its record; otherwise :attr:`done` is None."""
+        :attr:`done` holds its record; otherwise :attr:`done` is None. ``observation``
+        (:class:`ballcup_ros.task.runner.Observation`) feeds a coupled movement's source; ticks
+        skipped by lost states are stepped with it too."""
         self.done = None
         m = self.motion
         if m is None:
@@ -114,7 +134,13 @@ class MotionPlayer:
         k = int(round((stamp_ns - m.first) / self.dt_ns))
         if k < m.k:
             return None
-        if k < len(m.t):
+        if m.source is not None:
+            ref = None
+            while m.source.k <= k:
+                ref = m.source.tick(observation)
+            q, qd, qdd = ref
+            sample = Sample(q.tolist(), qd.tolist(), qdd.tolist(), k * self.dt)
+        elif k < len(m.t):
             sample = Sample(m.q[k].tolist(), m.qd[k].tolist(), m.qdd[k].tolist(), k * self.dt)
         else:
             zero = [0.0] * len(m.hold)

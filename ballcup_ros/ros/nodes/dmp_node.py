@@ -3,9 +3,15 @@
 Subscribes
   /joint_states   sensor_msgs/JointState        each tick of an active motion is answered (QoS state)
   /dmp/weights    std_msgs/Float64MultiArray    layout dims ``joints`` x ``basis`` row-major, sizes
-                                                (n_joints, n_basis of the loaded DMP); anything else is
-                                                rejected with a log (QoS latched: reliable,
+                                                (n_joints, n_basis of the loaded DMP), or ``joints`` x
+                                                ``weights_gains`` for a perceptually coupled DMP
+                                                (ballcup_ros.ros.logic.policy_message); anything else
+                                                is rejected with a log (QoS latched: reliable,
                                                 transient local)
+  /dmp/expected_perception  std_msgs/Float64MultiArray  a coupled DMP's expected features per tick,
+                                                dims ``ticks`` x ``features`` (QoS latched)
+  /ball/pose, /cup/pose  geometry_msgs/PoseStamped  the ball and the rim centre a coupled movement
+                                                reacts to (``qos.poses``)
 Publishes
   /dmp/reference  trajectory_msgs/JointTrajectory  one point (positions, velocities, accelerations,
                                                 time_from_start), stamp = the answered
@@ -37,7 +43,8 @@ Parameters (config/dmp.yaml)
   the URDF velocity limits a movement's reference may reach: room for tracking errors below
   the torque node's safety stop), state_timeout (s without /joint_states during a motion ->
   the motion is aborted, never resumed), max_stamp_step (s: a stamp step that long aborts the
-  motion), qos.joint_states (reliable | best_effort: a driver publishing best effort)
+  motion), qos.joint_states (reliable | best_effort: a driver publishing best effort),
+  qos.poses (likewise for /ball/pose and /cup/pose), coupling.sync, coupling.wait, coupling.max_age
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
@@ -49,6 +56,14 @@ in realtime skip samples instead of stretching the movement. A motion whose stat
 state_timeout (wall clock) or whose stamps run backwards (the robot restarted) is aborted:
 /dmp/done carries "aborted": reason.
 
+Coupled movements (gains not all 0): each state is answered from the ball and cup poses
+that go with it (``coupling.sync``: ``same_stamp``, the lockstep sim's, the state waits up to
+``coupling.wait`` s for them; ``latest``, a real arm's motion capture, the newest samples at or
+before the state's stamp, at most ``coupling.max_age`` s older): the direct path's
+CoupledDMPSource computes the reference, its positions clipped into the limits less
+position_margin. Poses missing longer, or too old, abort the motion. /dmp/start of a coupled
+policy without an expected perception of the movement's length is refused.
+
 Faults: bad /joint_states and /dmp/weights are rejected with a throttled error naming the
 topic and the fault, and counted; nothing non-finite is published.
 
@@ -58,9 +73,11 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 from rclpy.node import Node
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -69,6 +86,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ballcup_ros.common import resources
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
 from ballcup_ros.io.monitor import SilenceDetector
+from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.motion.min_jerk import min_jerk, min_jerk_duration
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
@@ -76,9 +94,13 @@ from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
-    DMP_DONE, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES,
-    weights_hash)
+    BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START,
+    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
+from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
+from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
+from ballcup_ros.task.coupled import N_FEATURES, CoupledDMPSource, CoupledPolicy, policy_rows
+from ballcup_ros.task.runner import Observation
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
 
 SCHEMA = [
@@ -96,6 +118,14 @@ SCHEMA = [
           "active motion (the reference, sampled by stamp, would skip ahead at once)", in_range(0.004, 10.0)),
     Param("qos.joint_states", str, "subscription reliability of /joint_states: reliable or best_effort",
           one_of("reliable", "best_effort")),
+    Param("qos.poses", str, "subscription reliability of /ball/pose and /cup/pose: reliable or best_effort",
+          one_of("reliable", "best_effort")),
+    Param("coupling.sync", str, "how a coupled movement pairs poses with a state: same_stamp (lockstep "
+          "sim) or latest (motion capture at its own rate)", one_of(*SYNC_MODES)),
+    Param("coupling.wait", float, "s (wall clock) a state of a coupled movement waits for its poses "
+          "(same_stamp) before the motion is aborted", in_range(0.01, 10.0)),
+    Param("coupling.max_age", float, "s: in latest, poses stamped this long before the state abort "
+          "the motion", in_range(0.001, 1.0)),
 ]
 
 
@@ -111,23 +141,6 @@ def load_dmp_file(path: str, n_joints: int = 7) -> tuple[DMP, str]:
         raise ParameterError("dmp_file", path, f"a DMP of {n_joints} joints, one per joint of the robot "
                                                f"(it has {dmp.n_joints})")
     return dmp, resolved
-
-
-def parse_weights(msg, n_joints: int, n_basis: int) -> np.ndarray:
-    """Float64MultiArray -> (n_joints, n_basis) array; ValueError naming the fault."""
-    dims = msg.layout.dim
-    labels = [d.label for d in dims]
-    sizes = [d.size for d in dims]
-    if labels != ["joints", "basis"] or sizes != [n_joints, n_basis]:
-        raise ValueError(f"layout must be dims joints={n_joints} x basis={n_basis}, "
-                         f"got {list(zip(labels, sizes))}")
-    data = np.asarray(msg.data, dtype=float)
-    if data.size != n_joints * n_basis or msg.layout.data_offset != 0:
-        raise ValueError(f"expected {n_joints * n_basis} values at offset 0, "
-                         f"got {data.size} at offset {msg.layout.data_offset}")
-    if not math.isfinite(data.sum()):
-        raise ValueError("non-finite weights")
-    return data.reshape(n_joints, n_basis)
 
 
 class DmpNode(Node):
@@ -157,16 +170,26 @@ class DmpNode(Node):
         self.dynamics = InverseDynamics(robot, kp=np.ones(robot.n_joints), kd=np.ones(robot.n_joints))
         self.silence = SilenceDetector(p["state_timeout"])
         self.weights = self.dmp.weights.copy()
+        self.gains = None                   # (n_joints, 6, n_gain_basis) of a coupled policy
+        self.expected = None                # (n_ticks, 6): its expected perception
         self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
+        self.perception = PerceptionJoin(p["coupling.sync"], p["coupling.max_age"])
+        self.coupling_wait = p["coupling.wait"]
+        self._pending = None                # (stamp ns, wall time) of a state waiting for its poses
         self.latest = None          # (stamp_ns, header stamp msg, q)
         self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
-                          rejected_movements=0, aborted_motions=0)
+                          rejected_movements=0, aborted_motions=0, rejected_poses=0)
         self._warn = Throttle(1.0)
         self._warn_weights = Throttle(1.0)
+        self._warn_start = Throttle(1.0)
 
         self.ref_pub = self.create_publisher(JointTrajectory, DMP_REFERENCE, qos("stream"))
         self.done_pub = self.create_publisher(String, DMP_DONE, qos("state"))
         self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
+        self.create_subscription(Float64MultiArray, DMP_EXPECTED_PERCEPTION, self._on_expected, qos("latched"))
+        pose_qos = qos("state") if p["qos.poses"] == "reliable" else qos("sensor")
+        self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos)
+        self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos)
         self.create_subscription(JointState, JOINT_STATES, self._on_state,
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_service(Trigger, DMP_START, self._on_start)
@@ -188,16 +211,36 @@ class DmpNode(Node):
     # -- inputs ---------------------------------------------------------------------------
     def _on_weights(self, msg):
         try:
-            w = parse_weights(msg, self.dmp.n_joints, self.dmp.n_basis)
+            w, gains = parse_policy(msg, self.dmp.n_joints, self.dmp.n_basis, N_FEATURES)
         except ValueError as exc:
-            self.stats["rejected_weights"] += 1
-            if self._warn_weights(str(exc)):
-                self.get_logger().error(f"/dmp/weights rejected: {exc} "
-                                        f"({self.stats['rejected_weights']} rejected so far)")
+            self._reject_weights("/dmp/weights", exc)
             return
-        self.weights = w
+        self.weights, self.gains = w, gains
         self.weights_seq += 1
-        self.weights_digest = weights_hash(w)
+        self.weights_digest = weights_hash(policy_rows(w, gains))
+
+    def _on_expected(self, msg):
+        try:
+            self.expected = parse_expected(msg, N_FEATURES)
+        except ValueError as exc:
+            self._reject_weights("/dmp/expected_perception", exc)
+
+    def _reject_weights(self, topic: str, exc: Exception) -> None:
+        self.stats["rejected_weights"] += 1
+        if self._warn_weights(str(exc)):
+            self.get_logger().error(f"{topic} rejected: {exc} ({self.stats['rejected_weights']} rejected so far)")
+
+    def _pose_keeper(self, buffer):
+        def keep(msg):
+            p, o = msg.pose.position, msg.pose.orientation
+            pose = (p.x, p.y, p.z, o.w, o.x, o.y, o.z)
+            if not math.isfinite(sum(pose)):
+                self.stats["rejected_poses"] += 1
+                return
+            buffer.add(stamp_to_ns(msg.header.stamp), pose)
+            if self._pending is not None:
+                self._answer_coupled()
+        return keep
 
     def _on_state(self, msg):
         try:
@@ -219,15 +262,37 @@ class DmpNode(Node):
             self._abort(f"/joint_states stamps jumped forward by {(stamp_ns - previous) * 1e-9:.3f} s "
                         f"(max_stamp_step {self.jump_ns * 1e-9} s): a clock jump or lost states")
         self.latest = (stamp_ns, msg.header.stamp, q.copy())
-        if self.player.active:
+        if self.player.wants_observation:
+            self._pending = (stamp_ns, time.monotonic())
+            self._answer_coupled()
+        elif self.player.active:
             self._answer()
 
+    def _answer_coupled(self):
+        """Answer the pending state of a coupled movement once its poses are here."""
+        stamp_ns = self._pending[0]
+        if self.perception.sync == "latest":
+            fault = self.perception.too_old(stamp_ns)
+            if fault is not None:
+                self._abort(f"coupled movement without usable poses: {fault}")
+                return
+        poses = self.perception.lookup(stamp_ns)
+        if poses is None:
+            return
+        self._pending = None
+        ball, cup, quaternion = poses
+        self._answer(Observation(self.latest[2], None, ball, cup, cup_quaternion=quaternion))
+
     def _check_silence(self):
+        if self._pending is not None and time.monotonic() - self._pending[1] > self.coupling_wait:
+            self._abort(f"no /ball/pose and /cup/pose stamped {self._pending[0]} ns within "
+                        f"coupling.wait {self.coupling_wait} s (the coupled movement needs them every tick)")
         if self.player.active and self.silence.silent():
             self._abort(f"no /joint_states for {self.silence.silence():.2f} s "
                         f"(state_timeout {self.silence.timeout} s)")
 
     def _abort(self, reason: str):
+        self._pending = None
         kind = self.player.motion.kind
         record = self.player.abort(reason)
         self.stats["aborted_motions"] += 1
@@ -235,16 +300,21 @@ class DmpNode(Node):
         self.done_pub.publish(String(data=json.dumps(record)))
 
     # -- motions --------------------------------------------------------------------------
-    def _begin(self, kind, traj):
+    def _begin(self, kind, traj, source=None):
         self.stats["motions"] += 1
-        self.player.begin(kind, traj, self.weights_seq, self.weights_digest)
+        self.player.begin(kind, traj, self.weights_seq, self.weights_digest, source)
         self.silence.arm()
-        if self.latest is not None:
+        if self.latest is None:
+            return
+        if source is not None:
+            self._pending = (self.latest[0], time.monotonic())
+            self._answer_coupled()
+        else:
             self._answer()
 
-    def _answer(self):
+    def _answer(self, observation=None):
         stamp_ns, stamp, _ = self.latest
-        sample = self.player.answer(stamp_ns)
+        sample = self.player.answer(stamp_ns, observation)
         if sample is None:
             return                          # a repeated or reordered state: answered already
         pt = self._pt
@@ -266,6 +336,13 @@ class DmpNode(Node):
         if self.player.active:
             return self._busy(response)
         self.dmp.weights = self.weights
+        source, refusal = self._coupled_source()
+        if refusal is not None:
+            self.stats["rejected_movements"] += 1
+            if self._warn_start(refusal):
+                self.get_logger().error(f"/dmp/start refused: {refusal}")
+            response.success, response.message = False, refusal
+            return response
         traj = self.dmp.rollout()
         violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
                                       dynamics=self.dynamics)
@@ -281,10 +358,26 @@ class DmpNode(Node):
                 "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
                 "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
                 "settle_time": self.player.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
-                "first_stamp_ns": None if self.latest is None else self.latest[0]}
-        self._begin("movement", traj)
+                "first_stamp_ns": None if self.latest is None else self.latest[0],
+                "coupled": source is not None}
+        self._begin("movement", traj, source)
         response.success, response.message = True, json.dumps(info)
         return response
+
+    def _coupled_source(self):
+        """(CoupledDMPSource begun, None) for coupled weights, (None, None) for plain ones (or
+        gains all 0: the same reference), (None, why) when the expected perception is missing."""
+        if self.gains is None or not np.any(self.gains):
+            return None, None
+        n_move = self.dmp.n_steps + 1
+        if self.expected is None or len(self.expected) != n_move:
+            have = "none" if self.expected is None else f"{len(self.expected)} ticks"
+            return None, f"{START_NO_EXPECTED_YET} of the movement's {n_move} ticks (have {have})"
+        gains = CouplingGains(*self.gains.shape, gains=self.gains)
+        source = CoupledDMPSource(CoupledPolicy(self.dmp.copy(), gains, self.expected),
+                                  self.player.settle_ticks, lower=self.limits.lower, upper=self.limits.upper)
+        source.begin(self.latest[2] if self.latest is not None else None)
+        return source, None
 
     def _on_goto(self, _request, response):
         if self.player.active:

@@ -1,0 +1,109 @@
+"""A perceptually coupled DMP over topics: the dmp node closes the loop over /ball/pose and
+/cup/pose (same stamp in lockstep), bit for bit the direct path; the policy's layout on
+/dmp/weights round-trips; a coupled start without its expected perception is refused."""
+import numpy as np
+import pytest
+
+from ballcup_ros.learning.loop import initial_coupled_policy
+from ballcup_ros.motion.coupling import CouplingGains
+from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, policy_rows
+from ballcup_ros.task.episode import DirectRobot, default_dmp
+
+from _graph import ComposedGraph
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module")
+def coupled():
+    """The shipped DMP coupled with gains large enough to move the arm by centimetres, and the
+    ball expected 1 cm off where the nominal sim puts it (else the error is 0 on the nominal sim
+    and so is the coupling)."""
+    policy = initial_coupled_policy(default_dmp())
+    rng = np.random.default_rng(4)
+    policy.gains.gains = rng.normal(0.0, 300.0, policy.gains.shape)
+    policy.expected[:, 0] += 0.01
+    return policy
+
+
+@pytest.fixture(scope="module")
+def shipped_graph():
+    g = ComposedGraph()
+    g.robot.wait_for_robot(15)
+    yield g
+    g.close()
+
+
+def test_a_coupled_episode_over_topics_is_the_direct_one_bit_for_bit(shipped_graph, coupled):
+    direct = DirectRobot().run(coupled)
+    open_loop = DirectRobot().run(coupled.dmp)
+    assert np.abs(direct.q_ref - open_loop.q_ref).max() > 0.002       # the coupling acts (mrad)
+    shipped_graph.robot.send_expected_perception(coupled.expected)
+    ros = shipped_graph.robot.run(coupled.rows)
+    assert ros.info["start"]["coupled"] is True
+    assert ros.info["done"]["coupling"]["active"] is True
+    assert len(ros) == len(direct)
+    for key in ("q", "qd", "q_ref", "ball_pos", "cup_pos"):
+        assert np.array_equal(getattr(ros, key), getattr(direct, key)), key
+
+
+def test_gains_zero_run_as_the_plain_dmp(shipped_graph, coupled):
+    plain = coupled.copy()
+    plain.gains.gains = np.zeros(plain.gains.shape)
+    ros = shipped_graph.robot.run(plain.rows)
+    assert ros.info["start"]["coupled"] is False
+    assert np.array_equal(ros.q, DirectRobot().run(plain.dmp).q)
+
+
+def test_the_policy_round_trips_through_the_weights_message(shipped_graph, coupled):
+    from ballcup_ros.ros.interfaces import weights_hash
+    dmp = shipped_graph.node("dmp")
+    digest = shipped_graph.robot.send_weights(coupled.rows)
+    shipped_graph.spin(0.3)
+    assert dmp.weights_digest == digest == weights_hash(coupled.rows)
+    assert np.array_equal(dmp.weights, coupled.weights)
+    assert np.array_equal(dmp.gains, coupled.gains.gains)
+    rebuilt = CoupledPolicy(coupled.dmp.copy(), CouplingGains(*dmp.gains.shape, gains=dmp.gains), dmp.expected)
+    assert np.array_equal(rebuilt.params_flat, coupled.params_flat)
+
+
+def test_a_coupled_start_without_a_fitting_expected_perception_is_refused(shipped_graph, coupled):
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotError
+    dmp = shipped_graph.node("dmp")
+    before = dmp.stats["rejected_movements"]
+    shipped_graph.robot.send_expected_perception(coupled.expected[:-5])     # not the movement's length
+    with pytest.raises(RobotError, match="expected_perception of the movement's 2037 ticks"):
+        shipped_graph.robot.run(coupled.rows)
+    assert dmp.stats["rejected_movements"] > before
+    assert not dmp.player.active                                           # the robot did not move
+    shipped_graph.robot.send_expected_perception(coupled.expected)
+
+
+def test_bad_coupled_layouts_are_rejected():
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
+
+    def msg(labels, sizes, n):
+        m = Float64MultiArray(data=[0.5] * n)
+        m.layout.dim = [MultiArrayDimension(label=a, size=b, stride=b) for a, b in zip(labels, sizes)]
+        return m
+    w, k = parse_policy(msg(("joints", "weights_gains"), (7, 31 + 30), 7 * 61), 7, 31)
+    assert w.shape == (7, 31) and k.shape == (7, N_FEATURES, 5)
+    w, k = parse_policy(msg(("joints", "basis"), (7, 31), 217), 7, 31)      # an old bag's layout
+    assert k is None
+    for labels, sizes, n in [(("joints", "weights_gains"), (7, 31 + 7), 7 * 38),   # not 6 x n
+                             (("joints", "weights_gains"), (7, 31), 217),           # no gains
+                             (("joints", "gains"), (7, 61), 7 * 61),
+                             (("joints", "weights_gains"), (7, 61), 7 * 61 - 1)]:
+        with pytest.raises(ValueError):
+            parse_policy(msg(labels, sizes, n), 7, 31)
+    bad = msg(("joints", "weights_gains"), (7, 61), 7 * 61)
+    bad.data[3] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        parse_policy(bad, 7, 31)
+    assert parse_expected(msg(("ticks", "features"), (10, 6), 60)).shape == (10, 6)
+    with pytest.raises(ValueError):
+        parse_expected(msg(("ticks", "features"), (10, 3), 30))
+    rows = policy_rows(np.ones((7, 31)), np.arange(7 * 6 * 5.0).reshape(7, 6, 5))
+    assert rows.shape == (7, 61) and rows[2, 31] == 60.0
