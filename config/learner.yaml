@@ -15,6 +15,10 @@ learner:
       exploration: decay        # fixed | adaptive | decay
       credit: episode           # episode | time: weight each basis by the return-to-go (docs/power.md)
       decay: 0.97               # with exploration decay: sigma = sigma0 * decay^episode (docs/learning.md)
+    coupling:                   # a perceptually coupled DMP (Kober, Mohler & Peters 2008; docs/robustness.md)
+      enabled: false            # true: learn the weights and coupling gains together; one episode of the initial DMP first gives the expected perception
+      n_basis: 5                # phase basis functions of the gains per joint and feature
+      sigma: 300.0              # exploration std of the gains (phase-scaled like the weights)
     options: "{}"               # JSON: further options of the algorithm, e.g. '{"alpha": 0.3}'
                                 # (see docs/power.md, docs/baselines.md)
     crossing_offset: 0.02       # m: reward's crossing plane above the rim plane; 0.02 = the ball radius

@@ -137,3 +137,29 @@ def test_power_learns_weights_and_gains_together():
         learn(2, coupling={"gain": 1})
     with pytest.raises(ValueError, match="coupling"):
         learn(2, coupling=True, credit="time")
+
+
+def test_a_coupled_run_resumes_bit_for_bit(tmp_path):
+    """learn(coupling=True, record=...): killed after 3 episodes (a 3-episode run) and resumed
+    to 6, it asks the same parameters as the uninterrupted 6-episode run; the expected
+    perception comes from the bag; plain and coupled runs do not resume each other."""
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.learning.resume import load_resume_point
+    whole = learn(6, seed=2, coupling={"n_basis": 3}, evaluate_final=False, record=tmp_path / "whole.mcap")
+    learn(3, seed=2, coupling={"n_basis": 3}, evaluate_final=False, record=tmp_path / "part.mcap")
+    point = load_resume_point(tmp_path / "part.mcap")
+    assert point.coupling["n_basis"] == 3 and point.coupling["expected"].shape == (2037, N_FEATURES)
+    assert np.array_equal(point.coupling["expected"], whole.policy.expected)
+    resumed = learn(6, coupling={"n_basis": 3}, evaluate_final=False, resume_from=tmp_path / "part.mcap",
+                    record=tmp_path / "resumed.mcap")
+    assert np.array_equal(resumed.returns, whole.returns)
+    assert np.array_equal(resumed.policy.params_flat, whole.policy.params_flat)
+    assert np.any(resumed.policy.gains.gains != 0.0)
+    assert load_resume_point(tmp_path / "resumed.mcap").coupling["n_basis"] == 3   # resumable again
+    with pytest.raises(ValueError, match="coupled DMP's run"):
+        learn(6, resume_from=tmp_path / "part.mcap")
+    with pytest.raises(ValueError, match="n_basis"):
+        learn(6, coupling={"n_basis": 5}, resume_from=tmp_path / "part.mcap")
+    learn(2, seed=2, evaluate_final=False, record=tmp_path / "plain.mcap")
+    with pytest.raises(ValueError, match="plain DMP's run"):
+        learn(4, coupling=True, resume_from=tmp_path / "plain.mcap")

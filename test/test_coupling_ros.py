@@ -107,3 +107,42 @@ def test_bad_coupled_layouts_are_rejected():
         parse_expected(msg(("ticks", "features"), (10, 3), 30))
     rows = policy_rows(np.ones((7, 31)), np.arange(7 * 6 * 5.0).reshape(7, 6, 5))
     assert rows.shape == (7, 61) and rows[2, 31] == 60.0
+
+
+def test_the_learner_node_learns_a_coupled_dmp_as_learn_does_and_resumes(spawn, tmp_path):
+    """``learner coupling.enabled:=true`` over topics: the expected perception from one episode
+    of the initial DMP on the (lockstep) robot, then the same returns and gains as
+    ``learn(coupling=...)``; its bag resumes as a coupled run, to the returns of the longer run."""
+    import json
+
+    from ballcup_ros.io.bag import BagReader
+    from ballcup_ros.learning.loop import learn
+    out, out2 = tmp_path / "runs", tmp_path / "resumed"
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=3", "-p", "seed:=1", "-p", f"output_dir:={out}",
+                      "-p", "coupling.enabled:=true", "-p", "coupling.n_basis:=3")
+    assert child.wait(timeout=300) == 0, child.output()
+    assert "expected perception" in child.stdout()
+    (run,) = [p for p in out.iterdir() if p.is_dir()]
+    history = json.loads((run / "history.json").read_text())
+    direct = learn(3, seed=1, coupling={"n_basis": 3})
+    assert history["returns"] == direct.returns.tolist()
+    assert np.array_equal(np.array(history["final_gains"]), direct.policy.gains.gains)
+    assert np.any(direct.policy.gains.gains != 0.0)
+    assert history["evaluation"]["return"] == direct.evaluation.reward
+    bag = BagReader(run / "episodes")
+    assert bag.metadata("coupling")[0][1]["n_basis"] == "3"
+    assert "/dmp/expected_perception" in bag.topics()
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=5", "-p", f"output_dir:={out2}",
+                      "-p", f"resume_from:={run / 'episodes'}")
+    assert child.wait(timeout=300) == 0, child.output()
+    assert "expected perception" not in child.stdout()               # read from the bag
+    (run2,) = [p for p in out2.iterdir() if p.is_dir()]
+    resumed = json.loads((run2 / "history.json").read_text())
+    assert resumed["returns"] == learn(5, seed=1, coupling={"n_basis": 3}, evaluate_final=False).returns.tolist()
+
+
+def test_the_learner_refuses_coupling_with_time_credit(spawn, tmp_path):
+    child = spawn.exe("learner", "--ros-args", "-p", "coupling.enabled:=true", "-p", "power.credit:=time",
+                      "-p", f"output_dir:={tmp_path}")
+    assert child.wait(timeout=60) == 2, child.output()
+    assert "coupling.enabled" in child.stderr() and "time credit" in child.stderr()

@@ -326,6 +326,16 @@ def initial_coupled_policy(dmp: DMP, coupling=True) -> CoupledPolicy:
                          expected_perception(reference, n_move))
 
 
+def _resumed_coupled_policy(dmp: DMP, coupling, recorded: dict) -> CoupledPolicy:
+    """The coupled policy of a resumed run: ``dmp``, gains 0 over the recorded ``n_basis``
+    and the recorded expected perception (``coupling``'s n_basis, if given, must agree)."""
+    spec = _coupling_spec(coupling)
+    n_basis = int(spec.get("n_basis", recorded["n_basis"]))
+    if n_basis != recorded["n_basis"]:
+        raise ValueError(f"coupling: n_basis = {n_basis}, but the run resumed has {recorded['n_basis']}")
+    return CoupledPolicy(dmp.copy(), CouplingGains(dmp.n_joints, N_FEATURES, n_basis), recorded["expected"])
+
+
 def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *,
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
@@ -374,8 +384,9 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         coupling gains together, from gains 0, the expected ball states taken from the initial
         DMP's episode on the nominal simulator. ``True`` or ``{"n_basis": 5, "sigma": 300.0}``
         (gains per joint and feature over ``n_basis`` phase basis functions, explored with std
-        ``sigma``, phase-scaled like the weights). Not with ``resume_from``/``record`` or
-        ``credit="time"`` yet.
+        ``sigma``, phase-scaled like the weights). With ``record`` the bag gets the expected
+        perception too, and ``resume_from`` a coupled run takes it from there. Not with
+        ``credit="time"``.
     rollouts_per_sample : int
         Episodes per explored parameter vector, their mean return told to the optimizer
         (:class:`LearningLoop`); ``episodes`` stays the count of episodes run (the last sample
@@ -399,16 +410,23 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     dmp = default_dmp() if dmp is None else dmp
     if rollouts_per_sample != 1 and (record is not None or resume_from is not None):
         raise ValueError("rollouts_per_sample: not with record or resume_from (not built yet)")
-    if coupling is not None and coupling is not False:
-        if record is not None or resume_from is not None or options.get("credit") == "time":
-            raise ValueError("coupling: not with record, resume_from or credit='time' (not built yet)")
-        dmp = initial_coupled_policy(dmp, coupling)
-        options["coupling_sigma"] = float(_coupling_spec(coupling).get("sigma", DEFAULT_COUPLING_SIGMA))
-    robot = DirectRobot(sim)
     point = None
     if resume_from is not None:
         point = load_resume_point(resume_from)
         seed = point.seed
+    coupled = coupling is not None and coupling is not False
+    if point is not None and (point.coupling is not None) != coupled:
+        raise ValueError(f"resume_from: {resume_from} is a {'coupled' if point.coupling else 'plain'} "
+                         f"DMP's run; resume it {'with' if point.coupling else 'without'} coupling=")
+    if coupled:
+        if options.get("credit") == "time":
+            raise ValueError("coupling: not with credit='time' (the gains have no time credit)")
+        if point is not None:
+            dmp = _resumed_coupled_policy(dmp, coupling, point.coupling)
+        else:
+            dmp = initial_coupled_policy(dmp, coupling)
+        options["coupling_sigma"] = float(_coupling_spec(coupling).get("sigma", DEFAULT_COUPLING_SIGMA))
+    robot = DirectRobot(sim)
     rng = np.random.default_rng(seed)
     optimizer, recorded = cls.for_learning(dmp=dmp, rng=rng, sim=robot.sim, **options)
     if point is not None:
@@ -418,7 +436,8 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
                              f"{point.n_episodes} episodes")
     done = 0 if point is None else point.n_episodes
     writer = None if record is None else ResumeWriter(record, seed=seed, algorithm=algorithm,
-                                                     options=recorded, parent=point)
+                                                     options=recorded, parent=point,
+                                                     coupled_policy=dmp if coupled else None)
     try:
         loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
                             crossing_offset=crossing_offset, first_index=done,

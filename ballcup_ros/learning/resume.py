@@ -15,6 +15,12 @@ state          JSON of ``EpisodicOptimizer.state_dict()``: mean, the importance-
                ``bit_generator.state``, the episode count, the options
 =============  ==========================================================================
 
+A run of a perceptually coupled DMP (``learn(coupling=...)``) writes, before its first state, a
+record ``coupling`` (``n_basis``: the gains' phase basis functions; ``expected``: JSON of the
+expected perception, (n_ticks, 6), exact floats): what the optimizer's parameter vector means
+beyond the weights. A resumed run takes it from there (it is measured on the robot, not
+recomputed), and resumes coupled runs only as coupled runs.
+
 A resumed run's bag starts with a record ``resumed`` (``parent``: the parent bag,
 ``n_episodes``: k, ``returns`` / ``successes``: JSON lists of the k episodes before), so a
 resumed run can itself be resumed and its history is whole.
@@ -40,11 +46,12 @@ import numpy as np
 from ballcup_ros.io.bag import BagError, BagReader, BagWriter
 from ballcup_ros.learning.policy_search import _plain
 
-__all__ = ["STATE_RECORD", "RESUMED_RECORD", "ResumePoint", "ResumeError", "state_record",
+__all__ = ["STATE_RECORD", "RESUMED_RECORD", "COUPLING_RECORD", "coupling_record", "ResumePoint", "ResumeError", "state_record",
            "resumed_record", "load_resume_point", "resume_optimizer", "ResumeWriter"]
 
 STATE_RECORD = "state"
 RESUMED_RECORD = "resumed"
+COUPLING_RECORD = "coupling"
 
 
 class ResumeError(BagError):
@@ -55,6 +62,12 @@ def state_record(log, optimizer) -> dict[str, str]:
     return {"index": str(log.index), "n_episodes": str(optimizer.n_episodes),
             "return": json.dumps(float(log.reward)), "success": json.dumps(bool(log.success)),
             "state": json.dumps(optimizer.state_dict())}
+
+
+def coupling_record(policy) -> dict[str, str]:
+    """The ``coupling`` metadata record of a coupled policy (:class:`ballcup_ros.task.coupled.CoupledPolicy`)."""
+    return {"n_basis": str(policy.gains.shape[2]),
+            "expected": json.dumps(np.asarray(policy.expected, dtype=float).tolist())}
 
 
 @dataclass
@@ -77,6 +90,8 @@ class ResumePoint:
         The parent's ``bag`` record (seed, algorithm, options, dmp_file, ...).
     damage : str or None
         The parent bag's damage report (a killed run's bag is damaged).
+    coupling : dict or None
+        A coupled run's ``{"n_basis": int, "expected": ndarray (n_ticks, 6)}``; None for a plain one.
     """
 
     bag: Path
@@ -88,6 +103,7 @@ class ResumePoint:
     algorithm: str
     bag_metadata: dict
     damage: Optional[str]
+    coupling: Optional[dict] = None
 
     def merged(self, history):
         """``history`` of the continued run with the k earlier episodes put in front."""
@@ -151,10 +167,14 @@ def load_resume_point(path: str | os.PathLike) -> ResumePoint:
         raise ResumeError(f"{path}: the last state has n_episodes = {state.get('n_episodes')}, "
                           f"but {len(returns)} episodes are recorded")
     seed = bag_meta.get("seed")
+    coupling = None
+    if reader.metadata(COUPLING_RECORD):
+        v = reader.metadata(COUPLING_RECORD)[0][1]
+        coupling = {"n_basis": int(v["n_basis"]), "expected": np.asarray(json.loads(v["expected"]), dtype=float)}
     return ResumePoint(bag=path, n_episodes=len(returns), state=state, returns=returns,
                        successes=successes, seed=int(seed) if seed not in (None, "", "None")
                        else None, algorithm=str(state.get("algorithm")),
-                       bag_metadata=bag_meta, damage=reader.damage)
+                       bag_metadata=bag_meta, damage=reader.damage, coupling=coupling)
 
 
 def resume_optimizer(optimizer, point: ResumePoint) -> None:
@@ -177,12 +197,14 @@ class ResumeWriter:
     one, then one ``state`` record per episode, each flushed before the next episode."""
 
     def __init__(self, path: str | os.PathLike, *, seed, algorithm: str, options: dict,
-                 parent: ResumePoint | None = None):
+                 parent: ResumePoint | None = None, coupled_policy=None):
         meta = {"seed": str(seed), "algorithm": algorithm,
                 "options": json.dumps(_plain(options)), "transport": "direct"}
         if parent is not None:
             meta.update(parent=str(parent.bag), resumed_at=str(parent.n_episodes))
         self.writer = BagWriter(path, metadata=meta)
+        if coupled_policy is not None:
+            self.writer.write_metadata(COUPLING_RECORD, coupling_record(coupled_policy))
         if parent is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(parent))
 

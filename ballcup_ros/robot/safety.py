@@ -304,7 +304,13 @@ class LimitCheck:
         self.checked = 0
 
     def __call__(self, weights) -> None:
-        w = np.asarray(weights, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
+        """``weights`` (n_joints, n_basis) or flat; a coupled policy's rows (n_joints, n_basis +
+        gains) are checked on their weights, the open-loop part (the coupled positions are
+        clipped into the position limits by the dmp node)."""
+        w = np.asarray(weights, dtype=float)
+        if w.ndim == 2 and w.shape[0] == self.dmp.n_joints and w.shape[1] > self.dmp.n_basis:
+            w = w[:, :self.dmp.n_basis]
+        w = w.reshape(self.dmp.n_joints, self.dmp.n_basis)
         self.dmp.weights = w
         self.checked += 1
         check_dmp(self.dmp, self.limits, dynamics=self.dynamics)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ballcup_ros.motion.coupling import CouplingFilter, CouplingGains
 from ballcup_ros.motion.dmp import DMP
+from ballcup_ros.robot.safety import ReferenceGuard
 
 __all__ = ["N_FEATURES", "CoupledPolicy", "policy_rows", "CoupledDMPSource", "perception", "expected_perception", "zero_gains"]
 
@@ -127,20 +128,25 @@ class CoupledDMPSource:
     ----------
     policy : CoupledPolicy
     settle_ticks : int
-    lower, upper : ndarray, (n_joints,), optional
-        rad: the coupled positions are clipped into them (the open-loop part is checked before).
+    limits : SafetyLimits, optional
+        The coupled reference passes :class:`ballcup_ros.robot.safety.ReferenceGuard` with them:
+        positions stopped short of the position limits (that joint's velocity and
+        acceleration then 0), velocities clipped at ``limits.velocity`` (the open-loop part is
+        checked before the movement starts). With the dmp node's limits (a velocity margin
+        below the torque node's guard) the torque node's guard never changes a coupled
+        reference, so both transports run the same one.
     """
 
     wants_observation = True
 
-    def __init__(self, policy: CoupledPolicy, settle_ticks: int = 0, lower=None, upper=None):
+    def __init__(self, policy: CoupledPolicy, settle_ticks: int = 0, limits=None):
         self.policy = policy
         _, self.q, self.qd, self.qdd = policy.dmp.rollout()
         self.n_move = len(self.q)
         self.n_ticks = self.n_move + int(settle_ticks)
         self.filter = CouplingFilter(policy.dmp.n_joints, policy.dmp.duration, policy.dmp.dt)
         self.phi = policy.gains.basis(self.filter.phase(np.arange(self.n_move) * policy.dmp.dt))
-        self.lower, self.upper = lower, upper
+        self.guard = None if limits is None else ReferenceGuard(limits)
         self._zero = np.zeros(policy.dmp.n_joints)
         self.k, self._prev_rel, self._hold = 0, None, None
         self.clipped = 0
@@ -168,18 +174,20 @@ class CoupledDMPSource:
         gains = self.policy.gains
         c = gains.term(self.phi[k], self._error(obs, k)) if gains.active else self._zero
         dy, dqd, dqdd = self.filter.reference(c)
-        q = self._clip(self.q[k] + dy)
-        ref = (q, self.qd[k] + dqd, self.qdd[k] + dqdd)
+        ref = self._guarded(self.q[k] + dy, self.qd[k] + dqd, self.qdd[k] + dqdd)
         self.filter.step(c)
         return ref
 
-    def _clip(self, q):
-        if self.lower is None:
-            return q
-        out = np.clip(q, self.lower, self.upper)
-        if not np.array_equal(out, q):
+    def _guarded(self, q, qd, qdd):
+        if self.guard is None:
+            return q, qd, qdd
+        q, qd, qdd, changed = self.guard(q, qd, qdd)
+        if changed is not None:
             self.clipped += 1
-        return out
+        return q, qd, qdd
+
+    def _clip(self, q):
+        return self._guarded(q, self._zero, self._zero)[0]
 
     def final_reference(self) -> np.ndarray:
         return self._hold if self._hold is not None else self.q[-1]

@@ -172,7 +172,7 @@ class DirectRobot:
             raise TrajectoryRejected(violations)
         settle = int(round(self.settle_time / sim.dt))
         if coupled is not None:
-            source = CoupledDMPSource(coupled, settle, lower=self.limits.lower, upper=self.limits.upper)
+            source = CoupledDMPSource(coupled, settle, limits=self.limits)
         else:
             source = TrajectorySource(q_ref, qd_ref, qdd_ref, settle)
         return run_episode(sim, ctrl, source)

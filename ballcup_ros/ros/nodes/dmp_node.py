@@ -60,8 +60,8 @@ Coupled movements (gains not all 0): each state is answered from the ball and cu
 that go with it (``coupling.sync``: ``same_stamp``, the lockstep sim's, the state waits up to
 ``coupling.wait`` s for them; ``latest``, a real arm's motion capture, the newest samples at or
 before the state's stamp, at most ``coupling.max_age`` s older): the direct path's
-CoupledDMPSource computes the reference, its positions clipped into the limits less
-position_margin. Poses missing longer, or too old, abort the motion. /dmp/start of a coupled
+CoupledDMPSource computes the reference, guarded by the limits (positions less position_margin,
+velocities within velocity_margin of the limits). Poses missing longer, or too old, abort the motion. /dmp/start of a coupled
 policy without an expected perception of the movement's length is refused.
 
 Faults: bad /joint_states and /dmp/weights are rejected with a throttled error naming the
@@ -375,7 +375,7 @@ class DmpNode(Node):
             return None, f"{START_NO_EXPECTED_YET} of the movement's {n_move} ticks (have {have})"
         gains = CouplingGains(*self.gains.shape, gains=self.gains)
         source = CoupledDMPSource(CoupledPolicy(self.dmp.copy(), gains, self.expected),
-                                  self.player.settle_ticks, lower=self.limits.lower, upper=self.limits.upper)
+                                  self.player.settle_ticks, limits=self.limits)
         source.begin(self.latest[2] if self.latest is not None else None)
         return source, None
 

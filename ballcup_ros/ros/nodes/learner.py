@@ -35,7 +35,7 @@ Calls
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
-  options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
+  coupling.enabled / .n_basis / .sigma (learn a perceptually coupled DMP: see below), options (JSON), crossing_offset, evaluate_final, robot_timeout, data_timeout (s without
   /joint_states during an episode -> aborted), gap_limit (s: longest data gap of any stream an
   episode may have and still count), max_sample_age.ball / .cup (s: a tick whose pose is
   further than this from any sample is stale: counted in the record, the episode aborted),
@@ -56,6 +56,13 @@ Real arm (no /sim/reset): after /dmp/goto_start the operator confirms on stdin (
 or a pipe) that the ball hangs still; with stdin closed or at its end the learner stops
 (exit 1) unless unattended:=true. Every explored trajectory is checked against the limits
 (position_margin, velocity_margin, torques of config/dmp.yaml) before /dmp/start.
+Coupling (coupling.enabled:=true): the weights and the gains of a perceptually coupled DMP
+(ballcup_ros.task.coupled) are learned together; first one episode of the initial DMP on this
+robot gives the expected perception (the ball relative to the rim per tick), sent on
+/dmp/expected_perception and written to the bag's ``coupling`` record, which a resumed run
+reads. The dmp node closes the loop over /ball/pose and /cup/pose (its coupling.sync:
+same_stamp on the lockstep sim, latest on a real arm's motion capture).
+
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes/            a rosbag2 bag folder (metadata.yaml + episodes_0.mcap): every topic of
                        every episode (ros2 profile, cdr, each topic's QoS), an MCAP metadata
@@ -102,7 +109,9 @@ from ballcup_ros.io.reporting import Progress, plot_episode_paths, plot_learning
 from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
 from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_class
 from ballcup_ros.learning.resume import (
-    RESUMED_RECORD, ResumeError, load_resume_point, resume_optimizer, resumed_record, state_record)
+    COUPLING_RECORD, RESUMED_RECORD, ResumeError, coupling_record, load_resume_point, resume_optimizer,
+    resumed_record, state_record)
+from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.robot.kinematics import CupKinematics
 from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejected, check_dmp
@@ -116,6 +125,7 @@ from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
 from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
+from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, expected_perception
 from ballcup_ros.ros.nodes._ros import (
     QOS_CHOICES, SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, stray_arguments, teardown)
 
@@ -135,6 +145,9 @@ SCHEMA = [
     Param("power.credit", str, "episode or time (return-to-go per basis)", one_of("episode", "time")),
     Param("power.decay", float, "per-episode factor of sigma with exploration decay",
           in_range(0.0, 1.0, lo_open=True)),
+    Param("coupling.enabled", bool, "learn a perceptually coupled DMP (weights and coupling gains)"),
+    Param("coupling.n_basis", int, "phase basis functions of the coupling gains", in_range(1, 100)),
+    Param("coupling.sigma", float, "exploration std of the coupling gains", positive),
     Param("options", str, "JSON object of further options of the algorithm", json_object('{"alpha": 0.3}')),
     Param("crossing_offset", float, "m, the reward's crossing plane above the rim plane", non_negative),
     Param("evaluate_final", bool, "run the mean policy at the end"),
@@ -170,6 +183,8 @@ def optimizer_options(params: dict) -> dict:
     opts = {"sigma": params["sigma"], "sigma_scaling": params["sigma_scaling"]}
     opts.update({k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)})
     opts.update(json.loads(params["options"]))
+    if params["coupling.enabled"]:
+        opts["coupling_sigma"] = params["coupling.sigma"]
     return opts
 
 
@@ -246,9 +261,13 @@ def _resume_point(params: dict):
         options = json.loads(meta["options"])
         params["sigma"] = float(options.pop("sigma", params["sigma"]))
         params["sigma_scaling"] = options.pop("sigma_scaling", params["sigma_scaling"])
+        params["coupling.sigma"] = float(options.pop("coupling_sigma", params["coupling.sigma"]))
         params["options"] = json.dumps(options)
         for k in [k for k in params if k.startswith(params["algorithm"] + ".")]:
             del params[k]
+    params["coupling.enabled"] = point.coupling is not None
+    if point.coupling is not None:
+        params["coupling.n_basis"] = point.coupling["n_basis"]
     if not params["dmp_file"] and meta.get("dmp_file") and Path(meta["dmp_file"]).is_file():
         params["dmp_file"] = meta["dmp_file"]
     if point.n_episodes > params["episodes"]:
@@ -265,6 +284,10 @@ def validate_parameters(node):
     ``resume_from`` or an ``output_dir`` that cannot be written."""
     params = declare_and_validate(node, SCHEMA, "learner")
     point = _resume_point(params)
+    credit = params.get("power.credit", json.loads(params["options"]).get("credit"))   # resumed: in options
+    if params["coupling.enabled"] and params["algorithm"] == "power" and credit == "time":
+        raise ParameterError("coupling.enabled", True, "false with power.credit time (the gains have no "
+                             "time credit)")
     robot = robot_from_file(params["robot_config"])
     dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"], robot.n_joints)
     _check_dmp_limits(dmp, dmp_path, robot)
@@ -359,6 +382,13 @@ class LearnerRun:
         for topic, why in self.client.sensor_qos_names().items():
             self.log.info(f"{self.node.resolve_topic_name(topic)}: {why}")
         self.log.info(f"cup pose from {self.client.cup_source}")
+        if self.params["coupling.enabled"]:
+            try:
+                self.dmp = self._coupled_policy()
+            except (RobotTimeout, RobotError, TrajectoryRejected) as exc:
+                print(f"[learner] error: the episode of the initial DMP for the coupling's expected "
+                      f"perception failed: {exc}", file=sys.stderr)
+                return 1
         optimizer, _ = optimizer_class(self.algorithm).for_learning(
             dmp=self.dmp, rng=np.random.default_rng(self.seed), **self.options)
         if self.point is not None:
@@ -372,7 +402,7 @@ class LearnerRun:
             self._open_bag()
         self.progress = Progress(self.params["episodes"])
         self.loop = LearningLoop(_Robot(self.client, self.params["robot_timeout"], self.log.error,
-                                        self.params["gap_limit"], check=LimitCheck(self.dmp, self.robot_model)),
+                                        self.params["gap_limit"], check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model)),
                                  self.dmp, optimizer, self.robot_model.cup,
                                  on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
                                  crossing_offset=self.params["crossing_offset"], first_index=self.done)
@@ -389,6 +419,21 @@ class LearnerRun:
         writer, self.writer = self.writer, None
         _write_outputs(self.run_dir, history, self.records.get("best"), time.monotonic() - t0, writer)
         return status
+
+    def _coupled_policy(self) -> CoupledPolicy:
+        """The coupled policy to learn from: the initial DMP, gains 0, and the expected
+        perception of a resumed run's bag, or else measured now: one episode of the initial DMP
+        on this robot (not learned from, not recorded in the bag but as the ``coupling``
+        record), its ball relative to the rim at every tick of the movement."""
+        n_basis = self.params["coupling.n_basis"]
+        if self.point is not None and self.point.coupling is not None:
+            expected = self.point.coupling["expected"]
+        else:
+            print("[learner] coupling: one episode of the initial DMP for the expected perception", flush=True)
+            record = self.client.run(self.dmp.weights)
+            expected = expected_perception(record, self.dmp.n_steps + 1)
+        self.client.send_expected_perception(expected)
+        return CoupledPolicy(self.dmp.copy(), CouplingGains(self.dmp.n_joints, N_FEATURES, n_basis), expected)
 
     def _learn(self, optimizer) -> tuple[int, object]:
         """The episodes (and the final evaluation); a fault ends them with status 1, keeping
@@ -430,6 +475,8 @@ class LearnerRun:
         if point is not None:
             meta.update(parent=str(point.bag), resumed_at=str(self.done))
         self.writer = BagWriter(self.run_dir / "episodes", metadata=meta)   # a rosbag2 bag folder
+        if isinstance(self.dmp, CoupledPolicy):
+            self.writer.write_metadata(COUPLING_RECORD, coupling_record(self.dmp))
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
         qos_of = {t: profile for t, (profile, _) in self.client.sensor_qos.items()}
@@ -467,7 +514,9 @@ class LearnerRun:
 
     def _on_abort(self, params_, exc, attempt) -> None:
         self.log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
-        w = np.asarray(params_, dtype=float).reshape(self.dmp.n_joints, self.dmp.n_basis)
+        policy = self.dmp.copy()
+        policy.params_flat = np.asarray(params_, dtype=float)
+        w = policy.rows if isinstance(policy, CoupledPolicy) else policy.weights
         data = {"index": len(self.loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
                 "weights_hash": weights_hash(w), "seed": self.seed, "algorithm": self.algorithm}
         publish_record(self.episode_pub, self.writer, "aborted", data, self.client.latest_js_ns or 0)
@@ -538,11 +587,14 @@ def _live_view(params: dict, point, log):
 
 def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> None:
     """Close the bag, write the plots, the summary and history.json."""
+    coupling = getattr(getattr(history, "policy", None), "gains", None)
+    gains = None if coupling is None else coupling.gains
     if writer is not None:
         writer.write_metadata("run", {"episodes": str(len(history.returns)),
                                       "first_catch": json.dumps(history.first_catch),
                                       "regular_success": json.dumps(history.regular_success),
-                                      "final_weights": json.dumps(history.weights.ravel().tolist())})
+                                      "final_weights": json.dumps(history.weights.ravel().tolist()),
+                                      **({"final_gains": json.dumps(gains.ravel().tolist())} if gains is not None else {})})
         writer.close()
     plot_learning_curve(history.returns, history.successes, run_dir / "learning_curve.png",
                         algorithm=history.algorithm, seed=history.seed,
@@ -561,6 +613,7 @@ def _write_outputs(run_dir: Path, history, best, wall_time: float, writer) -> No
         "returns": history.returns.tolist(), "successes": history.successes.tolist(),
         "first_catch": history.first_catch, "regular_success": history.regular_success,
         "final_weights": history.weights.tolist(),
+        **({"final_gains": gains.tolist()} if gains is not None else {}),
         "evaluation": None if history.evaluation is None else {
             "return": history.evaluation.reward, "success": history.evaluation.success,
             "miss_distance": history.evaluation.miss_distance}}, indent=1))
