@@ -15,7 +15,7 @@ Writes docs/robustness.md and docs/robustness.json (the hand-written text after 
 (same seed, episodes, evaluation, variant, simulator: learning is deterministic under its seed)
 and runs only the rest.
 usage: python benchmarks/bench_robust.py [--seeds 10] [--first-seed 10] [--episodes 100] [--eval 20] [--workers 2]
-       [--variants plain,coupled,plain/k3,coupled/k3] [--reuse] [--out docs/robustness.md]
+       [--variants plain,coupled,plain/k3,coupled/k3,plain/re3,...] [--reuse] [--figure] [--out docs/robustness.md]
 """
 from __future__ import annotations
 
@@ -40,7 +40,10 @@ LEARN_SIM_SEED0 = 20_000
 
 #: variant name -> (coupled, rollouts per sample)
 VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3),
-            "plain+gains": (True, 1), "plain+gains/s30": (True, 1)}
+            "plain+gains": (True, 1), "plain+gains/s30": (True, 1), "plain/re2": (False, 1),
+            "plain/re3": (False, 1)}
+#: variants that re-run PoWER's best stored rollout every m-th episode (``reevaluate_every=m``)
+REEVALUATE = {"plain/re2": 2, "plain/re3": 3}
 #: the gains' exploration std of a variant, where not the default (DEFAULT_COUPLING_SIGMA)
 COUPLING_SIGMA = {"plain+gains/s30": 30.0}
 #: variants that first learn the plain DMP on the deterministic simulator (``--episodes``), then
@@ -65,7 +68,7 @@ def one_run(job):
         h.successes = np.concatenate([first.successes, h.successes])     # both stages, in order
     else:
         h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, coupling=coupled or None,
-                  rollouts_per_sample=k)
+                  rollouts_per_sample=k, reevaluate_every=REEVALUATE.get(variant, 0))
     robot = DirectRobot(BallCupSim())
     nominal = bool(evaluate(robot.run(h.policy), robot.cup_geometry).success)
     return {"seed": seed, "perturbed": perturbed, "variant": variant, "episodes": episodes, "eval": n_eval,
@@ -161,7 +164,7 @@ def _jobs(args) -> list[tuple]:
     jobs = []
     for variant in args.variants:
         for perturbed in (False, True):
-            if not perturbed and (VARIANTS[variant][1] > 1 or variant in TWO_STAGE):
+            if not perturbed and (VARIANTS[variant][1] > 1 or variant in TWO_STAGE or variant in REEVALUATE):
                 continue
             jobs += [(s, args.episodes, perturbed, variant, args.eval)
                      for s in range(args.first_seed, args.first_seed + args.seeds)]
@@ -221,7 +224,9 @@ def report(results, args, wall) -> str:
         "docs/dmp.md), `plain+gains` the plain DMP on the deterministic simulator, then from its final "
         "policy only the gains (the weights' exploration off; `/s30`: gains' std 30 instead of 300) for as many episodes again on the simulator "
         "named (its episode counts run over both stages, 2x the budget), `/k3` three episodes per explored parameter vector, their mean return told to "
-        "PoWER (`rollouts_per_sample=3`, same episode budget). Learning on the perturbed simulator draws "
+        "PoWER (`rollouts_per_sample=3`, same episode budget), `/re2`, `/re3` every 2nd or 3rd episode re-runs "
+        "PoWER's best stored rollout and ranks its memory by the mean return of each entry's evaluations "
+        "(`reevaluate_every`, same episode budget). Learning on the perturbed simulator draws "
         f"new perturbations every episode (simulator seed {LEARN_SIM_SEED0} + run seed). Every final mean "
         f"policy is run on the nominal simulator and on the same {args.eval} perturbed simulators "
         "(perturbation seeds 10000.., as in docs/algorithms.md). Episode counts: median [IQR] over seeds, "

@@ -382,3 +382,49 @@ def test_time_credit_state_round_trip_and_bad_credit():
             ref.tell(ref.ask(), 0.5, credit=bad)
     with pytest.raises(ValueError, match="credit"):
         PoWER(np.zeros(2), sigma=1.0, credit="step")
+
+
+def test_retell_ranks_the_memory_by_the_mean_of_each_entrys_evaluations():
+    """Re-evaluating the best rollout of a noisy robot: its return becomes the mean of its
+    evaluations, the memory is re-ranked, the mean is the return-weighted memory again."""
+    import numpy as np
+    from ballcup_ros.learning.power import PoWER
+    opt = PoWER(np.zeros(2), rng=np.random.default_rng(0), sigma=1.0, n_best=3)
+    opt.tell(np.array([1.0, 0.0]), 1.0)          # a lucky one
+    opt.tell(np.array([0.0, 1.0]), 0.8)
+    assert np.array_equal(opt.reevaluation_params(), [1.0, 0.0])
+    opt.retell(np.array([1.0, 0.0]), 0.2)        # its luck did not repeat: mean 0.6
+    assert opt.memory_returns.tolist() == [0.8, 0.6]
+    assert opt.memory_evaluations == [1, 2]
+    assert np.allclose(opt.mean, (0.8 * np.array([0.0, 1.0]) + 0.6 * np.array([1.0, 0.0])) / 1.4)
+    assert opt.n_episodes == 3
+    state = opt.state_dict()
+    again = PoWER(np.zeros(2), rng=np.random.default_rng(0), sigma=1.0, n_best=3)
+    again.load_state_dict(state)
+    assert again.memory_evaluations == [1, 2] and np.array_equal(again.mean, opt.mean)
+    with pytest.raises(ValueError, match="not in the memory"):
+        opt.retell(np.array([5.0, 5.0]), 0.1)
+    with pytest.raises(ValueError, match="empty"):
+        PoWER(np.zeros(2), sigma=1.0).reevaluation_params()
+
+
+def test_learning_with_reevaluation_is_deterministic_and_resumes(tmp_path):
+    import numpy as np
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.sim.simulator import BallCupSim
+
+    def sim():
+        return BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(5))
+    whole = learn(6, seed=3, sim=sim(), reevaluate_every=3, evaluate_final=False, record=tmp_path / "a.mcap")
+    again = learn(6, seed=3, sim=sim(), reevaluate_every=3, evaluate_final=False)
+    assert np.array_equal(whole.returns, again.returns) and np.array_equal(whole.weights, again.weights)
+    assert [bool(e.details.get("reevaluated")) for e in whole.episodes] == [False, False, True] * 2
+    # resumed (on the nominal sim: a perturbed sim's draws restart with the process) mid-cadence
+    nominal = learn(6, seed=3, reevaluate_every=3, evaluate_final=False)
+    learn(4, seed=3, reevaluate_every=3, evaluate_final=False, record=tmp_path / "part.mcap")
+    resumed = learn(6, reevaluate_every=3, evaluate_final=False, resume_from=tmp_path / "part.mcap")
+    assert np.array_equal(resumed.returns, nominal.returns) and np.array_equal(resumed.weights, nominal.weights)
+    with pytest.raises(ValueError, match="reevaluate_every"):
+        learn(2, reevaluate_every=1)
+    with pytest.raises(ValueError, match="cannot re-evaluate"):
+        learn(2, algorithm="reinforce", reevaluate_every=2)

@@ -198,13 +198,18 @@ class LearningLoop:
         Episodes run with each asked parameter vector, >= 1 (default 1): the optimizer is told
         their mean return, a less noisy one where the robot or the toy varies from episode
         to episode. Each is an episode of its own in the logs. Only with ``credit="episode"``.
+    reevaluate_every : int
+        0 (default): every step explores. m > 0: every m-th episode (counted over the whole
+        run, so a resumed run keeps the cadence) runs the optimizer's best stored rollout
+        again (``reevaluation_params``) and reports it with ``retell``, which ranks the memory
+        by the mean return of each entry's evaluations (PoWER; log ``details["reevaluated"]``).
     """
 
     def __init__(self, robot, dmp: DMP, optimizer: EpisodicOptimizer, cup, *,
                  on_episode: Callable | None = None, on_abort: Callable | None = None,
                  max_attempts: int = 5, weights_only: bool = False,
                  crossing_offset: float | None = None, first_index: int = 0,
-                 keep_records: bool = False, rollouts_per_sample: int = 1):
+                 keep_records: bool = False, rollouts_per_sample: int = 1, reevaluate_every: int = 0):
         if not optimizer.in_episode and optimizer.n_params != dmp.n_params:
             raise ValueError(f"optimizer has {optimizer.n_params} parameters, the policy {dmp.n_params}")
         if (isinstance(rollouts_per_sample, bool) or not isinstance(rollouts_per_sample, (int, np.integer))
@@ -213,6 +218,15 @@ class LearningLoop:
         if rollouts_per_sample > 1 and (optimizer.in_episode or getattr(optimizer, "uses_credit", False)):
             raise ValueError("rollouts_per_sample > 1: only for an episodic optimizer with credit='episode'")
         self.rollouts_per_sample = int(rollouts_per_sample)
+        if (isinstance(reevaluate_every, bool) or not isinstance(reevaluate_every, (int, np.integer))
+                or reevaluate_every < 0 or reevaluate_every == 1):
+            raise ValueError(f"reevaluate_every must be 0 (off) or an integer >= 2, got {reevaluate_every!r}")
+        if reevaluate_every and not hasattr(optimizer, "retell"):
+            raise ValueError(f"reevaluate_every: the {type(optimizer).__name__} optimizer cannot re-evaluate "
+                             "its rollouts (PoWER can)")
+        if reevaluate_every and (rollouts_per_sample > 1 or getattr(optimizer, "uses_credit", False)):
+            raise ValueError("reevaluate_every: not with rollouts_per_sample > 1 or credit='time'")
+        self.reevaluate_every = int(reevaluate_every)
         self.robot, self.optimizer, self.cup = robot, optimizer, cup
         self.dmp = None if dmp is None else dmp.copy()
         self.on_episode, self.on_abort = on_episode, on_abort
@@ -261,7 +275,15 @@ class LearningLoop:
 
     def step(self) -> EpisodeLog:
         """One learning sample: ask, run (retrying aborts) ``rollouts_per_sample`` episodes,
-        score, tell; returns the last episode's log."""
+        score, tell; returns the last episode's log. Every ``reevaluate_every``-th episode
+        re-runs the best stored rollout instead and retells it."""
+        m = self.reevaluate_every
+        if m and (self.first_index + len(self.logs) + 1) % m == 0 and self.optimizer.memory:
+            params = self.optimizer.reevaluation_params()
+            log = self._episode(params)
+            log.details["reevaluated"] = True
+            self.optimizer.retell(params, max(log.reward, 0.0))
+            return log
         params = self.optimizer.ask()
         logs = [self._episode(params) for _ in range(self.rollouts_per_sample)]
         if getattr(self.optimizer, "uses_credit", False):
@@ -340,7 +362,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
           record=None, resume_from=None, coupling=None, rollouts_per_sample: int = 1,
-          **options) -> History:
+          reevaluate_every: int = 0, **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
     Runs the same episodes as the learner node: the same initial DMP, reward, settle time
@@ -391,6 +413,9 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         Episodes per explored parameter vector, their mean return told to the optimizer
         (:class:`LearningLoop`); ``episodes`` stays the count of episodes run (the last sample
         may be cut short). Not with ``resume_from``/``record`` yet.
+    reevaluate_every : int
+        0 (off) or m >= 2: every m-th episode re-runs PoWER's best stored rollout and ranks its
+        memory by mean returns (:class:`LearningLoop`); robust search on a perturbed ``sim``.
     **options
         Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
         e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
@@ -441,7 +466,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     try:
         loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
                             crossing_offset=crossing_offset, first_index=done,
-                            rollouts_per_sample=rollouts_per_sample)
+                            rollouts_per_sample=rollouts_per_sample, reevaluate_every=reevaluate_every)
         while len(loop.logs) < episodes - done:
             loop.rollouts_per_sample = min(rollouts_per_sample, episodes - done - len(loop.logs))
             log = loop.step()

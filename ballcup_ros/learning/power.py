@@ -150,6 +150,7 @@ class PoWER(EpisodicOptimizer):
         self._mem_returns: List[float] = []
         self._mem_episodes: List[int] = []
         self._mem_credit: List[np.ndarray] = []      # credit="time" only
+        self._mem_counts: List[int] = []             # evaluations averaged into each return
 
     @staticmethod
     def _check_sigma(value, name: str, n: int):
@@ -195,6 +196,51 @@ class PoWER(EpisodicOptimizer):
         """Returns in the memory, best first, shape (len(memory),)."""
         return np.array(self._mem_returns, dtype=float)
 
+    @property
+    def memory_evaluations(self) -> List[int]:
+        """Episodes averaged into each memory entry's return, best first (1 unless re-evaluated)."""
+        return list(self._mem_counts)
+
+    def reevaluation_params(self) -> np.ndarray:
+        """The parameters worth running again on a noisy robot: the memory's best entry, the one
+        most likely kept by a lucky return (a copy). ValueError with an empty memory."""
+        if not self._mem_params:
+            raise ValueError("reevaluation_params: the memory is empty (no rollout told yet)")
+        return self._mem_params[0].copy()
+
+    def retell(self, params, ret: float) -> None:
+        """Report a re-evaluation of a memory entry (:meth:`reevaluation_params`): its return
+        becomes the mean of all its evaluations, the memory is re-ranked and the mean is
+        updated from it (an episode of the count, no new entry). ``credit="episode"`` only.
+
+        Robust policy search on a randomised robot: a rollout kept for one lucky return is
+        down-weighted once its luck does not repeat."""
+        if self.uses_credit:
+            raise ValueError("retell: not with credit='time'")
+        p = np.asarray(params, dtype=float)
+        i = next((i for i, m in enumerate(self._mem_params) if np.array_equal(m, p)), None)
+        if i is None:
+            raise ValueError("retell: params are not in the memory (ask reevaluation_params)")
+        r = max(float(ret), 0.0) if self._negative_returns == "clip" else float(ret)
+        if not np.isfinite(r) or r < 0.0:
+            raise ValueError(f"ret: got {ret!r}; PoWER needs finite returns >= 0")
+        n = self._mem_counts[i]
+        mean_return = (self._mem_returns[i] * n + r) / (n + 1)
+        entry = (self._mem_params.pop(i), self._mem_episodes.pop(i), n + 1)
+        self._mem_returns.pop(i)
+        self._mem_counts.pop(i)
+        j = 0
+        while j < len(self._mem_returns) and self._mem_returns[j] >= mean_return:
+            j += 1
+        self._mem_params.insert(j, entry[0])
+        self._mem_returns.insert(j, mean_return)
+        self._mem_episodes.insert(j, entry[1])
+        self._mem_counts.insert(j, entry[2])
+        self._update_mean()
+        if self._exploration == "decay":
+            self._sigma = np.maximum(self._sigma0 * self._decay ** (self._n_episodes + 1), self._sigma_min)
+        self._n_episodes += 1
+
     def update_weights(self) -> np.ndarray:
         """Normalised weights the last update gave to the memory entries (best first),
         shape (len(memory),); 0 for discarded entries, all 0 when every return is 0."""
@@ -236,7 +282,13 @@ class PoWER(EpisodicOptimizer):
                                  f"(or negative_returns='clip' to store them as 0)")
             ret = 0.0
         self._insert(params, ret, self._n_episodes, credit)
+        self._update_mean()
+        if self._exploration == "decay":
+            k = self._n_episodes + 1
+            self._sigma = np.maximum(self._sigma0 * self._decay ** k, self._sigma_min)
 
+    def _update_mean(self) -> None:
+        """The update from the memory: mean (and an adaptive sigma)."""
         theta = self._mean
         returns = np.array(self._mem_returns, dtype=float)
         w = self._weights(returns)
@@ -259,9 +311,6 @@ class PoWER(EpisodicOptimizer):
                 lo, hi = self._adapt_bounds
                 var0 = self._sigma0 ** 2
                 self._sigma = np.sqrt(np.clip(var, lo * var0, hi * var0))
-        if self._exploration == "decay":
-            k = self._n_episodes + 1
-            self._sigma = np.maximum(self._sigma0 * self._decay ** k, self._sigma_min)
 
     def _insert(self, params: np.ndarray, ret: float, episode: int,
                 credit: np.ndarray | None = None) -> None:
@@ -274,15 +323,17 @@ class PoWER(EpisodicOptimizer):
         self._mem_params.insert(i, params.copy())
         self._mem_returns.insert(i, float(ret))
         self._mem_episodes.insert(i, int(episode))
+        self._mem_counts.insert(i, 1)
         if self.uses_credit:
             self._mem_credit.insert(i, np.ones(self.n_params) if credit is None else credit.copy())
         del self._mem_params[self._n_best:], self._mem_returns[self._n_best:], \
-            self._mem_episodes[self._n_best:], self._mem_credit[self._n_best:]
+            self._mem_episodes[self._n_best:], self._mem_credit[self._n_best:], self._mem_counts[self._n_best:]
 
     def _algorithm_state(self) -> Dict[str, Any]:
         return {
             "sigma": self._sigma.tolist(),
             "memory": [{"params": p.tolist(), "return": r, "episode": e,
+                        **({"evaluations": self._mem_counts[i]} if self._mem_counts[i] != 1 else {}),
                         **({"credit": self._mem_credit[i].tolist()} if self.uses_credit else {})}
                        for i, (p, r, e) in enumerate(zip(self._mem_params, self._mem_returns,
                                                          self._mem_episodes))],
@@ -316,3 +367,4 @@ class PoWER(EpisodicOptimizer):
         self._mem_params = params
         self._mem_returns = [float(m["return"]) for m in mem]
         self._mem_episodes = [int(m["episode"]) for m in mem]
+        self._mem_counts = [int(m.get("evaluations", 1)) for m in mem]

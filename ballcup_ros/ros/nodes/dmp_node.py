@@ -74,9 +74,11 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections import deque
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -171,6 +173,8 @@ class DmpNode(Node):
         self.silence = SilenceDetector(p["state_timeout"])
         self.weights = self.dmp.weights.copy()
         self.gains = None                   # (n_joints, 6, n_gain_basis) of a coupled policy
+        self._coupled = False               # coupled_weights, read per pose sample
+        self._recent_poses = []             # (bytes of the last samples, PoseBuffer) per stream
         self.expected = None                # (n_ticks, 6): its expected perception
         self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
         self.perception = PerceptionJoin(p["coupling.sync"], p["coupling.max_age"])
@@ -188,8 +192,10 @@ class DmpNode(Node):
         self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
         self.create_subscription(Float64MultiArray, DMP_EXPECTED_PERCEPTION, self._on_expected, qos("latched"))
         pose_qos = qos("state") if p["qos.poses"] == "reliable" else qos("sensor")
-        self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos)
-        self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos)
+        # raw: a plain DMP's motions never look at the poses, so they cost only the take
+        # (~3 us, not ~27 us for a typed one); decoded while coupled weights are loaded
+        self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos, raw=True)
+        self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos, raw=True)
         self.create_subscription(JointState, JOINT_STATES, self._on_state,
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_service(Trigger, DMP_START, self._on_start)
@@ -216,6 +222,12 @@ class DmpNode(Node):
             self._reject_weights("/dmp/weights", exc)
             return
         self.weights, self.gains = w, gains
+        if self.coupled_weights and not self._coupled:
+            for recent, buffer in self._recent_poses:      # e.g. the reset state's poses
+                for data in recent:
+                    self._keep_pose(buffer, data)
+                recent.clear()
+        self._coupled = self.coupled_weights
         self.weights_seq += 1
         self.weights_digest = weights_hash(policy_rows(w, gains))
 
@@ -230,17 +242,37 @@ class DmpNode(Node):
         if self._warn_weights(str(exc)):
             self.get_logger().error(f"{topic} rejected: {exc} ({self.stats['rejected_weights']} rejected so far)")
 
+    @property
+    def coupled_weights(self) -> bool:
+        """The loaded weights have coupling gains that are not all 0."""
+        return self.gains is not None and bool(np.any(self.gains))
+
     def _pose_keeper(self, buffer):
-        def keep(msg):
-            p, o = msg.pose.position, msg.pose.orientation
-            pose = (p.x, p.y, p.z, o.w, o.x, o.y, o.z)
-            if not math.isfinite(sum(pose)):
-                self.stats["rejected_poses"] += 1
+        recent = deque(maxlen=16)           # the last samples' bytes, for weights turning coupled
+        self._recent_poses.append((recent, buffer))
+
+        def keep(data: bytes):
+            if not self._coupled:
+                recent.append(data)
                 return
-            buffer.add(stamp_to_ns(msg.header.stamp), pose)
+            self._keep_pose(buffer, data)
             if self._pending is not None:
                 self._answer_coupled()
         return keep
+
+    def _keep_pose(self, buffer, data: bytes) -> None:
+        try:
+            msg = deserialize_message(data, PoseStamped)
+        except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample
+            msg = None
+        pose = None
+        if msg is not None:
+            p, o = msg.pose.position, msg.pose.orientation
+            pose = (p.x, p.y, p.z, o.w, o.x, o.y, o.z)
+        if pose is None or not math.isfinite(sum(pose)):
+            self.stats["rejected_poses"] += 1
+            return
+        buffer.add(stamp_to_ns(msg.header.stamp), pose)
 
     def _on_state(self, msg):
         try:
@@ -367,7 +399,7 @@ class DmpNode(Node):
     def _coupled_source(self):
         """(CoupledDMPSource begun, None) for coupled weights, (None, None) for plain ones (or
         gains all 0: the same reference), (None, why) when the expected perception is missing."""
-        if self.gains is None or not np.any(self.gains):
+        if not self.coupled_weights:
             return None, None
         n_move = self.dmp.n_steps + 1
         if self.expected is None or len(self.expected) != n_move:
