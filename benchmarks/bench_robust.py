@@ -14,7 +14,7 @@ Writes docs/robustness.md and docs/robustness.json (the hand-written text after 
 ``bench_robust:end`` marker is kept). ``--reuse`` keeps the runs of the previous json that match
 (same seed, episodes, evaluation, variant, simulator: learning is deterministic under its seed)
 and runs only the rest.
-usage: python benchmarks/bench_robust.py [--seeds 10] [--first-seed 10] [--episodes 100] [--eval 20] [--workers 2]
+usage: python benchmarks/bench_robust.py [--quick] [--seeds 10] [--first-seed 10] [--episodes 100] [--eval 20] [--workers 2]
        [--variants plain,coupled,plain/k3,coupled/k3,plain/re3,...] [--reuse] [--figure] [--out docs/robustness.md]
 """
 from __future__ import annotations
@@ -42,6 +42,8 @@ LEARN_SIM_SEED0 = 20_000
 VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3),
             "plain+gains": (True, 1), "plain+gains/s30": (True, 1), "plain/re2": (False, 1),
             "plain/re3": (False, 1)}
+#: the variants of ``--quick``: one of each kind of mechanism
+QUICK_VARIANTS = ("plain", "coupled/k3", "plain/re2")
 #: variants that re-run PoWER's best stored rollout every m-th episode (``reevaluate_every=m``)
 REEVALUATE = {"plain/re2": 2, "plain/re3": 3}
 #: the gains' exploration std of a variant, where not the default (DEFAULT_COUPLING_SIGMA)
@@ -282,7 +284,14 @@ def main(argv=None) -> int:
                     help="catch rate against perturbation size (docs/figures/robustness_vs_size.png)")
     ap.add_argument("--figure-eval", type=int, default=10, help="episodes per perturbation size and policy")
     ap.add_argument("--out", default=str(DOCS / "robustness.md"), help="markdown output (a .json beside it)")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: 1 seed, 2 episodes, 1 evaluation episode, one worker, the variants "
+                    f"{','.join(QUICK_VARIANTS)} (unless --variants is given), with the figure")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.seeds, args.episodes, args.eval, args.workers, args.figure, args.figure_eval = 1, 2, 1, 1, True, 1
+        if "--variants" not in " ".join(argv or sys.argv[1:]):
+            args.variants = ",".join(QUICK_VARIANTS)
     args.variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in args.variants if v not in VARIANTS]
     if unknown or not args.variants:

@@ -50,19 +50,19 @@ def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(mo
 
 def test_robustness_benchmark_smoke_run_reports_every_variant_and_reuses_runs(spawn, tmp_path):
     out = tmp_path / "robustness.md"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_robust.py"), "--seeds", "1", "--episodes", "2",
-           "--eval", "1", "--workers", "1", "--out", str(out)]
-    child = spawn.run(cmd + ["--variants", "plain,coupled/k3", "--figure", "--figure-eval", "1"], timeout=600)
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_robust.py"), "--quick", "--out", str(out)]
+    child = spawn.run(cmd, timeout=600)
     assert child.returncode == 0, child.output()
     assert (tmp_path / "robustness_vs_size.png").stat().st_size > 0
     text = out.read_text()
     assert "| plain, perturbed | " in text              # the catch rate per perturbation size
     assert "| plain | deterministic | " in text and "| plain | perturbed | " in text
     assert "| coupled/k3 | perturbed | " in text and "| coupled/k3 | deterministic |" not in text
+    assert "| plain/re2 | perturbed | " in text
     import json
     runs = json.loads(out.with_suffix(".json").read_text())
     assert sorted((r["variant"], r["perturbed"]) for r in runs) == [
-        ("coupled/k3", True), ("plain", False), ("plain", True)]
+        ("coupled/k3", True), ("plain", False), ("plain", True), ("plain/re2", True)]
     assert all(len(r["successes"]) == 2 for r in runs)
     again = spawn.run(cmd + ["--variants", "plain", "--reuse"], timeout=300)
     assert again.returncode == 0 and "2 runs: 2 reused, 0 to run" in again.stdout(), again.output()

@@ -163,3 +163,23 @@ def test_a_coupled_run_resumes_bit_for_bit(tmp_path):
     learn(2, seed=2, evaluate_final=False, record=tmp_path / "plain.mcap")
     with pytest.raises(ValueError, match="plain DMP's run"):
         learn(4, coupling=True, resume_from=tmp_path / "plain.mcap")
+
+
+def test_the_expected_perception_of_a_record_at_another_rate_is_resampled_onto_the_ticks(nominal):
+    """A real arm's driver at 250 Hz records every other tick of the 500 Hz movement: the
+    expected features are interpolated onto the DMP's ticks (0.1 mm from the full-rate ones on
+    average, 3 mm at most); a record at the ticks' rate is taken as it is; one too short is refused."""
+    import dataclasses
+    dmp, record, expected = nominal
+    n = len(expected)
+    every_other = dataclasses.replace(record, t=record.t[::2], ball_pos=record.ball_pos[::2],
+                                      cup_pos=record.cup_pos[::2])
+    resampled = expected_perception(every_other, n, dt=dmp.dt)
+    assert resampled.shape == (n, N_FEATURES)
+    off = np.abs(resampled[:, :3] - expected[:, :3])
+    assert off.max() < 3e-3 and off.mean() < 1e-4          # m: the ball's fastest turns within 3 mm
+    assert np.array_equal(expected_perception(record, n, dt=dmp.dt), expected)
+    short = dataclasses.replace(every_other, t=every_other.t[:500], ball_pos=every_other.ball_pos[:500],
+                                cup_pos=every_other.cup_pos[:500])
+    with pytest.raises(ValueError, match="ends at"):
+        expected_perception(short, n, dt=dmp.dt)

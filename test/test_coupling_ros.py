@@ -45,6 +45,7 @@ def test_a_coupled_episode_over_topics_is_the_direct_one_bit_for_bit(shipped_gra
     assert len(ros) == len(direct)
     for key in ("q", "qd", "q_ref", "ball_pos", "cup_pos"):
         assert np.array_equal(getattr(ros, key), getattr(direct, key)), key
+    assert not shipped_graph.robot._js and shipped_graph.robot.latest_state() is not None   # nothing kept
 
 
 def test_gains_zero_run_as_the_plain_dmp(shipped_graph, coupled):

@@ -146,5 +146,5 @@ def test_a_coupled_motion_is_sampled_from_its_source_and_lost_states_step_it():
     assert player.wants_observation
     assert player.answer(1_000_000, "o0").q[0] == 1.0
     assert player.answer(1_000_000 + 3 * 2_000_000, "o3").q[0] == 4.0     # two states lost: stepped too
-    assert source.seen == ["o0", "o3", "o3", "o3"]
+    assert source.seen == ["o0", None, None, "o3"]
     assert player.answer(1_000_000 + 2_000_000, "late") is None          # already answered

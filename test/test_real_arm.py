@@ -61,9 +61,10 @@ def _arm(spawn, env, tmp_path, *extra, name="arm"):
     return child, stats
 
 
-def _controllers(spawn, env):
+def _controllers(spawn, env, *dmp_params):
+    dmp_args = [a for p in dmp_params for a in ("-p", p)]
     children = [spawn.exe("torque", "--ros-args", "-p", "timing:=realtime", env=env),
-                spawn.exe("dmp", env=env)]
+                spawn.exe("dmp", *(["--ros-args", *dmp_args] if dmp_args else []), env=env)]
     for child in children:
         child.wait_for("ready", timeout=30, stream="stderr")
     return children
@@ -189,6 +190,35 @@ def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, f
     rms = _tracking_rms(_run_dir(out) / "episodes")
     figures["independent arm, links +10 % mass: tracking RMS [rad]"] = round(rms[0], 4)
     assert rms[0] <= TRACKING_RMS
+    for child in (*controllers, arm):
+        assert child.stop() == 0 and not child.killed, child.output()
+
+
+def test_a_coupled_dmp_closes_the_loop_over_the_stand_ins_motion_capture(spawn, ros_env, free_domain_id,
+                                                                        tmp_path):
+    """``learner coupling.enabled:=true`` on the stand-in: the expected perception from one
+    episode of the initial DMP, then a coupled episode that the dmp node answers tick by tick
+    from the newest best-effort mocap samples at or before each joint state
+    (``coupling.sync:=latest``; mocap at 120 Hz on its own timer, 4 ms late): it runs to the
+    end, none aborted, the gains exploring (small, so the stand-in's arm stays gentle)."""
+    from ballcup_ros.io.bag import BagReader
+    env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    arm, stats = _arm(spawn, env, tmp_path)
+    controllers = _controllers(spawn, env, "coupling.sync:=latest", "qos.poses:=best_effort")
+    out = tmp_path / "runs"
+    learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "coupling.enabled:=true",
+                       "coupling.sigma:=1.0")
+    _operate(learner, 4, timeout=150)
+    _finish(learner, 60)
+    _skip_unless_real_time(stats, "a coupled episode on the stand-in")
+    assert learner.returncode == 0, learner.output()
+    assert "expected perception" in learner.stdout()
+    bag = BagReader(_run_dir(out) / "episodes")
+    eps = _records(bag, "episode")
+    assert [(e["kind"], e["coupled"]) for e in eps] == [("explore", True)] and not _records(bag, "aborted"), eps
+    assert bag.metadata("coupling")
+    assert "aborted" not in controllers[1].stderr(), controllers[1].stderr()
+    assert "safety stop" not in controllers[0].stderr()
     for child in (*controllers, arm):
         assert child.stop() == 0 and not child.killed, child.output()
 

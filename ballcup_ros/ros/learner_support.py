@@ -32,6 +32,7 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
         "t_c": log.t_c, "miss_distance": log.miss_distance, "seed": seed, "algorithm": algorithm,
         "attempts": log.attempts, "wall_time": round(log.wall_time, 4),
         "weights_hash": start.get("weights_hash"),
+        "coupled": start.get("coupled"),
         "first_stamp_ns": info.get("first_stamp_ns"),
         "last_stamp_ns": info.get("done", {}).get("last_stamp_ns"),
         "dmp": {k: start.get(k) for k in ("start", "goal", "duration", "n_basis", "dmp_file")},

@@ -34,14 +34,36 @@ def perception(ball_pos, cup_pos, dt: float) -> np.ndarray:
     return np.hstack([rel, rate])
 
 
-def expected_perception(record, n_ticks: int) -> np.ndarray:
-    """The expected features (n_ticks, 6) from a reference episode's record (its first
-    ``n_ticks`` rows)."""
-    dt = float(record.t[1] - record.t[0])
-    feats = perception(record.ball_pos, record.cup_pos, dt)
-    if len(feats) < n_ticks:
-        raise ValueError(f"the reference record has {len(feats)} rows, the movement {n_ticks} ticks")
-    return feats[:n_ticks].copy()
+def expected_perception(record, n_ticks: int, dt: Optional[float] = None) -> np.ndarray:
+    """The expected features (n_ticks, 6) at the movement's control ticks ``k dt`` from a
+    reference episode's record.
+
+    A record with a row per tick (the simulator, a driver at the DMP's rate) gives its first
+    ``n_ticks`` rows as they are; one at another rate (a real arm's driver at 250 Hz, say) is
+    interpolated onto the ticks first (the ball minus the rim centre, linearly; its rate by
+    the backward difference over one tick).
+
+    Parameters
+    ----------
+    record : EpisodeRecord
+        ``t`` (s from the movement's start), ``ball_pos``, ``cup_pos``.
+    n_ticks : int
+        The movement's control ticks (``dmp.n_steps + 1``).
+    dt : float, optional
+        s, the control period; default the record's first step.
+    """
+    t = np.asarray(record.t, dtype=float)
+    dt = float(t[1] - t[0]) if dt is None else float(dt)
+    grid = np.arange(n_ticks) * dt
+    if len(t) >= n_ticks and np.all(np.abs(t[:n_ticks] - grid) < 1e-9):
+        return perception(record.ball_pos[:n_ticks], record.cup_pos[:n_ticks], dt)
+    if t[-1] < grid[-1] - 1e-9:
+        raise ValueError(f"the reference record ends at {t[-1]:.3f} s, before the movement's last tick "
+                         f"at {grid[-1]:.3f} s")
+    rel = np.asarray(record.ball_pos, dtype=float) - np.asarray(record.cup_pos, dtype=float)
+    ok = np.all(np.isfinite(rel), axis=1)
+    on_grid = np.stack([np.interp(grid, t[ok], rel[ok, i]) for i in range(3)], axis=1)
+    return perception(on_grid, np.zeros_like(on_grid), dt)
 
 
 def policy_rows(weights: np.ndarray, gains: Optional[np.ndarray] = None) -> np.ndarray:
@@ -148,19 +170,30 @@ class CoupledDMPSource:
         self.phi = policy.gains.basis(self.filter.phase(np.arange(self.n_move) * policy.dmp.dt))
         self.guard = None if limits is None else ReferenceGuard(limits)
         self._zero = np.zeros(policy.dmp.n_joints)
-        self.k, self._prev_rel, self._hold = 0, None, None
+        self.k, self._prev_rel, self._prev_k, self._hold = 0, None, None, None
+        self._last_error = np.zeros(N_FEATURES)
         self.clipped = 0
 
     def begin(self, q0) -> None:
-        self.k, self._prev_rel, self._hold = 0, None, None
+        self.k, self._prev_rel, self._prev_k, self._hold = 0, None, None, None
+        self._last_error = np.zeros(N_FEATURES)
         self.filter.reset()
         self.clipped = 0
 
     def _error(self, obs, k: int) -> np.ndarray:
+        """The perceived features minus the expected ones at tick ``k``; without an
+        observation (a tick whose state the robot did not send: a driver slower than the
+        DMP's rate) the last error held. The rate is over the ticks since the last observation."""
+        if obs is None:
+            return self._last_error
         rel = obs.ball_pos - obs.cup_pos
-        rate = self._zero[:3] if self._prev_rel is None else (rel - self._prev_rel) / self.policy.dmp.dt
-        self._prev_rel = rel.copy()
-        return np.concatenate([rel, rate]) - self.policy.expected[k]
+        if self._prev_rel is None:
+            rate = self._zero[:3]
+        else:
+            rate = (rel - self._prev_rel) / (self.policy.dmp.dt * (k - self._prev_k))
+        self._prev_rel, self._prev_k = rel.copy(), k
+        self._last_error = np.concatenate([rel, rate]) - self.policy.expected[k]
+        return self._last_error
 
     def tick(self, obs):
         k = self.k

@@ -46,6 +46,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from ballcup_ros.common.gc_pause import collection_paused
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
@@ -117,6 +118,7 @@ class RosRobot:
         self.cup_source, self.cup_from_q = cup_source, cup_from_q
         self.max_clock_skew_ns = int(round(max_clock_skew * 1e9))
         self._js: list[tuple[int, JointState]] = []      # (stamp ns, message) in arrival order
+        self._last_js: Optional[tuple[int, JointState]] = None   # kept when an episode's are dropped
         self._decoded: dict[str, list] = {"ball": [], "cup": [], "ref": []}
         #: wall-clock arrival times (ns) of the kept samples, parallel to _js and _decoded
         self._arrivals: dict[str, list] = {"joint_states": [], "ball": [], "cup": [], "ref": []}
@@ -439,6 +441,25 @@ class RosRobot:
         self.expected_pub.publish(msg)
 
     def run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
+        """One episode with ``weights``: reset, send, start, collect until done (see
+        :meth:`_run`), with Python's garbage collector held off until the record is assembled
+        (:func:`ballcup_ros.common.gc_pause.collection_paused`) and nothing of the episode's
+        messages kept afterwards."""
+        with collection_paused():
+            try:
+                return self._run(weights, timeout, reset_info)
+            finally:
+                self._forget_messages()
+
+    def _forget_messages(self) -> None:
+        """Drop the episode's messages (the record holds arrays); keep the last state."""
+        if self._js:
+            self._last_js = self._js[-1]
+            self._js.clear()
+        for buf in (*self._raw.values(), *self._decoded.values(), *self._arrivals.values()):
+            buf.clear()
+
+    def _run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
         """One episode with ``weights``: reset, send, start, collect until done.
 
         ``reset_info``: what :meth:`reset` returned when the caller has just brought the robot to
@@ -606,8 +627,11 @@ class RosRobot:
         return np.asarray(q, dtype=float), np.array(_position(self._decoded["ball"][-1][1]), dtype=float)
 
     def latest_state(self) -> Optional[JointState]:
-        """The last /joint_states received (since the last reset), or None."""
-        return self._js[-1][1] if self._js else None
+        """The last /joint_states received (since the last reset, or the last of the last
+        episode), or None."""
+        if self._js:
+            return self._js[-1][1]
+        return self._last_js[1] if self._last_js is not None else None
 
     def sensor_qos_names(self) -> dict:
         """``{topic: why}`` of the QoS each sensor topic is subscribed with."""

@@ -123,8 +123,9 @@ class MotionPlayer:
         """The sample for the state stamped ``stamp_ns``, or None (no motion, or the state was
         answered already). When the answer is the motion's last tick, the motion ends and
         :attr:`done` holds its record; otherwise :attr:`done` is None. ``observation``
-        (:class:`ballcup_ros.task.runner.Observation`) feeds a coupled movement's source; ticks
-        skipped by lost states are stepped with it too."""
+        (:class:`ballcup_ros.task.runner.Observation`) feeds a coupled movement's source; the
+        ticks before it that had no state (lost, or a driver slower than the DMP) are stepped
+        with None (the source holds its last perception)."""
         self.done = None
         m = self.motion
         if m is None:
@@ -135,9 +136,9 @@ class MotionPlayer:
         if k < m.k:
             return None
         if m.source is not None:
-            ref = None
-            while m.source.k <= k:
-                ref = m.source.tick(observation)
+            while m.source.k < k:            # ticks whose states the robot did not send
+                m.source.tick(None)
+            ref = m.source.tick(observation)
             q, qd, qdd = ref
             sample = Sample(q.tolist(), qd.tolist(), qdd.tolist(), k * self.dt)
         elif k < len(m.t):

@@ -33,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from ballcup_ros.common.gc_pause import freeze_startup
 from ballcup_ros.common.params import Param, ParameterError, load_defaults, validate
 from ballcup_ros.robot.description import MOVED_TO_ROBOT
 from ballcup_ros.ros.dds import apply_dds_defaults
@@ -393,6 +394,7 @@ def run(prog: str, doc: str, factories: Sequence[Callable[[], Any]], argv: Seque
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)
+        freeze_startup()                        # the start-up objects are never scanned again
         never = Future()
         while not watch.stop:
             if poll is None:

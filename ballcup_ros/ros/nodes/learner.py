@@ -102,6 +102,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
+from ballcup_ros.common.gc_pause import freeze_startup
 from ballcup_ros.common.params import (
     Param, ParameterError, in_range, json_object, load_defaults, non_negative, one_of, positive)
 from ballcup_ros.io.bag import BagError, BagWriter
@@ -381,6 +382,7 @@ class LearnerRun:
             return 1
         for topic, why in self.client.sensor_qos_names().items():
             self.log.info(f"{self.node.resolve_topic_name(topic)}: {why}")
+        freeze_startup()                    # the start-up objects are never scanned again
         self.log.info(f"cup pose from {self.client.cup_source}")
         if self.params["coupling.enabled"]:
             try:
@@ -431,7 +433,7 @@ class LearnerRun:
         else:
             print("[learner] coupling: one episode of the initial DMP for the expected perception", flush=True)
             record = self.client.run(self.dmp.weights)
-            expected = expected_perception(record, self.dmp.n_steps + 1)
+            expected = expected_perception(record, self.dmp.n_steps + 1, self.dmp.dt)
         self.client.send_expected_perception(expected)
         return CoupledPolicy(self.dmp.copy(), CouplingGains(self.dmp.n_joints, N_FEATURES, n_basis), expected)
 
