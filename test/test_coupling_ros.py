@@ -41,6 +41,8 @@ def test_a_coupled_episode_over_topics_is_the_direct_one_bit_for_bit(shipped_gra
     shipped_graph.robot.send_expected_perception(coupled.expected)
     ros = shipped_graph.robot.run(coupled.rows)
     assert ros.info["start"]["coupled"] is True
+    from ballcup_ros.ros.interfaces import policy_hash
+    assert ros.info["start"]["weights_hash"] == policy_hash(coupled.rows, coupled.expected)
     assert ros.info["done"]["coupling"]["active"] is True
     assert len(ros) == len(direct)
     for key in ("q", "qd", "q_ref", "ball_pos", "cup_pos"):
@@ -57,11 +59,12 @@ def test_gains_zero_run_as_the_plain_dmp(shipped_graph, coupled):
 
 
 def test_the_policy_round_trips_through_the_weights_message(shipped_graph, coupled):
-    from ballcup_ros.ros.interfaces import weights_hash
+    from ballcup_ros.ros.interfaces import policy_hash, weights_hash
     dmp = shipped_graph.node("dmp")
     digest = shipped_graph.robot.send_weights(coupled.rows)
     shipped_graph.spin(0.3)
-    assert dmp.weights_digest == digest == weights_hash(coupled.rows)
+    assert dmp.weights_digest == weights_hash(coupled.rows)
+    assert digest == policy_hash(coupled.rows, coupled.expected)    # the start names gains and perception too
     assert np.array_equal(dmp.weights, coupled.weights)
     assert np.array_equal(dmp.gains, coupled.gains.gains)
     rebuilt = CoupledPolicy(coupled.dmp.copy(), CouplingGains(*dmp.gains.shape, gains=dmp.gains), dmp.expected)

@@ -109,7 +109,8 @@ def test_perception_same_stamp_waits_for_both_poses_of_the_stamp():
     join.cup.add(98, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
     assert join.lookup(100) is None                         # another stamp's cup is not used
     join.cup.add(100, (0.5, 0.5, 0.5, 0.0, 1.0, 0.0, 0.0))
-    ball, cup, quat = join.lookup(100)
+    ball, cup, quat, stamps = join.lookup(100)
+    assert stamps == (100, 100)
     assert ball.tolist() == [1.0, 2.0, 3.0] and cup.tolist() == [0.5, 0.5, 0.5] and quat.tolist() == [0, 1, 0, 0]
 
 
@@ -120,8 +121,8 @@ def test_perception_latest_takes_the_newest_sample_before_the_state_and_names_an
     for stamp in (990_000_000, 995_000_000, 1_004_000_000):        # mocap at its own rate, one ahead
         join.ball.add(stamp, (stamp / 1e9, 0, 0, 1, 0, 0, 0))
         join.cup.add(stamp, (0, 0, 0, 1, 0, 0, 0))
-    ball, _, _ = join.lookup(1_000_000_000)
-    assert ball[0] == 0.995                                 # not the later sample
+    ball, _, _, stamps = join.lookup(1_000_000_000)
+    assert ball[0] == 0.995 and stamps == (995_000_000, 995_000_000)     # not the later sample
     assert join.too_old(1_000_000_000) is None
     assert "older than the joint state" in join.too_old(1_020_000_000)
     with pytest.raises(ValueError, match="sync"):
@@ -148,3 +149,6 @@ def test_a_coupled_motion_is_sampled_from_its_source_and_lost_states_step_it():
     assert player.answer(1_000_000 + 3 * 2_000_000, "o3").q[0] == 4.0     # two states lost: stepped too
     assert source.seen == ["o0", None, None, "o3"]
     assert player.answer(1_000_000 + 2_000_000, "late") is None          # already answered
+    # a state past the end (the last ones lost, or a slow driver) answers the final tick and ends it
+    last = player.answer(1_000_000 + 9 * 2_000_000, "o9")
+    assert last.q[0] == 5.0 and source.k == 5 and not player.active and player.done["ticks"] == 5

@@ -416,9 +416,12 @@ def test_learning_with_reevaluation_is_deterministic_and_resumes(tmp_path):
     def sim():
         return BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(5))
     whole = learn(6, seed=3, sim=sim(), reevaluate_every=3, evaluate_final=False, record=tmp_path / "a.mcap")
-    again = learn(6, seed=3, sim=sim(), reevaluate_every=3, evaluate_final=False)
+    seen = []
+    again = learn(6, seed=3, sim=sim(), reevaluate_every=3, evaluate_final=False,
+                  on_episode=lambda log, record: seen.append(bool(log.details.get("reevaluated"))))
     assert np.array_equal(whole.returns, again.returns) and np.array_equal(whole.weights, again.weights)
     assert [bool(e.details.get("reevaluated")) for e in whole.episodes] == [False, False, True] * 2
+    assert seen == [False, False, True] * 2                  # the callbacks (recording) see it too
     # resumed (on the nominal sim: a perturbed sim's draws restart with the process) mid-cadence
     nominal = learn(6, seed=3, reevaluate_every=3, evaluate_final=False)
     learn(4, seed=3, reevaluate_every=3, evaluate_final=False, record=tmp_path / "part.mcap")

@@ -1,8 +1,8 @@
 """Python's garbage collector kept out of the control loop.
 
-A full collection walks every tracked object: in a learner process that is the rclpy, numpy
-and MuJoCo start-up state plus an episode's worth of messages, 30-50 us per 2 ms tick and a
-full pass per episode (docs/speed_graph.md). :func:`freeze_startup` moves what exists after
+A collection walks the tracked objects of its generations: in a learner process the rclpy,
+numpy and MuJoCo start-up state plus an episode's worth of messages, which the speed issue
+(#18) measured at 30-50 us per 2 ms tick and a full pass per episode. :func:`freeze_startup` moves what exists after
 start-up out of the collector's sight; :func:`collection_paused` holds collections off while an
 episode runs (its objects are freed by reference counting; the few cycles wait for the next
 collection, between episodes).

@@ -563,6 +563,11 @@ def episode_dmp(info: EpisodeInfo, dmp_file: str | None = None):
     d = info.dmp
     dmp.configure(start=d.get("start"), goal=d.get("goal"), duration=d.get("duration"))
     w = np.asarray(info.weights, dtype=float)
+    extra = w.size - dmp.n_weights
+    if extra > 0 and extra % (6 * dmp.n_joints) == 0:
+        raise ReplayError(f"episode {info.label}: a perceptually coupled DMP's episode ({dmp.n_weights} weights "
+                          f"and {extra} coupling gains): re-simulating coupled episodes is not supported yet "
+                          "(play it back, or run learn(coupling=...) on the direct path)")
     if w.size != dmp.n_weights:
         raise ReplayError(f"episode {info.label}: {w.size} recorded weights, the DMP "
                           f"({path or 'shipped'}) has {dmp.n_joints} x {dmp.n_basis} = "

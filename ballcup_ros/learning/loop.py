@@ -247,7 +247,7 @@ class LearningLoop:
             return self.dmp
         return self.dmp.rows if isinstance(self.dmp, CoupledPolicy) else self.dmp.weights
 
-    def _run(self, params, index: int, kind: str) -> EpisodeLog:
+    def _run(self, params, index: int, kind: str, details: Optional[dict] = None) -> EpisodeLog:
         policy = self._policy(params)
         t0 = time.perf_counter()
         rejected = None
@@ -268,7 +268,7 @@ class LearningLoop:
                          reward=result.reward, success=result.success, t_c=result.t_c,
                          miss_distance=result.miss_distance, kind=kind, attempts=attempt,
                          wall_time=time.perf_counter() - t0, result=result, rejected=rejected,
-                         details=self.optimizer.details(params))
+                         details={**self.optimizer.details(params), **(details or {})})
         if self.on_episode is not None:
             self.on_episode(log, record)
         return log
@@ -280,8 +280,7 @@ class LearningLoop:
         m = self.reevaluate_every
         if m and (self.first_index + len(self.logs) + 1) % m == 0 and self.optimizer.memory:
             params = self.optimizer.reevaluation_params()
-            log = self._episode(params)
-            log.details["reevaluated"] = True
+            log = self._episode(params, details={"reevaluated": True})
             self.optimizer.retell(params, max(log.reward, 0.0))
             return log
         params = self.optimizer.ask()
@@ -293,8 +292,8 @@ class LearningLoop:
             self.optimizer.tell(params, float(np.mean([max(log.reward, 0.0) for log in logs])))
         return logs[-1]
 
-    def _episode(self, params) -> EpisodeLog:
-        log = self._run(params, self.first_index + len(self.logs), "explore")
+    def _episode(self, params, details: Optional[dict] = None) -> EpisodeLog:
+        log = self._run(params, self.first_index + len(self.logs), "explore", details)
         if not self.keep_records and log.result.record is not None:
             # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
             # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)

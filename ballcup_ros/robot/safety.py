@@ -305,8 +305,8 @@ class LimitCheck:
 
     def __call__(self, weights) -> None:
         """``weights`` (n_joints, n_basis) or flat; a coupled policy's rows (n_joints, n_basis +
-        gains) are checked on their weights, the open-loop part (the coupled positions are
-        clipped into the position limits by the dmp node)."""
+        gains) are checked on their weights, the open-loop part (the coupled reference passes the
+        dmp node's ReferenceGuard tick by tick)."""
         w = np.asarray(weights, dtype=float)
         if w.ndim == 2 and w.shape[0] == self.dmp.n_joints and w.shape[1] > self.dmp.n_basis:
             w = w[:, :self.dmp.n_basis]

@@ -16,7 +16,7 @@ __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COM
            "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
            "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "START_NO_EXPECTED_YET", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
-           "weights_hash"]
+           "weights_hash", "policy_hash"]
 
 # -- topics ----------------------------------------------------------------------------------
 JOINT_STATES = "/joint_states"                    # sensor_msgs/JointState, the arm's state
@@ -100,3 +100,14 @@ def weights_hash(weights: np.ndarray) -> str:
     """Short content hash (12 hex digits) of a float64 weight array: the ``dmp`` node names the
     weights it runs by it in its ``/dmp/start`` answer, the learner checks it."""
     return hashlib.sha256(np.ascontiguousarray(weights, dtype=np.float64).tobytes()).hexdigest()[:12]
+
+
+def policy_hash(rows: np.ndarray, expected=None) -> str:
+    """The hash a coupled movement is named by: its weights and gains (``rows``, the
+    ``/dmp/weights`` data) and its expected perception (n_ticks, 6) together; without an
+    expected perception, :func:`weights_hash` of ``rows``."""
+    if expected is None:
+        return weights_hash(rows)
+    both = np.concatenate([np.ascontiguousarray(rows, dtype=np.float64).ravel(),
+                           np.ascontiguousarray(expected, dtype=np.float64).ravel()])
+    return weights_hash(both)

@@ -39,8 +39,8 @@ def expected_perception(record, n_ticks: int, dt: Optional[float] = None) -> np.
     reference episode's record.
 
     A record with a row per tick (the simulator, a driver at the DMP's rate) gives its first
-    ``n_ticks`` rows as they are; one at another rate (a real arm's driver at 250 Hz, say) is
-    interpolated onto the ticks first (the ball minus the rim centre, linearly; its rate by
+    ``n_ticks`` rows as they are; one at another rate (a real arm's driver at 250 Hz, say), or
+    with rows that are not finite (lost samples), is interpolated onto the ticks first (the ball minus the rim centre, linearly; its rate by
     the backward difference over one tick).
 
     Parameters
@@ -55,13 +55,15 @@ def expected_perception(record, n_ticks: int, dt: Optional[float] = None) -> np.
     t = np.asarray(record.t, dtype=float)
     dt = float(t[1] - t[0]) if dt is None else float(dt)
     grid = np.arange(n_ticks) * dt
-    if len(t) >= n_ticks and np.all(np.abs(t[:n_ticks] - grid) < 1e-9):
+    rel = np.asarray(record.ball_pos, dtype=float) - np.asarray(record.cup_pos, dtype=float)
+    ok = np.all(np.isfinite(rel), axis=1)
+    if len(t) >= n_ticks and np.all(np.abs(t[:n_ticks] - grid) < 1e-9) and ok[:n_ticks].all():
         return perception(record.ball_pos[:n_ticks], record.cup_pos[:n_ticks], dt)
     if t[-1] < grid[-1] - 1e-9:
         raise ValueError(f"the reference record ends at {t[-1]:.3f} s, before the movement's last tick "
                          f"at {grid[-1]:.3f} s")
-    rel = np.asarray(record.ball_pos, dtype=float) - np.asarray(record.cup_pos, dtype=float)
-    ok = np.all(np.isfinite(rel), axis=1)
+    if ok.sum() < 2:
+        raise ValueError("the reference record has fewer than 2 finite ball and cup samples")
     on_grid = np.stack([np.interp(grid, t[ok], rel[ok, i]) for i in range(3)], axis=1)
     return perception(on_grid, np.zeros_like(on_grid), dt)
 

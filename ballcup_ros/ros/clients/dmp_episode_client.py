@@ -52,7 +52,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
-    weights_hash)
+    policy_hash, weights_hash)
 from ballcup_ros.ros.logic.policy_message import expected_layout, policy_layout
 from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
 from ballcup_ros.task.episode import EpisodeRecord
@@ -153,6 +153,7 @@ class RosRobot:
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
         self.expected_pub = node.create_publisher(Float64MultiArray, DMP_EXPECTED_PERCEPTION, qos("latched"))
+        self._expected: Optional[np.ndarray] = None     # the expected perception last sent
         self._weights_msg = Float64MultiArray()
         self.reset_client = node.create_client(Trigger, "/sim/reset")
         self.start_client = node.create_client(Trigger, "/dmp/start")
@@ -428,7 +429,14 @@ class RosRobot:
                                         for a, b, c in policy_layout(n, w.shape[1], coupled)]
         self._weights_msg.data = w.ravel().tolist()
         self.weights_pub.publish(self._weights_msg)
+        if coupled and np.any(w[:, self.n_basis:]):     # gains all 0 run as the plain DMP
+            return policy_hash(w, self._expected)
         return weights_hash(w)
+
+    @property
+    def expected_perception(self) -> Optional[np.ndarray]:
+        """The expected perception last sent (n_ticks, 6), or None."""
+        return self._expected
 
     def send_expected_perception(self, expected: np.ndarray) -> None:
         """Publish a coupled DMP's expected features (n_ticks, 6) (latched: sent once)."""
@@ -439,6 +447,7 @@ class RosRobot:
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in expected_layout(*e.shape)]
         msg.data = e.ravel().tolist()
         self.expected_pub.publish(msg)
+        self._expected = e.copy()
 
     def run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
         """One episode with ``weights``: reset, send, start, collect until done (see

@@ -136,10 +136,10 @@ class MotionPlayer:
         if k < m.k:
             return None
         if m.source is not None:
-            while m.source.k < k:            # ticks whose states the robot did not send
+            last = min(k, m.n_ticks - 1)     # a state past the end answers the final tick
+            while m.source.k < last:         # ticks whose states the robot did not send
                 m.source.tick(None)
-            ref = m.source.tick(observation)
-            q, qd, qdd = ref
+            q, qd, qdd = m.source.tick(observation)
             sample = Sample(q.tolist(), qd.tolist(), qdd.tolist(), k * self.dt)
         elif k < len(m.t):
             sample = Sample(m.q[k].tolist(), m.qd[k].tolist(), m.qdd[k].tolist(), k * self.dt)

@@ -10,8 +10,8 @@ Two ways to pair them with the joint state of stamp ``s``:
     keeps the ROS path bit for bit the direct one;
 ``latest``
     a real arm: motion capture runs at its own rate on its own stamps, a few ms late: the
-    newest sample of each stream stamped at or before ``s`` (none yet: wait), and too old
-    (more than ``max_age`` before ``s``) is a fault the node reports.
+    newest sample of each stream stamped at or before ``s``; none, or one more than
+    ``max_age`` before ``s``, is a fault the node reports (it aborts the motion).
 """
 from __future__ import annotations
 
@@ -79,18 +79,21 @@ class PerceptionJoin:
         self.max_age_ns = int(round(float(max_age) * 1e9))
         self.ball, self.cup = PoseBuffer(keep), PoseBuffer(keep)
 
-    def lookup(self, stamp_ns: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """``(ball_pos (3,), cup_pos (3,), cup_quaternion (4,) w x y z)`` for the state of
-        ``stamp_ns``, or None when its samples are not here (yet)."""
+    def lookup(self, stamp_ns: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]]:
+        """``(ball_pos (3,), cup_pos (3,), cup_quaternion (4,) w x y z, (ball stamp, cup stamp))``
+        for the state of ``stamp_ns``, or None when its samples are not here (yet)."""
         if self.sync == "same_stamp":
             b, c = self.ball.at(stamp_ns), self.cup.at(stamp_ns)
+            stamps = (stamp_ns, stamp_ns)
         else:
             found_b, found_c = self.ball.until(stamp_ns), self.cup.until(stamp_ns)
-            b = None if found_b is None else found_b[1]
-            c = None if found_c is None else found_c[1]
+            if found_b is None or found_c is None:
+                return None
+            (sb, b), (sc, c) = found_b, found_c
+            stamps = (sb, sc)
         if b is None or c is None:
             return None
-        return np.array(b[:3]), np.array(c[:3]), np.array(c[3:])
+        return np.array(b[:3]), np.array(c[:3]), np.array(c[3:]), stamps
 
     def too_old(self, stamp_ns: int) -> Optional[str]:
         """In "latest": why the poses for ``stamp_ns`` are unusable (older than ``max_age``,

@@ -19,12 +19,17 @@ Publishes
   /dmp/done       std_msgs/String               JSON when a motion and its settle time are over:
                                                 {"kind": "movement"|"goto_start", "motion_id",
                                                 "weights_seq", "weights_hash", "ticks",
-                                                "first_stamp_ns", "last_stamp_ns"} (QoS state)
+                                                "first_stamp_ns", "last_stamp_ns"}, a coupled
+                                                movement's with "coupling": {"active",
+                                                "clipped_ticks"} (QoS state)
 Services
   /dmp/start      std_srvs/Trigger              start the movement with the latest weights; message
                                                 = JSON {"motion_id", "weights_seq", "weights_hash",
                                                 "start", "goal", "duration", "n_basis", "dmp_file",
-                                                "first_stamp_ns" (the state it answered first)}.
+                                                "first_stamp_ns" (the state it answered first),
+                                                "coupled"}; a coupled movement's weights_hash
+                                                covers weights, gains and expected perception
+                                                (interfaces.policy_hash).
                                                 A movement that would break a limit (position limits
                                                 less position_margin, velocity_margin of the velocity
                                                 limits, feed-forward
@@ -97,7 +102,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START,
-    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, weights_hash)
+    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, policy_hash, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
 from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
@@ -180,6 +185,7 @@ class DmpNode(Node):
         self.perception = PerceptionJoin(p["coupling.sync"], p["coupling.max_age"])
         self.coupling_wait = p["coupling.wait"]
         self._pending = None                # (stamp ns, wall time) of a state waiting for its poses
+        self._pose_stamps = None            # (ball, cup) stamps of the perception last answered
         self.latest = None          # (stamp_ns, header stamp msg, q)
         self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
                           rejected_movements=0, aborted_motions=0, rejected_poses=0)
@@ -295,7 +301,8 @@ class DmpNode(Node):
                         f"(max_stamp_step {self.jump_ns * 1e-9} s): a clock jump or lost states")
         self.latest = (stamp_ns, msg.header.stamp, q.copy())
         if self.player.wants_observation:
-            self._pending = (stamp_ns, time.monotonic())
+            # the wait for poses counts from the first state left unanswered
+            self._pending = (stamp_ns, time.monotonic() if self._pending is None else self._pending[1])
             self._answer_coupled()
         elif self.player.active:
             self._answer()
@@ -312,7 +319,13 @@ class DmpNode(Node):
         if poses is None:
             return
         self._pending = None
-        ball, cup, quaternion = poses
+        ball, cup, quaternion, stamps = poses
+        if stamps == self._pose_stamps:
+            # motion capture slower than the joint states: no new perception for this tick
+            # (the source holds its last one; a repeated sample would read as a still ball)
+            self._answer(None)
+            return
+        self._pose_stamps = stamps
         self._answer(Observation(self.latest[2], None, ball, cup, cup_quaternion=quaternion))
 
     def _check_silence(self):
@@ -332,14 +345,14 @@ class DmpNode(Node):
         self.done_pub.publish(String(data=json.dumps(record)))
 
     # -- motions --------------------------------------------------------------------------
-    def _begin(self, kind, traj, source=None):
+    def _begin(self, kind, traj, source=None, digest=None):
         self.stats["motions"] += 1
-        self.player.begin(kind, traj, self.weights_seq, self.weights_digest, source)
+        self.player.begin(kind, traj, self.weights_seq, self.weights_digest if digest is None else digest, source)
         self.silence.arm()
         if self.latest is None:
             return
         if source is not None:
-            self._pending = (self.latest[0], time.monotonic())
+            self._pending, self._pose_stamps = (self.latest[0], time.monotonic()), None
             self._answer_coupled()
         else:
             self._answer()
@@ -375,24 +388,27 @@ class DmpNode(Node):
                 self.get_logger().error(f"/dmp/start refused: {refusal}")
             response.success, response.message = False, refusal
             return response
+        # a coupled movement is named by its weights, gains and expected perception together
+        digest = self.weights_digest if source is None else policy_hash(policy_rows(self.weights, self.gains),
+                                                                          self.expected)
         traj = self.dmp.rollout()
         violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
                                       dynamics=self.dynamics)
         if violations:
             self.stats["rejected_movements"] += 1
             reply = TrajectoryRejected(violations).as_dict()
-            reply.update(weights_seq=self.weights_seq, weights_hash=self.weights_digest)
+            reply.update(weights_seq=self.weights_seq, weights_hash=digest)
             self.get_logger().error(f"/dmp/start refused: {reply['reason']}")
             response.success, response.message = False, json.dumps(reply)
             return response
         info = {"motion_id": self.player.motion_id + 1, "weights_seq": self.weights_seq,
-                "weights_hash": self.weights_digest, "start": self.dmp.start.tolist(),
+                "weights_hash": digest, "start": self.dmp.start.tolist(),
                 "goal": self.dmp.goal.tolist(), "duration": self.dmp.duration,
                 "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
                 "settle_time": self.player.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
                 "first_stamp_ns": None if self.latest is None else self.latest[0],
                 "coupled": source is not None}
-        self._begin("movement", traj, source)
+        self._begin("movement", traj, source, digest)
         response.success, response.message = True, json.dumps(info)
         return response
 

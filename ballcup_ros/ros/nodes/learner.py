@@ -119,7 +119,7 @@ from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejecte
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, weights_hash)
+    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, policy_hash, weights_hash)
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
@@ -387,7 +387,7 @@ class LearnerRun:
         if self.params["coupling.enabled"]:
             try:
                 self.dmp = self._coupled_policy()
-            except (RobotTimeout, RobotError, TrajectoryRejected) as exc:
+            except (RobotTimeout, RobotError, TrajectoryRejected, ValueError) as exc:
                 print(f"[learner] error: the episode of the initial DMP for the coupling's expected "
                       f"perception failed: {exc}", file=sys.stderr)
                 return 1
@@ -432,7 +432,15 @@ class LearnerRun:
             expected = self.point.coupling["expected"]
         else:
             print("[learner] coupling: one episode of the initial DMP for the expected perception", flush=True)
-            record = self.client.run(self.dmp.weights)
+            robot = _Robot(self.client, self.params["robot_timeout"], self.log.error, self.params["gap_limit"])
+            for attempt in range(1, 4):     # its data checked as a learning episode's, retried alike
+                try:
+                    record = robot.run(self.dmp.weights)
+                    break
+                except EpisodeAborted as exc:
+                    self.log.warn(f"the expected perception's episode aborted (try {attempt}): {exc}")
+                    if attempt == 3:
+                        raise RobotError(f"3 aborted tries: {exc}") from None
             expected = expected_perception(record, self.dmp.n_steps + 1, self.dmp.dt)
         self.client.send_expected_perception(expected)
         return CoupledPolicy(self.dmp.copy(), CouplingGains(self.dmp.n_joints, N_FEATURES, n_basis), expected)
@@ -518,9 +526,12 @@ class LearnerRun:
         self.log.warn(f"episode aborted (try {attempt}): {exc}; retrying with the same weights")
         policy = self.dmp.copy()
         policy.params_flat = np.asarray(params_, dtype=float)
-        w = policy.rows if isinstance(policy, CoupledPolicy) else policy.weights
+        if isinstance(policy, CoupledPolicy) and policy.gains.active:
+            digest = policy_hash(policy.rows, self.client.expected_perception)
+        else:
+            digest = weights_hash(policy.weights)
         data = {"index": len(self.loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
-                "weights_hash": weights_hash(w), "seed": self.seed, "algorithm": self.algorithm}
+                "weights_hash": digest, "seed": self.seed, "algorithm": self.algorithm}
         publish_record(self.episode_pub, self.writer, "aborted", data, self.client.latest_js_ns or 0)
 
 
