@@ -95,14 +95,18 @@ class PerceptionJoin:
             return None
         return np.array(b[:3]), np.array(c[:3]), np.array(c[3:]), stamps
 
-    def too_old(self, stamp_ns: int) -> Optional[str]:
+    def too_old(self, stamp_ns: int, poses=None) -> Optional[str]:
         """In "latest": why the poses for ``stamp_ns`` are unusable (older than ``max_age``,
-        or none), else None."""
-        for name, buf in (("/ball/pose", self.ball), ("/cup/pose", self.cup)):
-            found = buf.until(stamp_ns)
-            if found is None:
-                return f"no {name} sample stamped before the joint state's {stamp_ns} ns"
-            age = stamp_ns - found[0]
+        or none), else None. ``poses``: :meth:`lookup` of this stamp, when the caller has it
+        (the control tick then scans the buffers once)."""
+        if poses is None:
+            poses = self.lookup(stamp_ns)
+        names = ("/ball/pose", "/cup/pose")
+        if poses is None:
+            missing = [n for n, buf in zip(names, (self.ball, self.cup)) if buf.until(stamp_ns) is None]
+            return f"no {missing[0] if missing else names[0]} sample stamped before the joint state's {stamp_ns} ns"
+        for name, sample_ns in zip(names, poses[3]):
+            age = stamp_ns - sample_ns
             if age > self.max_age_ns:
                 return (f"the latest {name} is {age * 1e-9:.3f} s older than the joint state "
                         f"(coupling.max_age {self.max_age_ns * 1e-9} s)")

@@ -310,12 +310,12 @@ class DmpNode(Node):
     def _answer_coupled(self):
         """Answer the pending state of a coupled movement once its poses are here."""
         stamp_ns = self._pending[0]
+        poses = self.perception.lookup(stamp_ns)
         if self.perception.sync == "latest":
-            fault = self.perception.too_old(stamp_ns)
+            fault = self.perception.too_old(stamp_ns, poses)
             if fault is not None:
                 self._abort(f"coupled movement without usable poses: {fault}")
                 return
-        poses = self.perception.lookup(stamp_ns)
         if poses is None:
             return
         self._pending = None
