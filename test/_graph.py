@@ -28,7 +28,11 @@ def dmp_file(tmp_path_factory):
 
 
 class ComposedGraph:
-    """sim + torque + dmp (or other factories) and a RosRobot client in one rclpy context."""
+    """sim + torque + dmp (or other factories) and a RosRobot client in one rclpy context.
+
+    On ``domain_id``, or else on a domain claimed for this graph alone (released by
+    :meth:`close`): a graph kept for a module would otherwise serve its latched topics (weights,
+    expected perception) to the processes that module's other tests start on the session's domain."""
 
     def __init__(self, ros_args=(), factories=None, n_basis=31, domain_id=None):
         import rclpy
@@ -39,7 +43,13 @@ class ComposedGraph:
         from ballcup_ros.ros.nodes import control_graph
         from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
 
+        from ballcup_ros.ros.dds import claim_domain_id
+
         self.rclpy = rclpy
+        self._own_domain = None
+        if domain_id is None:
+            domain_id = self._own_domain = claim_domain_id(exclude=_session_domain())
+        self.domain_id = domain_id
         self.ctx = Context()
         rclpy.init(args=["test", "--ros-args", *ros_args], context=self.ctx, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -76,6 +86,17 @@ class ComposedGraph:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
         self.rclpy.try_shutdown(context=self.ctx)
+        if self._own_domain is not None:
+            from ballcup_ros.ros.dds import release_domain_id
+            release_domain_id(self._own_domain)
+            self._own_domain = None
+
+
+def _session_domain() -> tuple[int, ...]:
+    """The session's domain id (to be left to the session's processes), as an exclude list."""
+    import os
+    value = os.environ.get("ROS_DOMAIN_ID", "")
+    return (int(value),) if value.isdigit() else ()
 
 
 @pytest.fixture(scope="module")

@@ -83,6 +83,34 @@ def test_a_coupled_start_without_a_fitting_expected_perception_is_refused(shippe
     shipped_graph.robot.send_expected_perception(coupled.expected)
 
 
+def test_a_foreign_expected_perception_is_outlived_and_named(shipped_graph, coupled):
+    """Another publisher of /dmp/expected_perception (a second learner on the domain) whose
+    message reached the dmp node after ours: the client lets the movement it did not ask for
+    run out, publishes its own again and runs the episode it asked for, bit for bit."""
+    from std_msgs.msg import Float64MultiArray
+
+    from ballcup_ros.ros.interfaces import DMP_EXPECTED_PERCEPTION
+    from ballcup_ros.ros.nodes._ros import qos
+    robot = shipped_graph.robot
+    robot.send_expected_perception(coupled.expected)
+    other = shipped_graph.rclpy.create_node("other_learner", context=shipped_graph.ctx)
+    try:
+        pub = other.create_publisher(Float64MultiArray, DMP_EXPECTED_PERCEPTION, qos("latched"))
+        foreign = Float64MultiArray(data=(coupled.expected + 0.02).ravel().tolist())
+        foreign.layout = robot._expected_msg.layout
+        pub.publish(foreign)
+        shipped_graph.spin(0.3)
+        assert not np.array_equal(shipped_graph.node("dmp").expected, coupled.expected)
+        assert "2 publishers of /dmp/expected_perception" in robot.other_publishers()
+        before = robot.faults["foreign_movements"]
+        ros = robot.run(coupled.rows)
+        assert robot.faults["foreign_movements"] == before + 1
+        assert np.array_equal(ros.q, DirectRobot().run(coupled).q)
+    finally:
+        other.destroy_node()
+    assert robot.other_publishers() == ""
+
+
 def test_bad_coupled_layouts_are_rejected():
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 

@@ -51,7 +51,7 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
+    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
     policy_hash, weights_hash)
 from ballcup_ros.ros.logic.policy_message import expected_layout, policy_layout
 from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
@@ -131,7 +131,8 @@ class RosRobot:
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
-                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stale_events=0)
+                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stale_events=0,
+                           foreign_movements=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         self._qos_choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
@@ -151,9 +152,10 @@ class RosRobot:
                                  qos("stream"), raw=True)
         self._cup_choice = cup_source
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
-        self.weights_pub = node.create_publisher(Float64MultiArray, "/dmp/weights", qos("latched"))
+        self.weights_pub = node.create_publisher(Float64MultiArray, DMP_WEIGHTS, qos("latched"))
         self.expected_pub = node.create_publisher(Float64MultiArray, DMP_EXPECTED_PERCEPTION, qos("latched"))
         self._expected: Optional[np.ndarray] = None     # the expected perception last sent
+        self._expected_msg: Optional[Float64MultiArray] = None
         self._weights_msg = Float64MultiArray()
         self.reset_client = node.create_client(Trigger, "/sim/reset")
         self.start_client = node.create_client(Trigger, "/dmp/start")
@@ -348,6 +350,9 @@ class RosRobot:
         for client in (self.start_client, self.goto_client):
             self.spin_until(client.service_is_ready, timeout, f"service {client.srv_name}")
         self.settle_sensor_qos()
+        others = self.other_publishers()
+        if others:      # a process just ended lingers in discovery for a while: warn, not refuse
+            self.node.get_logger().warn(others[2:])
 
     def _why_no_states(self) -> str:
         """What is known about absent joint states: rejected ones, or a QoS that cannot match."""
@@ -447,7 +452,7 @@ class RosRobot:
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in expected_layout(*e.shape)]
         msg.data = e.ravel().tolist()
         self.expected_pub.publish(msg)
-        self._expected = e.copy()
+        self._expected, self._expected_msg = e.copy(), msg
 
     def run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
         """One episode with ``weights``: reset, send, start, collect until done (see
@@ -538,8 +543,15 @@ class RosRobot:
         return bool(reply.success)
 
     def _start_with(self, digest: str, timeout: float) -> dict:
-        """Call /dmp/start until the dmp node runs the weights with ``digest`` (not stale ones)."""
+        """Call /dmp/start until the dmp node runs the weights with ``digest`` (not stale ones).
+
+        A movement under another name (our weights not there yet, or another publisher of
+        /dmp/weights or /dmp/expected_perception on this domain - a second learner, a leftover
+        process - whose latched message reached the dmp node after ours) is let run out; ours are
+        published again and the start asked again, three times at most; ``timeout`` s of
+        asking, the foreign movements' time not counted."""
         deadline = time.monotonic() + timeout
+        foreign = 0
         while True:
             # let the latched weights arrive before asking
             self.executor.spin_once(timeout_sec=0.0)
@@ -555,16 +567,40 @@ class RosRobot:
                     raise TrajectoryRejected([Violation(**v) for v in refused.get("violations", [])])
                 if time.monotonic() > deadline:   # refused stale weights, ours never came
                     raise RobotError(f"/dmp/start refused weights {refused.get('weights_hash')}, "
-                                     f"ours ({digest}) did not arrive")
+                                     f"ours ({digest}) did not arrive{self.other_publishers()}")
                 self.executor.spin_once(timeout_sec=0.05)
                 continue
             info = json.loads(reply.message)
             if info["weights_hash"] == digest:
                 return info
-            # stale: the dmp node started the previous weights; wait for that motion to end
+            foreign += 1
+            self.faults["foreign_movements"] += 1
+            waited = time.monotonic()
             self._wait_done(info["motion_id"], 60.0)
-            if time.monotonic() > deadline:
-                raise RobotError(f"/dmp/start runs weights {info['weights_hash']}, not {digest}")
+            deadline += time.monotonic() - waited
+            if foreign == 3 or time.monotonic() > deadline:
+                raise RobotError(f"/dmp/start runs weights {info['weights_hash']}, not {digest}"
+                                 + self.other_publishers())
+            self._publish_again()
+
+    def _publish_again(self) -> None:
+        """Publish the last expected perception and weights once more (latched: the dmp node
+        keeps the newest it received)."""
+        if self._expected_msg is not None:
+            self.expected_pub.publish(self._expected_msg)
+        self.weights_pub.publish(self._weights_msg)
+
+    def other_publishers(self) -> str:
+        """Who else publishes the dmp node's latched inputs on this domain ('' when nobody)."""
+        found = []
+        for topic in (DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION):
+            infos = self.node.get_publishers_info_by_topic(self.node.resolve_topic_name(topic))
+            if len(infos) > 1:      # ours is one of them
+                names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
+                found.append(f"{len(infos)} publishers of {topic} ({', '.join(names)})")
+        if not found:
+            return ""
+        return "; " + ", ".join(found) + ": is another learner or client running on this ROS_DOMAIN_ID?"
 
     def _record(self, first_ns: int, last_ns: int, info: dict) -> EpisodeRecord:
         """The episode from ``first_ns`` to ``last_ns`` (stamps of its first and last joint
