@@ -17,4 +17,5 @@ dmp:
     coupling:                    # a perceptually coupled DMP (weights with gains on /dmp/weights)
       sync: same_stamp           # same_stamp (lockstep sim: the poses of the state's stamp) | latest (mocap at its own rate)
       wait: 1.0                  # s a state waits for its poses (same_stamp) before the movement is aborted
-      max_age: 0.05              # s: latest poses stamped this long before the state abort the movement
+      max_age: 0.1               # s: latest poses stamped this long before the state abort the movement (a few
+                                 # mocap frames lost to an occlusion or a loaded host are held over)

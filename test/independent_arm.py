@@ -12,7 +12,7 @@ work with hardware they did not write. Code or configuration shared with the pro
 also share its mistakes (the same joint order, the same clock, the same QoS, the same dynamics
 parameters) and hide them. So this file imports no ``ballcup_ros`` module and nothing from
 ``test/``, reads no project YAML, and knows the arm only from the URDF given on the command
-line (through Pinocchio). It has its own friction, its own clock (wall time at start-up plus
+line (through Pinocchio). It has its own friction and motor inertia, its own clock (wall time at start-up plus
 an offset, advanced by the arm's time, jittered), its own joint order in ``/joint_states`` and its own guess of where the cup sits.
 
 Physics: ``pin.aba`` forward dynamics, semi-implicit Euler in <= 1 ms substeps covering the
@@ -45,7 +45,8 @@ import pinocchio as pin
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -53,6 +54,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 PARKED = [0.0, 0.4, 0.0, 1.2, 0.0, 0.0, 0.0]   # rad: where this driver's arm rests at power-up (7 joints)
+#: kg m^2: this arm's reflected motor inertia per joint (7 joints), its own figures (a
+#: datasheet's, not identified: up to a quarter off what a controller's model may assume). A
+#: geared or cable-driven arm has one; an arm without it would have light wrist and upper-arm
+#: links under stiff joint servos, a plant no torque controller at 250 Hz is tuned for
+MOTOR_INERTIA = [0.12, 0.09, 0.045, 0.06, 0.0025, 0.0018, 0.0006]
 SUBSTEP = 1e-3                     # s, physics substep
 BALL_DROP = 0.37                   # m: this mocap's made-up ball, straight below the cup's bottom
 RX90 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # cup z = tool -y
@@ -66,6 +72,8 @@ def parse_args(argv):
     a("--rate", type=float, default=500.0, help="control loop / /joint_states rate [Hz]")
     a("--friction", type=float, default=0.5, help="viscous joint friction [N m s/rad], every joint")
     a("--mass-scale", type=float, default=1.0, help="factor on every link's mass and inertia")
+    a("--motor-inertia", default=None, help="reflected motor inertia q1,q2,... [kg m^2], URDF order "
+      "(default: this driver's own values for a 7-joint arm, zeros otherwise)")
     a("--start", default=None, help="start posture q1,q2,... [rad], URDF order "
       "(default: a parked posture for a 7-joint arm, zeros otherwise)")
     a("--tool-frame", default="flange", help="URDF frame the cup is mounted on")
@@ -154,9 +162,14 @@ class ArmDriver(Node):
             inertia = m.inertias[i]
             m.inertias[i] = pin.Inertia(inertia.mass * args.mass_scale, inertia.lever.copy(),
                                         inertia.inertia * args.mass_scale)
-        self.data, self.kin = m.createData(), m.createData()
         self.names = list(m.names[1:])
         n = len(self.names)
+        motor = (MOTOR_INERTIA if n == 7 else [0.0] * n) if args.motor_inertia is None \
+            else [float(v) for v in args.motor_inertia.split(",")]
+        if len(motor) != n or not all(math.isfinite(v) and v >= 0 for v in motor):
+            fail(f"--motor-inertia needs {n} finite values >= 0, got {args.motor_inertia!r}")
+        m.armature[:] = motor              # aba and computeMinverse take it into the mass matrix
+        self.data, self.kin = m.createData(), m.createData()
         if not m.existFrame(args.tool_frame):
             fail(f"{args.urdf}: no frame {args.tool_frame!r}")
         self.tool = m.getFrameId(args.tool_frame)
@@ -192,7 +205,9 @@ class ArmDriver(Node):
         self.mocap_stamps = Stamps(args.clock_offset + args.mocap_clock_offset, args.jitter, self.rng)
         self.stats = dict(ticks=0, missed_deadlines=0, commands=0, rejected_commands=0,
                           mocap_samples=0, max_tick_period_ms=0.0, published_states=0,
-                          mocap_dropped=0)
+                          mocap_dropped=0, stale_command_ticks=0, max_command_age_ms=0.0)
+        self.last_cmd_ns = None            # monotonic ns of the newest accepted command
+        self.next_warning = {}             # warn_every: key -> monotonic s of the next allowed
         self.period_ns = int(1e9 / args.rate)
         self.last_tick = time.monotonic_ns()
         self.clock_ns = time.time_ns()     # the driver's own clock, advanced by the arm's time
@@ -237,17 +252,27 @@ class ArmDriver(Node):
         tau = np.asarray(msg.data, dtype=float)
         if tau.shape != self.q.shape or not np.all(np.isfinite(tau)):
             self.stats["rejected_commands"] += 1
-            self.get_logger().warning(f"rejected effort command ({len(msg.data)} values, expected "
-                                      f"{len(self.q)} finite): keeping the last one",
-                                      throttle_duration_sec=1.0)
+            self.warn_every("command", 1.0, f"rejected effort command ({len(msg.data)} values, "
+                            f"expected {len(self.q)} finite): keeping the last one")
             return
         np.clip(tau, -self.limit, self.limit, out=self.tau_cmd)
         self.stats["commands"] += 1
+        self.last_cmd_ns = time.monotonic_ns()
         if self.first_cmd is None:
             self.first_cmd = time.monotonic_ns()
             if not self.faulted:
                 self.braked = False
                 self.get_logger().info("first effort command: brakes released")
+
+    def warn_every(self, key, period_s, message):
+        """A warning at most every ``period_s`` per ``key``; ``message`` a string or a callable
+        making it. (rclpy's own throttle inspects the caller's frame on every call, milliseconds
+        on a slow host: from a control loop that makes every late tick later.)"""
+        now = time.monotonic()
+        if now < self.next_warning.get(key, 0.0):
+            return
+        self.next_warning[key] = now + period_s
+        self.get_logger().warning(message() if callable(message) else message)
 
     # -- control loop ----------------------------------------------------------------------------
     def tick(self):
@@ -259,11 +284,19 @@ class ArmDriver(Node):
             st["max_tick_period_ms"] = max(st["max_tick_period_ms"], span_ns * 1e-6)
             if span_ns > 2 * self.period_ns:
                 st["missed_deadlines"] += 1
-                self.get_logger().warning(f"control tick {span_ns * 1e-6:.1f} ms after the last "
-                                          f"({st['missed_deadlines']} missed deadlines so far)",
-                                          throttle_duration_sec=2.0)
+                self.warn_every("deadline", 2.0, lambda: f"control tick {span_ns * 1e-6:.1f} ms after the "
+                                f"last ({st['missed_deadlines']} missed deadlines so far)")
         span = min(span_ns * 1e-9, self.args.max_tick_span)
         if not self.braked:
+            # how long the arm has run on the newest command: a controller starved of the CPU
+            # leaves the arm open-loop on a stale torque, as no real-time controller would
+            age_ms = (now - self.last_cmd_ns) * 1e-6
+            st["max_command_age_ms"] = max(st["max_command_age_ms"], age_ms)
+            if age_ms > 3e3 / self.args.rate:
+                st["stale_command_ticks"] += 1
+                if age_ms > 20.0:
+                    self.warn_every("stale", 1.0, lambda: f"running on an effort command {age_ms:.0f} ms "
+                                    f"old ({st['stale_command_ticks']} stale ticks so far)")
             self.integrate(span)
         self.clock_ns += int(span * 1e9)   # the driver's clock: the arm's time, not this host's
         self.faults(now)
@@ -285,14 +318,15 @@ class ArmDriver(Node):
         h = span / n
         q_safe = self.q.copy()
         m, d, q, qd, fric = self.model, self.data, self.q, self.qd, self.args.friction
-        eye = np.eye(len(q))
+        # friction taken implicitly (qd_new = qd + h M^-1 (tau - b - c qd_new)): explicit
+        # viscous friction is unstable at 1 ms on light wrist links. M^-1 of the tick's first
+        # substep serves its others (a tick moves the arm by milliradians)
+        minv = pin.computeMinverse(m, d, q)
+        minv = np.triu(minv) + np.triu(minv, 1).T           # Pinocchio fills the upper half
+        implicit = np.linalg.inv(np.eye(len(q)) + (h * fric) * minv)
         for _ in range(n):
-            # friction taken implicitly (qd_new = qd + h M^-1 (tau - b - c qd_new)): explicit
-            # viscous friction is unstable at 1 ms on light wrist links
-            minv = pin.computeMinverse(m, d, q)
-            minv = np.triu(minv) + np.triu(minv, 1).T       # Pinocchio fills the upper half
             qdd = pin.aba(m, d, q, qd, self.tau_cmd - fric * qd)
-            qd += np.linalg.solve(eye + (h * fric) * minv, h * qdd)
+            qd += implicit @ (h * qdd)
             q += h * qd
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             self.q[:], self.qd[:] = q_safe, 0.0
@@ -401,7 +435,7 @@ def main(argv=None):
     node = executor = None
     try:
         node = ArmDriver(args)
-        executor = SingleThreadedExecutor()   # (rclpy's EventsExecutor: same CPU here, ignores SIGINT)
+        executor = EventsExecutor()   # (the SingleThreadedExecutor spends more than the arm's physics)
         executor.add_node(node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -37,11 +37,15 @@ ARM_HZ = float(os.environ.get("BALLCUP_TEST_ARM_RATE", "250"))
 
 
 def _skip_unless_real_time(stats, what: str) -> None:
-    """Skip (after the checks that do not need real time) when the stand-in ran late: ``what``
-    was not measured on this machine."""
+    """Skip (after the checks that do not need real time) when the stand-in ran late, or ran on
+    stale effort commands (the controllers starved of the CPU leave the arm open-loop, which no
+    real-time controller does): ``what`` was not measured on this machine."""
     s = json.loads(stats.read_text())
     skip_unless_real_time(s["missed_deadlines"] / max(1, s["ticks"]), what, f"the {ARM_HZ:g} Hz arm stand-in",
                           f"longest period {s['max_tick_period_ms']:.0f} ms")
+    skip_unless_real_time(s["stale_command_ticks"] / max(1, s["ticks"]), what,
+                          "the controllers (effort commands over 3 periods old)",
+                          f"oldest {s['max_command_age_ms']:.0f} ms")
 
 
 def _exe(name):
@@ -167,7 +171,7 @@ def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env
 def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, free_domain_id, tmp_path,
                                                                 figures):
     """Model mismatch: every link 10 % heavier than the URDF says (and no cup or ball on the
-    stand-in, no motor inertia, its own friction): the shipped DMP (explored with a negligible
+    stand-in, its own motor inertia and friction): the shipped DMP (explored with a negligible
     sigma) runs to the end with no safety stop, and still tracks. The motion capture tracks
     only the ball, on vrpn_mocap's topic, remapped for the learner."""
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))

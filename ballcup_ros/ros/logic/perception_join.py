@@ -72,7 +72,7 @@ class PerceptionJoin:
         Samples kept per stream.
     """
 
-    def __init__(self, sync: str = "same_stamp", max_age: float = 0.05, keep: int = 200):
+    def __init__(self, sync: str = "same_stamp", max_age: float = 0.1, keep: int = 200):
         if sync not in SYNC_MODES:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {sync!r}")
         self.sync = sync
