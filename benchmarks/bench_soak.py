@@ -97,13 +97,11 @@ def soak_topics(n: int, seed: int = 0, domain_id: int | None = None) -> dict:
     from ballcup_ros.ros.nodes.learner import _Robot
     from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
     from ballcup_ros.ros.dds import apply_dds_defaults
-    from ballcup_ros.sim.config import load_sim_config
-    from ballcup_ros.robot.cup import CupGeometry
     apply_dds_defaults(private_domain=True)
     ctx = Context()
     rclpy.init(args=["soak"], context=ctx, domain_id=domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
-    nodes = []
+    nodes, executor = [], None
     try:
         nodes = [make(context=ctx) for make in control_graph.factories()]
         client = rclpy.create_node("soak_client", context=ctx)
@@ -123,6 +121,8 @@ def soak_topics(n: int, seed: int = 0, domain_id: int | None = None) -> dict:
     finally:
         for node in nodes:
             node.destroy_node()
+        if executor is not None:      # else it keeps the nodes, and their DDS entities, alive
+            executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=ctx)
 
 

@@ -39,6 +39,9 @@ NETWORK_SWITCH = "BALLCUP_ROS_NETWORK"
 _FREE_DOMAINS = range(1, 101)   # safe for Fast DDS's port mapping with many participants
 _LOCK_DIR = Path(tempfile.gettempdir()) / "ballcup_ros-domain-locks"
 _held: dict[int, int] = {}     # domain id -> fd holding its lock (released when we exit)
+#: ids this process gave back: handed out again only when no other is free (a node this process
+#: failed to destroy stays on its domain for as long as the process lives)
+_released: set[int] = set()
 #: s after a domain was last held before it is handed out again while others are free: the
 #: participants of its last user stay in DDS discovery until their lease runs out (Fast DDS:
 #: 20 s), and a new user would meet their services as if they were alive
@@ -66,7 +69,7 @@ def claim_domain_id(exclude: Iterable[int] = ()) -> int:
     except (ImportError, OSError):
         return candidates[0]
     now = time.time()
-    candidates.sort(key=lambda d: _last_held(d) > now - _QUIET_AFTER_USE)   # stable: still shuffled
+    candidates.sort(key=lambda d: (d in _released, _last_held(d) > now - _QUIET_AFTER_USE))   # stable: shuffled
     for domain in candidates:
         try:
             fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
@@ -88,6 +91,7 @@ def release_domain_id(domain: int) -> None:
     """Give back a domain id claimed by :func:`claim_domain_id`."""
     fd = _held.pop(domain, None)
     if fd is not None:
+        _released.add(domain)
         _mark_held(fd)
         os.close(fd)
 
