@@ -70,9 +70,10 @@ class Children:
         self.logdir, self.procs = logdir, []
 
     def start(self, name: str, *args: str, env: dict) -> subprocess.Popen:
-        log = self.logdir / f"{name}-{len(self.procs)}.log"
+        log = self.logdir / f"{Path(name).stem}-{len(self.procs)}.log"
         with open(log, "wb") as out:
-            proc = subprocess.Popen([sys.executable, "-m", "ballcup_ros", name, *args], env=env,
+            command = [sys.executable, name] if name.endswith(".py") else [sys.executable, "-m", "ballcup_ros", name]
+            proc = subprocess.Popen([*command, *args], env=env,
                                     stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
                                     cwd=self.logdir)
         proc.log = log
@@ -114,7 +115,7 @@ class Graph:
     """An rclpy context of its own on ``domain_id``: the graph's nodes (none for a client of
     separate processes), an episode client node with RosRobot, one EventsExecutor."""
 
-    def __init__(self, domain_id: int, ros_args=(), factories=(), n_basis=31):
+    def __init__(self, domain_id: int, ros_args=(), factories=(), n_basis=31, record_to=None):
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -122,7 +123,7 @@ class Graph:
 
         from ballcup_ros.ros.clients.dmp_episode_client import RosRobot
 
-        self.rclpy, self.ctx = rclpy, Context()
+        self.rclpy, self.ctx, self.domain_id = rclpy, Context(), domain_id
         rclpy.init(args=["bench", "--ros-args", *ros_args], context=self.ctx, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.nodes = [make(context=self.ctx) for make in factories]
@@ -132,6 +133,29 @@ class Graph:
             self.executor.add_node(node)
         self.robot = RosRobot(self.client, self.executor, robot_description().joint_names, n_basis)
         self._clients: dict = {}
+        self.writer = self.recorder = None
+        self.record_to = record_to
+
+    def start_recording(self) -> None:
+        """Record every topic the learner records into a bag, as the learner does (after the
+        robot is there: the sensor QoS is settled)."""
+        if self.record_to is None:
+            return
+        from ballcup_ros.io.bag import BagWriter
+        from ballcup_ros.ros.learner_support import start_recording
+
+        class Log:
+            def warn(self, text):
+                print("[bench_graph] " + text, file=sys.stderr)
+        self.writer = BagWriter(self.record_to, metadata={"bench": "bench_graph"})
+        self.recorder = start_recording(self.robot, self.writer, 10.0, Log())
+
+    def after_episode(self) -> None:
+        """What the learner does between episodes for its bag: take the tail, flush."""
+        if self.writer is not None:
+            from ballcup_ros.ros.learner_support import take_episode_tail
+            take_episode_tail(self.executor, self.robot)
+            self.writer.flush()
 
     def status(self, service: str) -> dict:
         from std_srvs.srv import Trigger
@@ -140,6 +164,8 @@ class Graph:
         return json.loads(self.robot.call(client).message)
 
     def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
         for node in [*self.nodes, self.client]:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
@@ -150,7 +176,7 @@ def timed_episode(graph: Graph, weights, direct_ball) -> tuple[float, int, float
     """Wall time (s) and control steps of one RosRobot.run, and the s spent decoding and
     recording after the motion; checks the ball path against the direct episode."""
     robot, spent = graph.robot, [0.0]
-    decode, record = robot._decode_raw, robot._record
+    decode, record = robot.flush_recording, robot._record
 
     def timed(fn):
         def wrapper(*a, **k):
@@ -160,13 +186,14 @@ def timed_episode(graph: Graph, weights, direct_ball) -> tuple[float, int, float
             finally:
                 spent[0] += time.perf_counter() - t0
         return wrapper
-    robot._decode_raw, robot._record = timed(decode), timed(record)
+    robot.flush_recording, robot._record = timed(decode), timed(record)
     try:
         t0 = time.perf_counter()
         rec = robot.run(weights)
+        graph.after_episode()
         wall = time.perf_counter() - t0
     finally:
-        del robot._decode_raw, robot._record
+        del robot.flush_recording, robot._record
     err = np.abs(rec.ball_pos - direct_ball).max() if rec.ball_pos.shape == direct_ball.shape else np.inf
     if not err <= 1e-9:
         raise AssertionError(f"ROS episode differs from the direct one by {err} m")
@@ -197,20 +224,33 @@ def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
         rec = direct.run(dmp)
         return len(rec) - 1, 0.0
 
-    # the three processes on this process's domain, the composed graph on a domain of its own
+    from _floor_loop import FloorLoop
+
+    # the three processes on this process's domain, each composed graph on a domain of its own
     children.start("sim", env=env)
     children.start("torque", env=env)
     children.start("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env)
-    composed = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"],
-                     control_graph.factories())
-    separate = Graph(int(env["ROS_DOMAIN_ID"]))
-    graphs = [composed, separate]
+    bags = Path(tempfile.mkdtemp(prefix="bench_graph-bags-"))
+    composed = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories())
+    learner = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories(),
+                    record_to=bags / "learner")
+    separate = Graph(int(env["ROS_DOMAIN_ID"]), record_to=bags / "processes")
+    beside = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories())
+    children.start(str(Path(__file__).with_name("_recorder_process.py")), str(bags / "beside"),
+                   env=dict(env, ROS_DOMAIN_ID=str(beside.domain_id)))
+    floors = [FloorLoop(claim_domain_id(), dmp, work=False), FloorLoop(claim_domain_id(), dmp, work=True)]
+    graphs = [composed, learner, separate, beside]
     try:
         children.wait_ready()
         for g in graphs:
             g.robot.wait_for_robot(30)
-        cases = {"physics": physics, "direct": direct_run,
+            g.start_recording()
+        cases = {"floor": lambda: (floors[0].run(n), 0.0),
+                 "floor_work": lambda: (floors[1].run(n), 0.0),
+                 "physics": physics, "direct": direct_run,
                  "composed": lambda: timed_episode(composed, dmp.weights, direct_rec.ball_pos)[1:],
+                 "learner": lambda: timed_episode(learner, dmp.weights, direct_rec.ball_pos)[1:],
+                 "recorder_process": lambda: timed_episode(beside, dmp.weights, direct_rec.ball_pos)[1:],
                  "processes": lambda: timed_episode(separate, dmp.weights, direct_rec.ball_pos)[1:]}
         for fn in cases.values():                   # warm-up (imports, caches, DDS matching)
             fn()
@@ -225,19 +265,27 @@ def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
                 post[name].append(after / steps)
         global PROFILES
         PROFILES = {"direct": profile(direct_run),
-                    "composed": profile(lambda: timed_episode(composed, dmp.weights, direct_rec.ball_pos))}
-        status = {"composed": composed.status("/sim/status"), "processes": separate.status("/sim/status")}
+                    "learner": profile(lambda: timed_episode(learner, dmp.weights, direct_rec.ball_pos))}
+        status = {"composed": composed.status("/sim/status"), "learner": learner.status("/sim/status"),
+                  "recorder_process": beside.status("/sim/status"),
+                  "processes": separate.status("/sim/status")}
         for name, st in status.items():
             if st["steps"] != st["commands"] or st["rejected"]:
                 raise AssertionError(f"{name}: sim counters {st}")
+        for g in (learner, separate):
+            g.writer.close()
+            if not g.recorder.counts.get("/joint_states"):
+                raise AssertionError(f"nothing recorded into {g.record_to}")
+            g.writer = None
     finally:
-        for g in graphs:
+        for g in [*graphs, *floors]:
             g.close()
         children.stop()
     return per_step, post
 
 
 PROFILES: dict = {}
+ROS_ROWS = ("composed", "learner", "recorder_process", "processes")
 
 
 def profile(fn, top: int = 10) -> str:
@@ -284,15 +332,20 @@ def realtime(args, dmp, dmp_file, children, env) -> dict:
                 late=after["late_ticks"] - before["late_ticks"])
 
 
-LABELS = {"physics": "physics alone: `mj_step(m, d, nstep=2)` with the episode's torques",
+LABELS = {"floor": "rclpy floor: empty 3-hop lockstep loop, reused messages, one process",
+          "floor_work": "rclpy floor + the physics, DMP reference and controller",
+          "physics": "physics alone: `mj_step(m, d, nstep=2)` with the episode's torques",
           "direct": "direct core loop: `DirectRobot.run`",
-          "composed": "graph composed in one process (one EventsExecutor)",
-          "processes": "graph as three processes (client in a fourth)"}
-TARGETS = {"direct": 50, "composed": 5, "processes": 2}     # x real time (issue 3)
+          "composed": "graph composed in one process, episode client, no recording",
+          "learner": "the learner's real path: composed graph + client + recorder of every topic",
+          "recorder_process": "composed graph + client, the recorder of every topic in a process of its own",
+          "processes": "three processes (sim, torque, dmp) + client and recorder in a fourth"}
+#: x real time (issue 18; the direct target is issue 3's)
+TARGETS = {"direct": 50, "composed": 5, "learner": 3.5, "processes": 2.5}
 
 
 def lockstep_table(per_step, post) -> str:
-    phys = median(per_step["physics"])
+    phys, floor = median(per_step["physics"]), median(per_step["floor_work"])
     rows = []
     for name, xs in per_step.items():
         us = median(xs)
@@ -300,12 +353,12 @@ def lockstep_table(per_step, post) -> str:
         tgt = TARGETS.get(name)
         rows.append((LABELS[name], f"{1 / us:.0f}", f"{us * 1e6:.0f}", f"{us * 1500:.3f}",
                      f"{percentile(xs, 10) * 1e6:.0f}-{percentile(xs, 90) * 1e6:.0f}",
-                     f"{median(post[name]) * 1e6:.0f}" if name in ("composed", "processes") else "-",
-                     f"{x_rt:.1f}x", f"{us / phys:.1f}",
+                     f"{median(post[name]) * 1e6:.0f}" if name in ROS_ROWS else "-",
+                     f"{x_rt:.1f}x", f"{us / phys:.1f}", f"{us / floor:.2f}",
                      f">= {tgt}x: {'met' if x_rt >= tgt else 'not met'} ({x_rt / tgt:.2f} of it)"
                      if tgt else "-"))
     return table(["path", "steps/s", "µs/step", "s per 3 s episode", "µs/step 10-90 %", "of which decode+record",
-                  "x real time", "ratio to physics", "target"], rows)
+                  "x real time", "ratio to physics", "ratio to floor + work", "target"], rows)
 
 
 def realtime_table(rt) -> str:

@@ -98,16 +98,19 @@ BAD = [
         _js(names=[], pos=[], vel=[]),                           # empty
         _js(names=NAMES[:6] + ["wam_j1"], pos=[0.1] * 7),        # a joint twice, wam_j7 missing
     )],
-    *[("/dmp/reference", msg, {"torque.rejected_references": 1}) for msg in (
-        _ref(pos=[NAN] * 7),
-        _ref(vel=[INF] + seven[1:]),
-        _ref(acc=[0.0] * 6 + [-INF]),
-        _ref(pos=[0.1] * 5),
-        _ref(acc=[0.0] * 8),
-        _ref(n_points=0),
-        _ref(n_points=2),
-        _ref(names=[f"joint_{c}" for c in "abcdefg"]),
-        _ref(names=NAMES[:6]),
+    # the client records a reference's positions (the record's q_ref): it rejects those too
+    *[("/dmp/reference", msg, {"torque.rejected_references": 1, **({"client.rejected_references": 1}
+                                                                   if client_rejects else {})})
+      for msg, client_rejects in (
+        (_ref(pos=[NAN] * 7), True),
+        (_ref(vel=[INF] + seven[1:]), False),
+        (_ref(acc=[0.0] * 6 + [-INF]), False),
+        (_ref(pos=[0.1] * 5), True),
+        (_ref(acc=[0.0] * 8), False),
+        (_ref(n_points=0), True),
+        (_ref(n_points=2), True),
+        (_ref(names=[f"joint_{c}" for c in "abcdefg"]), False),
+        (_ref(names=NAMES[:6]), False),
     )],
     *[("/dmp/weights", msg, {"dmp.rejected_weights": 1}) for msg in (
         _weights([NAN] + [0.0] * 216),
@@ -138,6 +141,7 @@ def _counters(graph):
     out = {"sim.rejected": graph.node("sim").stats["rejected"]}
     out.update({f"torque.{k}": v for k, v in graph.node("torque").stats.items()})
     out.update({f"dmp.{k}": v for k, v in graph.node("dmp").stats.items()})
+    graph.robot.decode_pending()        # the client decodes its streams when it looks at them
     out.update({f"client.{k}": v for k, v in graph.robot.faults.items()})
     return out
 
@@ -201,9 +205,9 @@ def test_bad_input_on_every_subscribed_topic(graph, dmp_file, capfd, figures):
     pubs["/cup/pose"].publish(_pose(w=INF))
     pubs["/ball/pose"].publish(_pose(x=0.5))
     graph.spin(0.3)
-    robot._decode_raw()
+    robot.decode_pending()
     assert robot.faults["rejected_poses"] - before == 2
-    assert all(math.isfinite(m.pose.position.x + m.pose.orientation.w) for _, m in robot._decoded["ball"])
+    assert all(math.isfinite(m.position[0] + m.orientation[3]) for _, m in robot._decoded["ball"])
     # the graph is unchanged: an episode equals the direct path's bit for bit
     dmp = DMP.load(dmp_file)
     rec = robot.run(dmp.weights)

@@ -10,7 +10,7 @@ import pytest
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.task.episode import DirectRobot, default_dmp
 from ballcup_ros.learning.loop import LearningLoop
-from ballcup_ros.io.monitor import SilenceDetector, gap_summary, may_hold_nonfinite
+from ballcup_ros.io.monitor import SilenceDetector, gap_summary, may_hold_nonfinite, may_hold_nonfinite_each
 from ballcup_ros.robot.description import joint_limits
 from ballcup_ros.robot.safety import (ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
                                 check_dmp, check_trajectory)
@@ -203,6 +203,23 @@ def test_silence_detector_with_an_injected_clock():
     assert not det.silent() and det.count == 1
 
 
+def test_silence_detector_fed_by_a_message_counter():
+    """A callback only counts; a look that sees the counter changed is a message at that time."""
+    now = [10.0]
+    det = SilenceDetector(0.5, clock=lambda: now[0])
+    det.observe(0)                              # nothing yet: still never heard
+    assert det.silent() and det.silence() == math.inf
+    det.observe(3)
+    now[0] += 0.4
+    det.observe(3)                              # no new message: silence goes on
+    assert not det.silent()
+    now[0] += 0.2
+    det.observe(3)
+    assert det.silent() and det.silence() == pytest.approx(0.6)
+    det.observe(4)
+    assert not det.silent() and det.count == 2
+
+
 def _messages():
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import JointState
@@ -274,6 +291,38 @@ def test_nonfinite_screen_never_misses_and_decoding_confirms():
                 assert not message_is_finite(deserialize_message(data, type(clean))), path
                 tried += 1
     assert tried > 100
+
+
+def test_batch_screen_answers_as_the_single_message_screen():
+    """may_hold_nonfinite_each over a recorder's batch (several types and lengths, clean and
+    with NaN/inf in any slot, a big-endian and a non-CDR header, a too short message) flags
+    exactly what may_hold_nonfinite flags message by message."""
+    import copy
+
+    from rclpy.serialization import serialize_message
+    batch = []
+    for clean in _messages():
+        batch.append(serialize_message(clean))
+        for k, (path, owner_of, leaf) in enumerate(_float_slots(clean)):
+            if k % 3:
+                continue
+            msg = copy.deepcopy(clean)
+            owner = owner_of(msg)
+            if isinstance(leaf, tuple):
+                arr = list(getattr(owner, leaf[0]))
+                arr[leaf[1]] = float("nan") if k % 2 else -float("inf")
+                setattr(owner, leaf[0], arr)
+            else:
+                setattr(owner, leaf, float("inf"))
+            batch.append(serialize_message(msg))
+            batch.append(serialize_message(clean))
+    big_nan = b"\x00\x00\x00\x00" + b"\x7f\xf8" + b"\x00" * 6
+    big_clean = b"\x00\x00\x00\x00" + b"\x3f\xf0" + b"\x00" * 6
+    batch += [big_nan, big_clean, b"\x00\x03\x00\x00" + b"\x00" * 8, b"\x00\x01"]
+    expected = np.array([may_hold_nonfinite(d) for d in batch])
+    assert expected.sum() > 10 and (~expected).sum() > 10
+    np.testing.assert_array_equal(may_hold_nonfinite_each(batch), expected)
+    assert may_hold_nonfinite_each([]).shape == (0,)
 
 
 def test_state_guard_trips_beyond_a_limit_and_resumes_at_rest_inside(limits):

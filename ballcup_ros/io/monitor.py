@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable, Iterable, Optional
+from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["SilenceDetector", "GapSummary", "gap_summary", "may_hold_nonfinite"]
+__all__ = ["SilenceDetector", "GapSummary", "gap_summary", "may_hold_nonfinite", "may_hold_nonfinite_each"]
 
 
 class SilenceDetector:
@@ -37,11 +37,19 @@ class SilenceDetector:
         self.timeout, self.clock = float(timeout), clock
         self.last: Optional[float] = None
         self.count = 0
+        self._seen = 0
 
     def note(self) -> None:
         """A message arrived now."""
         self.last = self.clock()
         self.count += 1
+
+    def observe(self, count: int) -> None:
+        """The stream's message counter, read now: a change since the last look is a message
+        (a callback only counts; the clock is read here, once per look, not per message)."""
+        if count != self._seen:
+            self._seen = count
+            self.note()
 
     def arm(self) -> None:
         """Start watching now, as if a message had just arrived (e.g. at the start of a motion)."""
@@ -116,3 +124,37 @@ def may_hold_nonfinite(data: bytes) -> bool:
         return True
     words = np.frombuffer(data, dtype="<u8" if data[1] == 1 else ">u8", count=n, offset=4)
     return bool(np.any((words & np.uint64(0x7FF0_0000_0000_0000)) == np.uint64(0x7FF0_0000_0000_0000)))
+
+
+_EXPONENT = np.uint64(0x7FF0_0000_0000_0000)
+
+
+def may_hold_nonfinite_each(chunks: Sequence[bytes]) -> np.ndarray:
+    """:func:`may_hold_nonfinite` of each of many CDR messages at once, (len(chunks),) bool.
+
+    Messages of one length (a stream's, usually all of them) are screened together, as one
+    (n, words) array: the per-message cost is a copy into it, not a numpy call each. A True
+    must be confirmed by decoding, as with the single-message screen.
+    """
+    out = np.zeros(len(chunks), dtype=bool)
+    by_length: dict[int, list[int]] = {}
+    for i, data in enumerate(chunks):
+        by_length.setdefault(len(data), []).append(i)
+    for length, idx in by_length.items():
+        n = (length - 4) // 8
+        if n <= 0:
+            continue
+        rows = np.frombuffer(b"".join(chunks[i] for i in idx), dtype=np.uint8).reshape(len(idx), length)
+        little = (rows[:, 0] == 0) & (rows[:, 1] == 1)
+        big = (rows[:, 0] == 0) & (rows[:, 1] == 0)
+        words = np.ascontiguousarray(rows[:, 4:4 + 8 * n])
+        hit = np.zeros(len(idx), dtype=bool)
+        if little.any():
+            w = words[little].view("<u8")
+            hit[little] = ((w & _EXPONENT) == _EXPONENT).any(axis=1)
+        if big.any():
+            w = words[big].view(">u8")
+            hit[big] = ((w & _EXPONENT) == _EXPONENT).any(axis=1)
+        hit[~(little | big)] = True                 # not plain CDR: cannot tell
+        out[np.asarray(idx)] = hit
+    return out

@@ -66,15 +66,18 @@ def operator_confirmation(unattended: bool = False, wait: float = 10.0, should_s
     return confirm
 
 
-def start_recording(node, writer, latest_ns, spin_until, timeout: float, log, qos_of=None,
-                    wait_for=STREAMED) -> TopicRecorder:
-    """Subscribe a :class:`~ballcup_ros.ros.recording.TopicRecorder` writing into ``writer`` to
-    the recorded topics and wait (``spin_until``, up to ``timeout`` s) until it has matched the
-    publishers of ``wait_for``; on a timeout it warns and records what comes. ``latest_ns()``
-    gives the log time (latest /joint_states); ``qos_of`` ({topic: QoSProfile}) the profiles of
-    the sensor topics, as the episode client subscribes them (a best-effort mocap stream)."""
-    recorder = TopicRecorder(node, {t: TOPIC_TYPES[t] for t in RECORDED}, latest_ns, writer,
-                             latched=LATCHED, qos_of=qos_of)
+def start_recording(robot, writer, timeout: float, log, wait_for=STREAMED) -> TopicRecorder:
+    """Record the recorded topics into ``writer`` through the episode client ``robot`` (a
+    :class:`~ballcup_ros.ros.clients.dmp_episode_client.RosRobot`): a deferred
+    :class:`~ballcup_ros.ros.recording.TopicRecorder` sharing the client's raw subscriptions of
+    its streams (subscribing the rest itself), written at the client's ``flush_recording``
+    (after each episode; :func:`take_episode_tail`, :func:`drain`). Waits (up to ``timeout``
+    s) until the publishers of ``wait_for`` are matched; on a timeout it warns and records
+    what comes."""
+    recorder = TopicRecorder(robot.node, {t: TOPIC_TYPES[t] for t in RECORDED}, lambda: robot.latest_js_ns,
+                             writer, latched=LATCHED, shared=robot.stream_subscriptions)
+    robot.attach_recorder(recorder)
+    spin_until = robot.spin_until
     try:
         spin_until(lambda: recorder.matched(wait_for), timeout, "the recorded topics")
     except RobotTimeout as exc:
@@ -82,20 +85,24 @@ def start_recording(node, writer, latest_ns, spin_until, timeout: float, log, qo
     return recorder
 
 
-def take_episode_tail(executor) -> None:
-    """Let the recorder take the messages of the episode's last ticks still in the queues."""
+def take_episode_tail(executor, robot) -> None:
+    """Take the messages of the episode's last ticks still in the queues and write everything
+    taken into the bag (``robot.flush_recording``)."""
     for _ in range(5):
         executor.spin_once(timeout_sec=0.002)
+    robot.flush_recording()
 
 
-def drain(executor, seconds: float = 0.3) -> None:
-    """Spin ``seconds`` so the recorder takes what is still queued before the bag closes."""
+def drain(executor, robot, seconds: float = 0.3) -> None:
+    """Spin ``seconds`` so that what is still queued is taken, then write it into the bag,
+    before the bag closes."""
     until = time.monotonic() + seconds
     while time.monotonic() < until:
         try:
             executor.spin_once(timeout_sec=0.02)
         except InvalidHandle:          # an event of a subscription destroyed meanwhile
             pass
+    robot.flush_recording()
 
 
 def publish_record(publisher, writer, name: str, data: dict, stamp_ns: int) -> None:

@@ -1,19 +1,25 @@
 """The one recorder of the graph's topics, as rosbag2 records: raw subscriptions, each message
 written as the CDR bytes it arrived in (never decoded on the way) into a :class:`BagWriter`.
 
-The learners record the episode topics with it (messages that could hold a NaN or inf are
-decoded and, if they do, kept out of the bag and counted); the teach-in records a
-demonstration with it as the robot published it (``screen_nonfinite=False``: the fit names a
-bad sample, the bag keeps the evidence).
+The learners record the episode topics with it, deferred: the episode client's own raw
+subscriptions of the streams it takes (joint states, poses, reference) are shared, nothing is
+subscribed twice; every message is kept as bytes while the episode runs and written after it
+(:meth:`TopicRecorder.write_batches`, called by the client's ``flush_recording``), so the
+control loop pays a list append per message, not a screen and an MCAP write. Messages that
+could hold a NaN or inf are decoded and, if they do, kept out of the bag and counted. The
+teach-in records a demonstration with it as the robot published it, each message written as
+it comes (``screen_nonfinite=False``: the fit names a bad sample, the bag keeps the evidence).
 """
 from __future__ import annotations
 
 import threading
+import time
 from typing import Callable, Mapping, Optional
 
+import numpy as np
 from rclpy.serialization import deserialize_message
 
-from ballcup_ros.io.monitor import may_hold_nonfinite
+from ballcup_ros.io.monitor import may_hold_nonfinite, may_hold_nonfinite_each
 from ballcup_ros.ros.interfaces import message_class
 from ballcup_ros.ros.nodes._ros import message_is_finite, qos
 
@@ -39,6 +45,13 @@ class TopicRecorder:
         Keep messages holding NaN or inf out of the bag (counted in :attr:`dropped`).
     qos_of : mapping, optional
         ``{topic: QoSProfile}`` for topics subscribed otherwise (a best-effort sensor stream).
+    shared : mapping, optional
+        ``{topic: Subscription}``: topics another raw subscription takes for this recorder (the
+        episode client's); not subscribed again, recorded with that subscription's QoS, their
+        bytes handed to :meth:`write_batches`. Makes the recorder deferred.
+    deferred : bool
+        Keep the messages of its own subscriptions as bytes and write them at
+        :meth:`write_batches` (True with ``shared``), not in the callback.
 
     Messages are written under the topic names given, whatever they are remapped to. Each
     topic's subscription profile (:attr:`profiles`) is declared to the writer as the topic's
@@ -47,9 +60,15 @@ class TopicRecorder:
     """
 
     def __init__(self, node, topics: Mapping[str, str], log_time: Callable[[], Optional[int]],
-                 writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None):
+                 writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None,
+                 shared=None, deferred: bool = False):
         self.types = dict(topics)
         qos_of = dict(qos_of or {})
+        shared = {t: sub for t, sub in dict(shared or {}).items() if t in self.types}
+        qos_of.update({t: sub.qos_profile for t, sub in shared.items()})
+        self.deferred = deferred or bool(shared)
+        #: ``{topic: [(arrival ns, bytes), ...]}`` taken by its own subscriptions, not yet written
+        self.pending: dict[str, list] = {t: [] for t in self.types if t not in shared}
         #: ``{topic: QoSProfile}`` of each subscription (recorded as the topic's offered QoS)
         self.profiles = {
             topic: qos_of.get(topic) or (qos("latched") if topic in latched else qos("stream"))
@@ -61,11 +80,13 @@ class TopicRecorder:
         self.counts = {topic: 0 for topic in self.types}
         self.dropped: dict[str, int] = {}
         self._lock = threading.Lock()
-        self.subscriptions = {
+        self.subscriptions = dict(shared)
+        self.subscriptions.update({
             topic: node.create_subscription(
-                message_class(type_name), topic, self._keeper(topic, type_name),
+                message_class(type_name), topic,
+                self._pender(topic) if self.deferred else self._keeper(topic, type_name),
                 self.profiles[topic], raw=True)
-            for topic, type_name in self.types.items()}
+            for topic, type_name in self.types.items() if topic not in shared})
 
     @property
     def writer(self):
@@ -84,6 +105,58 @@ class TopicRecorder:
     def matched(self, topics) -> bool:
         """True when each of ``topics`` has a publisher matched (nothing sent is missed)."""
         return all(sub.get_publisher_count() > 0 for topic, sub in self.subscriptions.items() if topic in topics)
+
+    def _pender(self, topic: str):
+        buf, now = self.pending[topic], time.time_ns
+
+        def pend(data: bytes):
+            buf.append((now(), data))
+        return pend
+
+    def write_batches(self, batches: Mapping[str, list], log_times: Callable[[np.ndarray], np.ndarray]) -> int:
+        """Write ``batches`` (``{topic: [(arrival ns, bytes), ...]}``, the shared streams) and
+        everything its own subscriptions took since the last call, in arrival order, each
+        message under the log time ``log_times(arrivals)`` gives (ns, per message); screened
+        for NaN and inf first (:attr:`dropped`). Nothing is written (and the own messages are
+        let go) while :attr:`writer` is None. Returns the messages written."""
+        own = {t: buf for t, buf in self.pending.items() if buf}
+        if self.writer is None:
+            for buf in own.values():
+                buf.clear()
+            return 0
+        topics, arrivals, datas = [], [], []
+        for topic, entries in (*batches.items(), *own.items()):
+            if not entries or topic not in self.types:
+                continue
+            chunk = [data for _, data in entries]
+            keep = np.ones(len(chunk), dtype=bool)
+            if self.screen:
+                typ = message_class(self.types[topic])
+                for i in np.flatnonzero(may_hold_nonfinite_each(chunk)):
+                    if not _finite(chunk[i], typ):
+                        keep[i] = False
+                dropped = int(len(chunk) - keep.sum())
+                if dropped:
+                    self.dropped[topic] = self.dropped.get(topic, 0) + dropped
+            for (arrival, data), k in zip(entries, keep):
+                if k:
+                    topics.append(topic)
+                    arrivals.append(arrival)
+                    datas.append(data)
+        for buf in own.values():
+            buf.clear()
+        if not datas:
+            return 0
+        arrival = np.asarray(arrivals, dtype=np.int64)
+        order = np.argsort(arrival, kind="stable")
+        log_ns = log_times(arrival)
+        write, types, counts = self.writer.write, self.types, self.counts
+        with self._lock:
+            for i in order.tolist():
+                topic = topics[i]
+                write(topic, types[topic], datas[i], int(log_ns[i]))
+                counts[topic] += 1
+        return len(datas)
 
     def _keeper(self, topic: str, type_name: str):
         typ = message_class(type_name)

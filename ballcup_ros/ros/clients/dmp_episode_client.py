@@ -31,7 +31,6 @@ stamps running backwards, a stream without samples or pose stamps further than
 from __future__ import annotations
 
 import json
-import math
 import time
 from typing import Callable, Optional
 
@@ -39,7 +38,6 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
@@ -53,12 +51,17 @@ from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
     policy_hash, weights_hash)
+from ballcup_ros.ros.clients.stream_decoding import KEYS, JointSample, decode_chunk
 from ballcup_ros.ros.logic.policy_message import expected_layout, policy_layout
-from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos, stamp_to_ns
+from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sensor_qos
 from ballcup_ros.task.episode import EpisodeRecord
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, check_monotonic, pose_rows
 
 __all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
+
+#: joint states taken outside an episode after which a wait writes the streams to the bag
+#: (an operator's long pause between episodes must not pile up bytes: ~40 s at 500 Hz)
+IDLE_FLUSH = 20000
 
 
 class RobotTimeout(RuntimeError):
@@ -96,7 +99,7 @@ class RosRobot:
     """
 
     def __init__(self, node, executor, joint_names, n_basis: int, dt: float = 0.002,
-                 confirm_reset: Optional[Callable[[], None]] = None, on_message=None,
+                 confirm_reset: Optional[Callable[[], None]] = None,
                  data_timeout: float = 0.5, qos_choice: Optional[dict] = None,
                  max_sample_age: Optional[dict] = None, cup_source: str = "mocap",
                  cup_from_q: Optional[Callable[[np.ndarray], tuple]] = None, max_clock_skew: float = 0.05):
@@ -106,7 +109,6 @@ class RosRobot:
         self.n_basis = n_basis
         self.dt_ns = int(round(dt * 1e9))
         self.confirm_reset = confirm_reset
-        self.on_message = on_message            # called as on_message(topic, msg) for recording
         self.should_stop: Optional[Callable[[], bool]] = None   # checked while waiting
         self._mapper = JointStateMapper(self.joint_names)
         self.max_age_ns = {k: int(round(v * 1e9)) for k, v in
@@ -117,17 +119,19 @@ class RosRobot:
             raise ValueError(f"cup_source {cup_source!r} needs cup_from_q (the cup's forward kinematics)")
         self.cup_source, self.cup_from_q = cup_source, cup_from_q
         self.max_clock_skew_ns = int(round(max_clock_skew * 1e9))
-        self._js: list[tuple[int, JointState]] = []      # (stamp ns, message) in arrival order
-        self._last_js: Optional[tuple[int, JointState]] = None   # kept when an episode's are dropped
+        self._js: list[tuple[int, JointSample]] = []     # (stamp ns, sample) in arrival order
+        self._last_js: Optional[tuple[int, JointSample]] = None  # kept when an episode's are dropped
         self._decoded: dict[str, list] = {"ball": [], "cup": [], "ref": []}
         #: wall-clock arrival times (ns) of the kept samples, parallel to _js and _decoded
         self._arrivals: dict[str, list] = {"joint_states": [], "ball": [], "cup": [], "ref": []}
-        self.newest_js_ns = -1                  # the largest /joint_states stamp since the reset
+        self._newest_js_ns = -1                 # the largest /joint_states stamp since the reset
         self.last_rejection: Optional[str] = None
         self._done: list[dict] = []
         self._done_wake = None                  # Future completed by the next /dmp/done
-        self.latest_js_ns: Optional[int] = None
+        self._latest_js_ns: Optional[int] = None
         self.js_silence = SilenceDetector(data_timeout)
+        self._js_arrived = 0                    # /joint_states messages taken (the callback counts)
+        self._js_accepted = 0                   # of them decoded and accepted
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
@@ -141,15 +145,21 @@ class RosRobot:
         self._settled = False                   # auto QoS and cup source final (first robot wait)
         #: the QoS each sensor topic is subscribed with: {topic: (profile, why)}
         self.sensor_qos = resolve_sensor_qos(node, self._qos_choice)
-        # poses and references are kept as CDR bytes during the episode (no Python message
-        # objects in the control loop) and decoded afterwards
-        self._raw: dict[str, list] = {"ball": [], "cup": [], "ref": []}
-        self._types = {"ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
+        # every stream is kept as the CDR bytes it arrived in, (arrival ns, bytes), while the
+        # episode runs (no Python message objects in the control loop) and decoded when wanted:
+        # the joint states when a wait looks at them, the rest after the episode. The same bytes
+        # go into the bag (attach_recorder): one subscription per stream for both.
+        self._raw: dict[str, list] = {"js": [], "ball": [], "cup": [], "ref": []}
+        self._undecoded = dict.fromkeys(self._raw, 0)   # per stream, the first entry not decoded
+        self._types = {"js": JointState, "ball": PoseStamped, "cup": PoseStamped, "ref": JointTrajectory}
+        self._topics = {"js": JOINT_STATES, "ball": BALL_POSE, "cup": CUP_POSE, "ref": DMP_REFERENCE}
+        self.recorder = None
+        self._log_ns = 0                        # log time carried from the last flush
         self._sensor_subs: dict = {}
         for topic in (JOINT_STATES, BALL_POSE, CUP_POSE):
             self._subscribe(topic)
-        node.create_subscription(JointTrajectory, DMP_REFERENCE, self._raw_keeper(DMP_REFERENCE, "ref"),
-                                 qos("stream"), raw=True)
+        self._reference_sub = node.create_subscription(JointTrajectory, DMP_REFERENCE, self._raw_keeper("ref"),
+                                                       qos("stream"), raw=True)
         self._cup_choice = cup_source
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, DMP_WEIGHTS, qos("latched"))
@@ -172,14 +182,9 @@ class RosRobot:
         # no QoS event handlers: a subscription replaced after the QoS is settled must leave no
         # event behind in the executor (the choice of QoS is logged by the learner instead)
         quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
-        if topic == JOINT_STATES:
-            sub = self.node.create_subscription(JointState, topic, self._keeper(topic), profile,
-                                                event_callbacks=quiet)
-        else:
-            key = "ball" if topic == BALL_POSE else "cup"
-            sub = self.node.create_subscription(self._types[key], topic, self._raw_keeper(topic, key),
-                                                profile, raw=True, event_callbacks=quiet)
-        self._sensor_subs[topic] = sub
+        key = {JOINT_STATES: "js", BALL_POSE: "ball", CUP_POSE: "cup"}[topic]
+        self._sensor_subs[topic] = self.node.create_subscription(
+            self._types[key], topic, self._raw_keeper(key), profile, raw=True, event_callbacks=quiet)
 
     def _choose_cup_source(self) -> None:
         if self._cup_choice == "auto":
@@ -208,60 +213,131 @@ class RosRobot:
             self._settled = True
         return changed
 
-    def _keeper(self, topic):
-        arrived = self._js
-
-        mapper = JointStateMapper(self.joint_names)
-
-        def keep(msg):
-            if self.on_message is not None:
-                self.on_message(topic, msg)
-            try:
-                mapper(msg.name, msg.position, msg.velocity)
-            except ValueError as exc:
-                self.faults["rejected_joint_states"] += 1
-                self.last_rejection = str(exc)
-                return
-            ns = stamp_to_ns(msg.header.stamp)
-            arrived.append((ns, msg))
-            self._arrivals["joint_states"].append(time.time_ns())
-            self.latest_js_ns = ns
-            if ns > self.newest_js_ns:
-                self.newest_js_ns = ns
-            self.js_silence.note()
-        return keep
-
-    def _raw_keeper(self, topic, key):
+    def _raw_keeper(self, key):
         buf = self._raw[key]
+        now = time.time_ns
+        if key != "js":
+            def keep(data: bytes):
+                buf.append((now(), data))
+            return keep
 
-        def keep(data: bytes):
-            buf.append((time.time_ns(), data))
-            if self.on_message is not None:
-                self.on_message(topic, data)
-        return keep
+        def keep_state(data: bytes):
+            buf.append((now(), data))
+            self._js_arrived += 1
+        return keep_state
+
+    # -- decoding (after the episode, or when a wait looks) -------------------------------------
+    def _decode(self, keys) -> None:
+        """Decode what ``keys``' streams took since the last look (rclpy's deserialization,
+        :func:`~ballcup_ros.ros.clients.stream_decoding.decode_chunk`): accepted samples to
+        ``_js`` / ``_decoded``, the rest counted in :attr:`faults`."""
+        for key in keys:
+            chunks, first = self._raw[key], self._undecoded[key]
+            if first == len(chunks):
+                continue
+            samples = decode_chunk(key, [data for _, data in chunks[first:]], self.joint_names, self._mapper)
+            if key == "js":
+                self._take_states(samples, chunks, first)
+            else:
+                out, arrivals = self._decoded[key], self._arrivals[key]
+                for i, sample in enumerate(samples):
+                    if isinstance(sample, str):
+                        self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
+                        continue
+                    out.append((sample.stamp_ns, sample))
+                    arrivals.append(chunks[first + i][0])
+            self._undecoded[key] = len(chunks)
+
+    def _take_states(self, samples, chunks, first) -> None:
+        arrivals = self._arrivals["joint_states"]
+        for i, sample in enumerate(samples):
+            if isinstance(sample, str):
+                self.faults["rejected_joint_states"] += 1
+                self.last_rejection = sample
+                continue
+            ns = sample.stamp_ns
+            self._js.append((ns, sample))
+            arrivals.append(chunks[first + i][0])
+            self._latest_js_ns = ns
+            if ns > self._newest_js_ns:
+                self._newest_js_ns = ns
+            self._js_accepted += 1
+
+    def _decode_states(self) -> None:
+        """Decode the /joint_states taken since the last look."""
+        if self._undecoded["js"] < len(self._raw["js"]):
+            self._decode(("js",))
+
+    def decode_pending(self) -> None:
+        """Decode every stream's messages taken since the last decoding (done after each
+        episode and by the waits that look at a stream; bad samples are counted in
+        :attr:`faults` when decoded)."""
+        self._decode_raw()
 
     def _decode_raw(self) -> None:
+        """Decode every stream's messages taken since the last decoding."""
+        if any(self._undecoded[k] < len(chunks) for k, chunks in self._raw.items()):
+            self._decode(KEYS)
+
+    @property
+    def latest_js_ns(self) -> Optional[int]:
+        """Stamp (ns) of the last accepted /joint_states, or None before the first."""
+        self._decode_states()
+        return self._latest_js_ns
+
+    @property
+    def newest_js_ns(self) -> int:
+        """The largest /joint_states stamp (ns) since the reset (-1: none yet)."""
+        self._decode_states()
+        return self._newest_js_ns
+
+    # -- recording ------------------------------------------------------------------------
+    def attach_recorder(self, recorder) -> None:
+        """Record this client's streams, as they arrived, through ``recorder`` (a deferred
+        :class:`~ballcup_ros.ros.recording.TopicRecorder`): the bytes taken for the episode are
+        the ones written, at :meth:`flush_recording`."""
+        self.recorder = recorder
+
+    @property
+    def stream_subscriptions(self) -> dict:
+        """``{topic: Subscription}`` of the streams this client takes (raw), as a recorder
+        shares them (:class:`~ballcup_ros.ros.recording.TopicRecorder` ``shared=``)."""
+        return {**self._sensor_subs, DMP_REFERENCE: self._reference_sub}
+
+    def flush_recording(self) -> int:
+        """Write what every stream took since the last flush into the recorder's bag (if one is
+        attached and recording), in arrival order, each message's log time the stamp of the last
+        joint state accepted by then; and let the bytes go. The decoded samples stay for the
+        episode's record. Returns the messages written."""
+        if any(self._undecoded[k] < len(chunks) for k, chunks in self._raw.items()):
+            self._decode_raw()                  # nothing the record may need goes undecoded
+        recorder, written = self.recorder, 0
+        if recorder is not None:
+            written = recorder.write_batches({self._topics[k]: chunks for k, chunks in self._raw.items()},
+                                             self._log_times)
         for key, chunks in self._raw.items():
-            typ, out = self._types[key], self._decoded[key]
-            arrivals = self._arrivals.setdefault(key, [])
-            for arrival, data in chunks:
-                try:
-                    msg = deserialize_message(data, typ)
-                except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample
-                    msg = None
-                if msg is None or not _finite_sample(key, msg, len(self.joint_names)):
-                    self.faults["rejected_references" if key == "ref" else "rejected_poses"] += 1
-                    continue
-                out.append((stamp_to_ns(msg.header.stamp), msg))
-                arrivals.append(arrival)
             chunks.clear()
+            self._undecoded[key] = 0
+        if self._js:
+            self._log_ns = self._js[-1][0]
+        return written
+
+    def _log_times(self, arrivals: np.ndarray) -> np.ndarray:
+        """Log time (ns) of messages that arrived at ``arrivals`` (wall ns): the stamp of the
+        last joint state accepted at or before each (the one before this batch: 0 at first)."""
+        js_arr = np.asarray(self._arrivals["joint_states"], dtype=np.int64)
+        js_ns = np.asarray([ns for ns, _ in self._js], dtype=np.int64)
+        at = np.searchsorted(js_arr, arrivals, side="right") - 1
+        out = np.where(at >= 0, js_ns[np.maximum(at, 0)] if len(js_ns) else 0, self._log_ns)
+        return out.astype(np.int64)
 
     def _clear(self) -> None:
-        """Forget the samples of the previous episode."""
+        """Forget the samples of the previous episode (written to the bag first)."""
+        self.flush_recording()
         self._js.clear()
-        for buf in (*self._raw.values(), *self._decoded.values(), *self._arrivals.values()):
+        for buf in (*self._decoded.values(), *self._arrivals.values()):
             buf.clear()
-        self.newest_js_ns = -1
+        self._newest_js_ns = -1
 
     def _on_done(self, msg):
         try:
@@ -274,8 +350,6 @@ class RosRobot:
         self._done.append(done)
         if self._done_wake is not None and not self._done_wake.done():
             self._done_wake.set_result(True)
-        if self.on_message is not None:
-            self.on_message("/dmp/done", msg)
 
     def spin_until(self, condition: Callable[[], bool], timeout: float, what: str,
                    wake=None) -> None:
@@ -288,10 +362,14 @@ class RosRobot:
         while not condition():
             if self.should_stop is not None and self.should_stop():
                 raise Interrupted(f"interrupted while waiting for {what}")
+            self.js_silence.observe(self._js_arrived)
+            if not self._watching and len(self._raw["js"]) > IDLE_FLUSH:
+                self.flush_recording()          # a long wait between episodes: bytes to the bag
             if self._watching and self.js_silence.silent():
                 # this process may itself have been held up (a loaded machine): take what is
                 # queued before concluding that the robot went quiet
                 self.executor.spin_until_future_complete(Future(), timeout_sec=0.1)
+                self.js_silence.observe(self._js_arrived)
             if self._watching and self.js_silence.silent():
                 self._watching = False
                 self.faults["robot_lost"] += 1
@@ -325,11 +403,13 @@ class RosRobot:
 
         A lockstep sim publishes only after a reset or a step, so where /sim/reset exists
         and no state came within a moment, it is reset (which publishes the state)."""
-        count = self.js_silence.count
+        self._decode_states()
+        count = self._js_accepted
         deadline = time.monotonic() + timeout
 
         def fresh():
-            return self.js_silence.count > count
+            self._decode_states()
+            return self._js_accepted > count
         # a restarted sim's first state is usually published before anyone has matched it,
         # and a killed one's services still look ready for a while: keep asking for a reset
         while True:
@@ -458,7 +538,8 @@ class RosRobot:
         """One episode with ``weights``: reset, send, start, collect until done (see
         :meth:`_run`), with Python's garbage collector held off until the record is assembled
         (:func:`ballcup_ros.common.gc_pause.collection_paused`) and nothing of the episode's
-        messages kept afterwards."""
+        messages kept afterwards: their bytes are written to the recorder's bag, if one is
+        attached, when the record is assembled (also for a try that failed)."""
         with collection_paused():
             try:
                 return self._run(weights, timeout, reset_info)
@@ -466,11 +547,13 @@ class RosRobot:
                 self._forget_messages()
 
     def _forget_messages(self) -> None:
-        """Drop the episode's messages (the record holds arrays); keep the last state."""
+        """Write the episode's bytes to the bag and drop its messages (the record holds
+        arrays); keep the last state."""
+        self.flush_recording()
         if self._js:
             self._last_js = self._js[-1]
             self._js.clear()
-        for buf in (*self._raw.values(), *self._decoded.values(), *self._arrivals.values()):
+        for buf in (*self._decoded.values(), *self._arrivals.values()):
             buf.clear()
 
     def _run(self, weights: np.ndarray, timeout: float = 60.0, reset_info: Optional[dict] = None) -> EpisodeRecord:
@@ -626,11 +709,11 @@ class RosRobot:
         info["clock_skew"] = self._clock_skew(first_ns, last_ns, use_cup=self.cup_source != "kinematics")
         return assemble_record(
             js.stamps, q, qd, eff,
-            ball=Stream("ball", [ns for ns, _ in ball], pose_rows([_position(m) for _, m in ball])),
+            ball=Stream("ball", [ns for ns, _ in ball], pose_rows([m.position for _, m in ball])),
             cup=None if self.cup_source == "kinematics" else Stream(
-                "cup", [ns for ns, _ in cup], pose_rows([_position(m) for _, m in cup],
-                                                       [_orientation(m) for _, m in cup])),
-            refs=Stream("ref", [ns for ns, _ in refs], np.array([m.points[0].positions for _, m in refs])
+                "cup", [ns for ns, _ in cup], pose_rows([m.position for _, m in cup],
+                                                       [m.orientation for _, m in cup])),
+            refs=Stream("ref", [ns for ns, _ in refs], np.array([m.positions for _, m in refs])
                         .reshape(-1, len(self.joint_names))),
             first_ns=first_ns, last_ns=last_ns, period_ns=self.dt_ns, max_age_ns=self.max_age_ns,
             cup_from_q=self.cup_from_q, info=info, since_ns=info.get("reset", {}).get("episode_start_ns"))
@@ -666,14 +749,16 @@ class RosRobot:
         def ball_seen():
             self._decode_raw()
             return bool(self._decoded["ball"])
-        self.spin_until(lambda: bool(self._js), timeout, "/joint_states")
+        self.spin_until(lambda: self.latest_js_ns is not None and bool(self._js), timeout, "/joint_states")
         self.spin_until(ball_seen, timeout, "/ball/pose")
         q, _ = self._mapper(self._js[-1][1].name, self._js[-1][1].position, self._js[-1][1].velocity)
-        return np.asarray(q, dtype=float), np.array(_position(self._decoded["ball"][-1][1]), dtype=float)
+        return np.asarray(q, dtype=float), np.array(self._decoded["ball"][-1][1].position, dtype=float)
 
-    def latest_state(self) -> Optional[JointState]:
-        """The last /joint_states received (since the last reset, or the last of the last
-        episode), or None."""
+    def latest_state(self) -> Optional[JointSample]:
+        """The last accepted /joint_states (since the last reset, or the last of the last
+        episode), or None: its stamp and fields (``name``, ``position``, ``velocity``,
+        ``effort``)."""
+        self._decode_states()
         if self._js:
             return self._js[-1][1]
         return self._last_js[1] if self._last_js is not None else None
@@ -695,16 +780,6 @@ class RosRobot:
 
 
 
-def _position(msg) -> tuple[float, float, float]:
-    p = msg.pose.position
-    return p.x, p.y, p.z
-
-
-def _orientation(msg) -> tuple[float, float, float, float]:
-    o = msg.pose.orientation
-    return o.x, o.y, o.z, o.w
-
-
 def _refusal(message: str) -> Optional[dict]:
     """The JSON of a /dmp/start refusal for a limit ({"rejected": true, ...}), else None."""
     try:
@@ -712,15 +787,3 @@ def _refusal(message: str) -> Optional[dict]:
     except ValueError:
         return None
     return data if isinstance(data, dict) and data.get("rejected") is True else None
-
-
-def _finite_sample(key: str, msg, n_joints: int) -> bool:
-    """A decoded pose (key "ball"/"cup") or reference ("ref") with finite numbers of the right size."""
-    if key == "ref":
-        if len(msg.points) != 1:
-            return False
-        p = msg.points[0]
-        return len(p.positions) == n_joints and math.isfinite(sum(p.positions))
-    pos, o = msg.pose.position, msg.pose.orientation
-    norm = o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w
-    return math.isfinite(pos.x + pos.y + pos.z + norm) and (key == "ball" or norm > 1e-12)

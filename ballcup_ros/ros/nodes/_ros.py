@@ -302,6 +302,19 @@ def stamp_to_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def float64_field(msg, field: str, n: int):
+    """Give the float64[] field ``msg.<field>`` ``n`` zeros and return a numpy view (n,) of it.
+
+    Writing the view fills the message in place, for the next publish: one copy, no
+    per-element conversion, no new objects in a control loop. The field must not be assigned
+    again while the view is used (its buffer is the view's)."""
+    import array
+
+    import numpy as np
+    setattr(msg, field, array.array("d", bytes(8 * n)))
+    return np.frombuffer(getattr(msg, field), dtype=np.float64)
+
+
 def ns_to_stamp(ns: int, out=None):
     """Integer nanoseconds -> builtin_interfaces/Time (filled into ``out`` when given)."""
     if out is None:

@@ -108,7 +108,7 @@ from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
 from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
 from ballcup_ros.task.coupled import N_FEATURES, CoupledDMPSource, CoupledPolicy, policy_rows
 from ballcup_ros.task.runner import Observation
-from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
+from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, qos, run, stamp_to_ns
 
 SCHEMA = [
     Param("dmp_file", str, "path of a DMP file, or '' for the shipped initial DMP"),
@@ -211,6 +211,10 @@ class DmpNode(Node):
         self._msg = JointTrajectory(joint_names=self.joint_names)
         self._pt = JointTrajectoryPoint()
         self._msg.points = [self._pt]
+        n = len(self.joint_names)
+        # filled in place at every tick (views of the message's own arrays)
+        self._pt_q, self._pt_qd, self._pt_qdd = (float64_field(self._pt, f, n)
+                                                 for f in ("positions", "velocities", "accelerations"))
         self.get_logger().info(
             f"DMP ready: {self.dmp.n_joints} joints x {self.dmp.n_basis} basis, "
             f"{self.dmp.duration:.2f} s, from {self.dmp_file}")
@@ -363,7 +367,7 @@ class DmpNode(Node):
         if sample is None:
             return                          # a repeated or reordered state: answered already
         pt = self._pt
-        pt.positions, pt.velocities, pt.accelerations = sample.q, sample.qd, sample.qdd
+        self._pt_q[:], self._pt_qd[:], self._pt_qdd[:] = sample.q, sample.qd, sample.qdd
         elapsed = sample.elapsed
         pt.time_from_start.sec = int(elapsed)
         pt.time_from_start.nanosec = int(round((elapsed - int(elapsed)) * 1e9))

@@ -368,7 +368,7 @@ class LearnerRun:
             cup_source=params["cup_source"], cup_from_q=kinematics.rim_path,
             max_clock_skew=params["max_clock_skew"])
         self.client.should_stop = lambda: stop["flag"]
-        self.writer, self.records, self.loop = None, {}, None
+        self.writer, self.records, self.loop, self.recorder = None, {}, None, None
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
 
     # -- the run ----------------------------------------------------------------------------
@@ -417,8 +417,10 @@ class LearnerRun:
         history = self.loop.history(evaluation, self.seed, self.algorithm, self.options)
         if self.point is not None:
             history = self.point.merged(history)
-        drain(self.executor)
+        drain(self.executor, self.client)
         writer, self.writer = self.writer, None
+        if self.recorder is not None:
+            self.recorder.writer = None      # the outputs close the bag
         _write_outputs(self.run_dir, history, self.records.get("best"), time.monotonic() - t0, writer)
         return status
 
@@ -489,21 +491,23 @@ class LearnerRun:
             self.writer.write_metadata(COUPLING_RECORD, coupling_record(self.dmp))
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
-        qos_of = {t: profile for t, (profile, _) in self.client.sensor_qos.items()}
         wait_for = [t for t in STREAMED if not (t == CUP_POSE and self.client.cup_source == "kinematics")]
-        self.recorder = start_recording(self.node, self.writer, lambda: self.client.latest_js_ns,
-                                        self.client.spin_until, self.params["robot_timeout"], self.log,
-                                        qos_of=qos_of, wait_for=wait_for)
+        self.recorder = start_recording(self.client, self.writer, self.params["robot_timeout"], self.log,
+                                        wait_for=wait_for)
 
     def close(self) -> None:
         """Close the bag if the run did not get to write its outputs."""
         if self.writer is not None:
+            try:
+                self.client.flush_recording()      # what the last (interrupted) episode took
+            except Exception as exc:  # noqa: BLE001 - closing the bag matters more
+                print(f"[learner] could not write the last messages: {exc}", file=sys.stderr)
             self.writer.close()
             self.writer = None
 
     # -- per episode ------------------------------------------------------------------------
     def _on_episode(self, ep, record) -> None:
-        take_episode_tail(self.executor)
+        take_episode_tail(self.executor, self.client)
         publish_record(self.episode_pub, self.writer, "episode",
                        episode_summary(ep, record, self.seed, self.algorithm), self.client.latest_js_ns or 0)
         if self.live_view is not None:      # copies the record for its own thread, returns at once

@@ -152,7 +152,7 @@ class SarsaLearnerRun:
                                     load_sim_config()["control_period"], confirm_reset=operator_confirmation())
         self.client.should_stop = lambda: stop["flag"]
         self.options = {k: params[k] for k in TASK_KEYS}
-        self.writer, self.best = None, {}
+        self.writer, self.best, self.recorder = None, {}, None
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
 
     def run(self) -> int:
@@ -181,8 +181,10 @@ class SarsaLearnerRun:
         self.episode.agent.save(q_out, self.episode.disc, extra={
             "seed": self.seed, "episodes": len(history.returns),
             "sim_overrides": json.loads(params["sim_overrides"]), "q_table_in": params["q_table_in"]})
-        drain(self.executor)
+        drain(self.executor, self.client.robot)
         writer, self.writer = self.writer, None
+        if self.recorder is not None:
+            self.recorder.writer = None      # the outputs close the bag
         _write_outputs(run_dir, history, self.best, time.monotonic() - t0, writer, q_out)
         return status
 
@@ -212,11 +214,10 @@ class SarsaLearnerRun:
             "episodes": str(p["episodes"]), "use_sim": str(p["use_sim"]),
             "sim_overrides": p["sim_overrides"], "q_table_in": p["q_table_in"],
             "argv": json.dumps(self.argv), "started": _dt.datetime.now().isoformat(timespec="seconds")})
-        self.recorder = start_recording(self.node, self.writer, lambda: self.client.latest_js_ns,
-                                        self.client.robot.spin_until, p["robot_timeout"], self.log)
+        self.recorder = start_recording(self.client.robot, self.writer, p["robot_timeout"], self.log)
 
     def _on_episode(self, ep, record) -> None:
-        take_episode_tail(self.executor)
+        take_episode_tail(self.executor, self.client.robot)
         publish_record(self.episode_pub, self.writer, "episode", episode_summary(ep, record, self.seed, "sarsa"),
                        self.client.latest_js_ns or 0)
         if ep.kind == "explore":
@@ -228,6 +229,10 @@ class SarsaLearnerRun:
     def close(self) -> None:
         """Close the bag if the run did not get to write its outputs."""
         if self.writer is not None:
+            try:
+                self.client.robot.flush_recording()      # what the last (interrupted) episode took
+            except Exception as exc:  # noqa: BLE001 - closing the bag matters more
+                print(f"[learner] could not write the last messages: {exc}", file=sys.stderr)
             self.writer.close()
             self.writer = None
 

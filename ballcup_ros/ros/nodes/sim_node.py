@@ -97,7 +97,7 @@ from ballcup_ros.ros.interfaces import (BALL_POSE, CUP_POSE, EFFORT_COMMANDS, JO
                                         SCENE_MARKERS, SIM_RESET, TF, TF_STATIC)
 from ballcup_ros.ros.logic.hardware_timing import HardwareTiming
 from ballcup_ros.ros.logic.sim_bookkeeping import CommandHold, SimClock
-from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, ns_to_stamp, qos, run
+from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, ns_to_stamp, qos, run
 from ballcup_ros.sim.config import SIM_SCHEMA, load_sim_config
 from ballcup_ros.sim.scene import WORLD, Scene
 from ballcup_ros.sim.simulator import BallCupSim, SimulationDiverged
@@ -152,6 +152,10 @@ class SimNode(Node):
         self.create_service(Trigger, "/sim/status", self._on_status)
 
         self._js = JointState(name=list(self.sim.joint_names))
+        n = len(self._js.name)
+        # filled in place at every tick (views of the message's own arrays)
+        self._js_q, self._js_qd, self._js_effort = (float64_field(self._js, f, n)
+                                                    for f in ("position", "velocity", "effort"))
         self._ball = PoseStamped()
         self._ball.header.frame_id = "world"
         self._ball.pose.orientation.w = 1.0
@@ -270,10 +274,9 @@ class SimNode(Node):
         if self.hw is not None:
             return self._publish_hardware_state(at_reset)
         stamp_ns = self.now_ns
-        sim, stamp = self.sim, ns_to_stamp(stamp_ns)
-        js = self._js
-        js.header.stamp = stamp
-        js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
+        sim, js = self.sim, self._js
+        stamp = ns_to_stamp(stamp_ns, out=js.header.stamp)
+        self._js_q[:], self._js_qd[:], self._js_effort[:] = sim.q, sim.qd, sim.effort
         ball, cup = self._ball, self._cup
         ball.header.stamp = cup.header.stamp = stamp
         b = sim.measured_ball_pos
@@ -303,7 +306,7 @@ class SimNode(Node):
         if publish:
             js = self._js
             js.header.stamp = stamp
-            js.position, js.velocity, js.effort = sim.q.tolist(), sim.qd.tolist(), sim.effort.tolist()
+            self._js_q[:], self._js_qd[:], self._js_effort[:] = sim.q, sim.qd, sim.effort
             self.js_pub.publish(js)
         if self.scene_every:
             self._publish_scene(stamp, at_reset)

@@ -57,7 +57,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import ReferenceGuard, SafetyLimits, StateGuard
 from ballcup_ros.ros.interfaces import DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES
 from ballcup_ros.ros.logic.stamp_join import StampJoin
-from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, qos, run, stamp_to_ns
+from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, qos, run, stamp_to_ns
 
 SCHEMA = TORQUE_SCHEMA
 
@@ -88,6 +88,7 @@ class TorqueNode(Node):
         self.pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
                                          qos("state"))
         self._cmd = Float64MultiArray()
+        self._cmd_tau = float64_field(self._cmd, "data", self.ctrl.n_joints)   # filled in place
         self.create_subscription(JointState, JOINT_STATES, self._on_state,
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_subscription(JointTrajectory, DMP_REFERENCE, self._on_reference,
@@ -224,7 +225,7 @@ class TorqueNode(Node):
             self.stats["clipped"] += n
         if not math.isfinite(tau.sum()):          # never reaches the arm
             return
-        self._cmd.data = tau.tolist()
+        self._cmd_tau[:] = tau
         self.stats["commands"] += 1
         self.pub.publish(self._cmd)
 
