@@ -49,7 +49,7 @@ class FloorLoop:
         rclpy.init(args=["floor"], context=self.ctx, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.executor = EventsExecutor(context=self.ctx)
-        mk = [rclpy.create_node(n, context=self.ctx) for n in ("floor_state", "floor_ref", "floor_cmd")]
+        mk = [rclpy.create_node(f"{n}_{domain_id}", context=self.ctx) for n in ("floor_state", "floor_ref", "floor_cmd")]
         self.nodes = mk
         for node in mk:
             self.executor.add_node(node)

@@ -1,13 +1,22 @@
-"""Control steps per second in lockstep - the direct loop, the graph composed in one process, the
-graph as three processes - against the physics alone; and the tick periods of the realtime sim.
+"""Control steps per second in lockstep - rclpy's floor, the direct loop, the graph composed
+in one process (with and without the learner's recording), the graph as three processes -
+against the physics alone; and the tick periods of the realtime sim.
 
 Lockstep cases (interleaved, one episode each per round, so machine noise hits all alike):
 
-* physics    - ``mujoco.mj_step(m, d, nstep)`` once per control step, fixed torques: the floor;
+* floor, floor_work - benchmarks/_floor_loop.py: the 3-hop loop (state -> reference ->
+  command) with reused messages and nothing else; then with the physics, the DMP's reference
+  and the controller: what rclpy allows;
+* physics    - ``mujoco.mj_step(m, d, nstep)`` once per control step, fixed torques;
 * direct     - ``DirectRobot.run(dmp)``: BallCupSim + InverseDynamics in one Python loop;
 * composed   - sim + torque + dmp nodes and the episode client (RosRobot) in this process,
-  one EventsExecutor, real DDS topics (like test/_graph.py ComposedGraph);
-* processes  - ``python -m ballcup_ros sim|torque|dmp`` as three processes, the client here.
+  one EventsExecutor, real DDS topics, no recording;
+* learner    - the same with the learner's recorder of every topic into an MCAP bag, and the
+  learner's tail per episode: its real path;
+* recorder_process - composed, the recorder in a process of its own (as rosbag2 records;
+  benchmarks/_recorder_process.py), beside the control loop;
+* processes  - ``python -m ballcup_ros sim|torque|dmp`` as three processes, the client and
+  its recorder here.
 
 An episode is the fixed swing DMP of the tests (3 s, 31 basis functions) plus the settle time:
 ~2000 control steps of 2 ms. ROS cases time the whole ``RosRobot.run`` (reset, weights, start,
@@ -231,11 +240,12 @@ def lockstep(args, dmp, dmp_file, children, env) -> tuple[dict, dict]:
     children.start("torque", env=env)
     children.start("dmp", "--ros-args", "-p", f"dmp_file:={dmp_file}", env=env)
     bags = Path(tempfile.mkdtemp(prefix="bench_graph-bags-"))
-    composed = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories())
-    learner = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories(),
-                    record_to=bags / "learner")
+    # the learner's embedded robot on a plain run: its dmp node takes no poses
+    plain = ["-p", f"dmp:dmp_file:={dmp_file}", "-p", "dmp:coupling.perception:=false"]
+    composed = Graph(claim_domain_id(), plain, control_graph.factories())
+    learner = Graph(claim_domain_id(), plain, control_graph.factories(), record_to=bags / "learner")
     separate = Graph(int(env["ROS_DOMAIN_ID"]), record_to=bags / "processes")
-    beside = Graph(claim_domain_id(), ["-p", f"dmp:dmp_file:={dmp_file}"], control_graph.factories())
+    beside = Graph(claim_domain_id(), plain, control_graph.factories())
     children.start(str(Path(__file__).with_name("_recorder_process.py")), str(bags / "beside"),
                    env=dict(env, ROS_DOMAIN_ID=str(beside.domain_id)))
     floors = [FloorLoop(claim_domain_id(), dmp, work=False), FloorLoop(claim_domain_id(), dmp, work=True)]
@@ -342,6 +352,8 @@ LABELS = {"floor": "rclpy floor: empty 3-hop lockstep loop, reused messages, one
           "processes": "three processes (sim, torque, dmp) + client and recorder in a fourth"}
 #: x real time (issue 18; the direct target is issue 3's)
 TARGETS = {"direct": 50, "composed": 5, "learner": 3.5, "processes": 2.5}
+#: at most this many times the floor loop with the physics and control (issue 18)
+RATIO_TARGETS = {"learner": 1.6}
 
 
 def lockstep_table(per_step, post) -> str:
@@ -350,14 +362,16 @@ def lockstep_table(per_step, post) -> str:
     for name, xs in per_step.items():
         us = median(xs)
         x_rt = 1 / (us * REAL_TIME_STEPS)
-        tgt = TARGETS.get(name)
+        tgt, rtgt = TARGETS.get(name), RATIO_TARGETS.get(name)
+        target = f">= {tgt}x: {'met' if x_rt >= tgt else 'not met'} ({x_rt / tgt:.2f} of it)" if tgt else "-"
+        if rtgt:
+            ratio = us / floor
+            target += f"; <= {rtgt} of floor + work: {'met' if ratio <= rtgt else 'not met'} ({ratio:.2f})"
         rows.append((LABELS[name], f"{1 / us:.0f}", f"{us * 1e6:.0f}", f"{us * 1500:.3f}",
                      f"{percentile(xs, 10) * 1e6:.0f}-{percentile(xs, 90) * 1e6:.0f}",
                      f"{median(post[name]) * 1e6:.0f}" if name in ROS_ROWS else "-",
-                     f"{x_rt:.1f}x", f"{us / phys:.1f}", f"{us / floor:.2f}",
-                     f">= {tgt}x: {'met' if x_rt >= tgt else 'not met'} ({x_rt / tgt:.2f} of it)"
-                     if tgt else "-"))
-    return table(["path", "steps/s", "µs/step", "s per 3 s episode", "µs/step 10-90 %", "of which decode+record",
+                     f"{x_rt:.1f}x", f"{us / phys:.1f}", f"{us / floor:.2f}", target))
+    return table(["path", "steps/s", "µs/step", "s per 3 s episode", "µs/step 10-90 %", "of which after the motion",
                   "x real time", "ratio to physics", "ratio to floor + work", "target"], rows)
 
 
@@ -379,7 +393,11 @@ def report(args, per_step, post, rt) -> str:
         "",
         f"One episode = {args.steps} control steps (the tests' 3 s swing DMP + 1 s settle); median of "
         f"{args.repeats} interleaved rounds (10-90 % range of µs/step shown). ROS rows time the whole "
-        "`RosRobot.run` (reset, weights, start, streaming, then decode + record: own column). "
+        "`RosRobot.run` (reset, weights, start, streaming, then the record assembled and, with a "
+        "recorder, the episode's messages written to the bag: the column 'after the motion') and, "
+        "with a recorder, the learner's tail (the last messages taken, the bag flushed). The "
+        "composed graphs are the learner's embedded robot on a plain run (`dmp` with "
+        "`coupling.perception:=false`: no pose takes); the three processes run with their defaults. "
         "Every ROS episode's ball path matched the direct one to 1e-9 m.",
         "",
         lockstep_table(per_step, post),

@@ -15,6 +15,8 @@ dmp:
       joint_states: reliable     # reliable | best_effort (a driver publishing best effort)
       poses: reliable            # /ball/pose and /cup/pose: reliable | best_effort (motion capture publishing best effort)
     coupling:                    # a perceptually coupled DMP (weights with gains on /dmp/weights)
+      perception: true           # take /ball/pose and /cup/pose; false: plain DMPs only (a coupled start is refused),
+                                 # no pose takes in the control loop (the learner's embedded sim, when not coupled)
       sync: same_stamp           # same_stamp (lockstep sim: the poses of the state's stamp) | latest (mocap at its own rate)
       wait: 1.0                  # s a state waits for its poses (same_stamp) before the movement is aborted
       max_age: 0.1               # s: latest poses stamped this long before the state abort the movement (a few

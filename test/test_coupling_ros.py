@@ -178,3 +178,26 @@ def test_the_learner_refuses_coupling_with_time_credit(spawn, tmp_path):
                       "-p", f"output_dir:={tmp_path}")
     assert child.wait(timeout=60) == 2, child.output()
     assert "coupling.enabled" in child.stderr() and "time credit" in child.stderr()
+
+
+def test_a_dmp_node_without_perception_takes_no_poses_and_refuses_a_coupled_start(coupled):
+    """coupling.perception:=false (the learner's embedded sim on a plain run): no pose
+    subscription on the dmp node, plain DMPs run as before, a coupled start is refused by name
+    and the arm does not move."""
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotError
+    from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE
+    g = ComposedGraph(["-p", "dmp:coupling.perception:=false"])
+    try:
+        g.robot.wait_for_robot(15)
+        dmp = g.node("dmp")
+        for topic in (BALL_POSE, CUP_POSE):
+            assert not [i for i in g.client.get_subscriptions_info_by_topic(topic) if i.node_name == "dmp"]
+        plain = g.robot.run(coupled.dmp.weights)
+        assert np.array_equal(plain.q, DirectRobot().run(coupled.dmp).q)
+        g.robot.send_expected_perception(coupled.expected)
+        before = dmp.stats["rejected_movements"]
+        with pytest.raises(RobotError, match=r"coupling.perception:=false"):
+            g.robot.run(coupled.rows)
+        assert dmp.stats["rejected_movements"] == before + 1 and not dmp.player.active
+    finally:
+        g.close()

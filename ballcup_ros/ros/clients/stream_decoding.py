@@ -5,8 +5,9 @@ message objects kept).
 Decoding is rclpy's (``deserialize_message``): ~25-60 us per message on the 2-core machine
 of docs/speed_graph.md, ~8000 messages per 3 s lockstep episode (joint states, ball, cup,
 reference), ~0.4 s after the episode. A worker process decoding on the other core while the
-episode ran took that off the end of the episode but slowed the loop by as much (the composed
-graph's DDS threads use the second core), so decoding stays in the client's process.
+episode ran took that off the end of the episode, but the episodes got no faster (6 episodes
+each, interleaved: 2.81 s mean with the worker, 2.74 s without), so decoding stays in the
+client's process.
 """
 from __future__ import annotations
 

@@ -49,7 +49,8 @@ Parameters (config/dmp.yaml)
   the torque node's safety stop), state_timeout (s without /joint_states during a motion ->
   the motion is aborted, never resumed), max_stamp_step (s: a stamp step that long aborts the
   motion), qos.joint_states (reliable | best_effort: a driver publishing best effort),
-  qos.poses (likewise for /ball/pose and /cup/pose), coupling.sync, coupling.wait, coupling.max_age
+  qos.poses (likewise for /ball/pose and /cup/pose), coupling.perception (false: no pose
+  subscriptions, plain DMPs only), coupling.sync, coupling.wait, coupling.max_age
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
@@ -127,6 +128,8 @@ SCHEMA = [
           one_of("reliable", "best_effort")),
     Param("qos.poses", str, "subscription reliability of /ball/pose and /cup/pose: reliable or best_effort",
           one_of("reliable", "best_effort")),
+    Param("coupling.perception", bool, "take /ball/pose and /cup/pose (coupled movements need them; false: "
+          "plain DMPs only, a coupled /dmp/start is refused, and no pose costs the control loop a take)"),
     Param("coupling.sync", str, "how a coupled movement pairs poses with a state: same_stamp (lockstep "
           "sim) or latest (motion capture at its own rate)", one_of(*SYNC_MODES)),
     Param("coupling.wait", float, "s (wall clock) a state of a coupled movement waits for its poses "
@@ -198,10 +201,12 @@ class DmpNode(Node):
         self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
         self.create_subscription(Float64MultiArray, DMP_EXPECTED_PERCEPTION, self._on_expected, qos("latched"))
         pose_qos = qos("state") if p["qos.poses"] == "reliable" else qos("sensor")
-        # raw: a plain DMP's motions never look at the poses, so they cost only the take
-        # (~3 us, not ~27 us for a typed one); decoded while coupled weights are loaded
-        self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos, raw=True)
-        self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos, raw=True)
+        self.takes_poses = p["coupling.perception"]
+        if self.takes_poses:
+            # raw: a plain DMP's motions never look at the poses, so they cost only the take
+            # (~3 us, not ~27 us for a typed one); decoded while coupled weights are loaded
+            self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos, raw=True)
+            self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos, raw=True)
         self.create_subscription(JointState, JOINT_STATES, self._on_state,
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_service(Trigger, DMP_START, self._on_start)
@@ -421,6 +426,9 @@ class DmpNode(Node):
         gains all 0: the same reference), (None, why) when the expected perception is missing."""
         if not self.coupled_weights:
             return None, None
+        if not self.takes_poses:
+            return None, (f"coupled weights on a dmp node that takes no poses (coupling.perception:=false): "
+                          "it runs plain DMPs only")
         n_move = self.dmp.n_steps + 1
         if self.expected is None or len(self.expected) != n_move:
             have = "none" if self.expected is None else f"{len(self.expected)} ticks"

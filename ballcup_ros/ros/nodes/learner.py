@@ -325,9 +325,12 @@ def embedded_robot(params: dict, dmp_path: str) -> list:
         return []
     own = {"use_global_arguments": False}
     robot_config = [Parameter("robot_config", value=params["robot_config"])]
+    # a plain run's dmp node takes no poses: two takes per control tick fewer (~10 % of an episode)
+    perception = Parameter("coupling.perception", value=bool(params["coupling.enabled"]))
     return [sim_node.make_node(**own, parameter_overrides=robot_config),
             torque_node.make_node(**own, parameter_overrides=robot_config),
-            dmp_node.make_node(**own, parameter_overrides=[*robot_config, Parameter("dmp_file", value=dmp_path)])]
+            dmp_node.make_node(**own, parameter_overrides=[*robot_config, Parameter("dmp_file", value=dmp_path),
+                                                          perception])]
 
 
 class LearnerRun:
