@@ -53,6 +53,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=6)
     args = ap.parse_args(argv)
+    # by commit, so that the figures keep naming what ran ("HEAD" moves on)
+    args.revs = [subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev], check=True,
+                                capture_output=True, text=True).stdout.strip() for rev in args.revs]
     tmp = Path(tempfile.mkdtemp(prefix="bench_learner_ab-"))
     trees = {}
     try:
