@@ -110,6 +110,11 @@ def stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def stamp_ns(msg) -> int:
+    """Exact, for order: a late tick's catch-up stamps may be 1 ns apart, equal as float seconds."""
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def by_name(msg, field="position"):
     return dict(zip(msg.name, getattr(msg, field)))
 
@@ -128,8 +133,8 @@ def test_joint_states_come_at_rate_in_reversed_order_on_the_drivers_clock(spawn,
     assert len(window) > 0.1 * 500 * 2.0, len(window)
     msgs = [m for _, m in got]
     assert all(list(m.name) == JOINTS[::-1] for m in msgs)
+    assert np.all(np.diff([stamp_ns(m) for m in msgs]) > 0)
     stamps = np.array([stamp(m) for m in msgs])
-    assert np.all(np.diff(stamps) > 0)
     offset = np.median(stamps - np.array([t for t, _ in got]))
     assert abs(offset - 1000.0) < 5.0, offset     # the driver's clock; a listener that lags adds to it
     assert len(cups) > 20                       # the cup is tracked by default
@@ -153,8 +158,7 @@ def test_ball_pose_is_best_effort_at_mocap_rate_and_no_cup(spawn, listener):
     time.sleep(2.0)
     got = list(balls)
     assert len(got) - n0 > 0.5 * 120 * 2.0, len(got) - n0
-    stamps = np.array([stamp(m) for _, m in got])
-    assert np.all(np.diff(stamps) > 0)
+    assert np.all(np.diff([stamp_ns(m) for _, m in got]) > 0)
     assert all(m.header.frame_id == "world" for _, m in got)
     assert cups == [] and listener.node.count_publishers("/cup/pose") == 0
     # the ball is not reachable with a reliable subscription (the publisher is best effort)

@@ -93,3 +93,76 @@ def test_a_nonfinite_message_is_kept_out_of_the_bag_and_counted(recorded):
     balls = list(bag.messages(BALL_POSE))
     assert len(balls) == recorder.counts[BALL_POSE]
     assert all(math.isfinite(m.message.pose.position.x) for m in balls)
+
+
+def test_an_aborted_try_is_written_to_the_bag(dmp_file, tmp_path):
+    """A try the dmp node aborts half-way still leaves its messages in the bag, written when the
+    client lets them go; the next episode's follow."""
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotError
+    from ballcup_ros.ros.learner_support import drain, start_recording
+    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}"])
+    try:
+        g.robot.wait_for_robot(15)
+        writer = BagWriter(tmp_path / "episodes")
+        recorder = start_recording(g.robot, writer, 10.0, _Log())
+        dmp_node = g.node("dmp")
+
+        def abort_half_way():
+            if dmp_node.player.active and dmp_node.stats["references"] > 500:
+                dmp_node._abort("stopped by the test")
+                timer.cancel()
+        timer = g.client.create_timer(0.01, abort_half_way)
+        weights = DMP.load(dmp_file).weights
+        with pytest.raises(RobotError, match="stopped by the test"):
+            g.robot.run(weights)
+        written = recorder.counts[JOINT_STATES]
+        assert written > 500                            # the try's states, in the bag already
+        assert not g.robot._raw["js"]                   # and let go
+        rec = g.robot.run(weights)
+        drain(g.executor, g.robot)
+        writer.close()
+        stamps = [m.log_time_ns for m in BagReader(tmp_path / "episodes").raw_messages(JOINT_STATES)]
+        assert len(stamps) == recorder.counts[JOINT_STATES] > written + len(rec) - 1
+        assert rec.info["first_stamp_ns"] in stamps
+    finally:
+        g.close()
+
+
+def test_a_driver_streaming_unusable_states_is_as_silent_as_one_streaming_none():
+    """The client's silence watch counts taken joint states without decoding them, but looks at
+    the newest one: a stream of states naming other joints ends a movement's wait as RobotLost
+    (data_timeout 0.5 s), a stream of good ones does not."""
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotLost
+    from ballcup_ros.ros.interfaces import JOINT_STATES
+    from ballcup_ros.ros.nodes._ros import qos
+    g = ComposedGraph(factories=[])
+    try:
+        driver = g.rclpy.create_node("other_driver", context=g.ctx)
+        g.executor.add_node(driver)
+        pub = driver.create_publisher(JointState, JOINT_STATES, qos("state"))
+        good = JointState(name=list(g.robot.joint_names), position=[0.0] * 7, velocity=[0.0] * 7)
+        bad = JointState(name=[f"joint_{c}" for c in "abcdefg"], position=[0.0] * 7, velocity=[0.0] * 7)
+        robot = g.robot
+        for msg, lost in ((good, False), (bad, True)):
+            timer = driver.create_timer(0.01, lambda m=msg: pub.publish(m))
+            robot.js_silence.arm()
+            robot._watching = True              # as during a movement
+            try:
+                if lost:
+                    with pytest.raises(RobotLost):
+                        robot.spin_until(lambda: False, 3.0, "the test")
+                else:
+                    until = time.monotonic() + 1.5
+                    robot.spin_until(lambda: time.monotonic() > until, 3.0, "the test")
+            finally:
+                robot._watching = False
+                driver.destroy_timer(timer)
+        assert robot.faults["robot_lost"] == 1
+        g.executor.remove_node(driver)
+        driver.destroy_node()
+    finally:
+        g.close()

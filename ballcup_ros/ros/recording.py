@@ -107,14 +107,15 @@ class TopicRecorder:
         return all(sub.get_publisher_count() > 0 for topic, sub in self.subscriptions.items() if topic in topics)
 
     def _pender(self, topic: str):
-        buf, now = self.pending[topic], time.time_ns
+        buf, now = self.pending[topic], time.monotonic_ns      # the episode client's clock
 
         def pend(data: bytes):
             buf.append((now(), data))
         return pend
 
     def write_batches(self, batches: Mapping[str, list], log_times: Callable[[np.ndarray], np.ndarray]) -> int:
-        """Write ``batches`` (``{topic: [(arrival ns, bytes), ...]}``, the shared streams) and
+        """Write ``batches`` (``{topic: [(arrival ns, bytes), ...]}``, the shared streams;
+        arrival on ``time.monotonic_ns``, as its own subscriptions take them) and
         everything its own subscriptions took since the last call, in arrival order, each
         message under the log time ``log_times(arrivals)`` gives (ns, per message); screened
         for NaN and inf first (:attr:`dropped`). Nothing is written (and the own messages are

@@ -131,6 +131,7 @@ class RosRobot:
         self._latest_js_ns: Optional[int] = None
         self.js_silence = SilenceDetector(data_timeout)
         self._js_arrived = 0                    # /joint_states messages taken (the callback counts)
+        self._probed_arrivals = self._acceptable_count = 0   # the silence watch's look at them
         self._js_accepted = 0                   # of them decoded and accepted
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
@@ -215,7 +216,7 @@ class RosRobot:
 
     def _raw_keeper(self, key):
         buf = self._raw[key]
-        now = time.time_ns
+        now = time.monotonic_ns                 # arrival order and intervals: never stepped by NTP
         if key != "js":
             def keep(data: bytes):
                 buf.append((now(), data))
@@ -263,6 +264,18 @@ class RosRobot:
                 self._newest_js_ns = ns
             self._js_accepted += 1
 
+    def _acceptable_arrivals(self) -> int:
+        """The /joint_states counter as the silence watch reads it: it moves on only while the
+        newest state taken is one the episode could use (a driver streaming unknown joints or
+        NaN is as silent as one streaming nothing). One message decoded per look (~0.1 s)."""
+        n = self._js_arrived
+        if n != self._probed_arrivals:
+            self._probed_arrivals = n
+            newest = self._raw["js"][-1][1] if self._raw["js"] else None
+            if newest is None or not isinstance(decode_chunk("js", [newest], self.joint_names, self._mapper)[0], str):
+                self._acceptable_count = n
+        return self._acceptable_count
+
     def _decode_states(self) -> None:
         """Decode the /joint_states taken since the last look."""
         if self._undecoded["js"] < len(self._raw["js"]):
@@ -304,27 +317,33 @@ class RosRobot:
         shares them (:class:`~ballcup_ros.ros.recording.TopicRecorder` ``shared=``)."""
         return {**self._sensor_subs, DMP_REFERENCE: self._reference_sub}
 
-    def flush_recording(self) -> int:
+    def flush_recording(self, keep_samples: bool = True) -> int:
         """Write what every stream took since the last flush into the recorder's bag (if one is
         attached and recording), in arrival order, each message's log time the stamp of the last
-        joint state accepted by then; and let the bytes go. The decoded samples stay for the
-        episode's record. Returns the messages written."""
-        if any(self._undecoded[k] < len(chunks) for k, chunks in self._raw.items()):
-            self._decode_raw()                  # nothing the record may need goes undecoded
+        joint state accepted by then; and let the bytes go (also when writing fails: nothing is
+        written twice). With ``keep_samples`` every stream is decoded first, so the samples stay
+        for the episode's record; without, only the joint states the log times need (none
+        without a recorder). Returns the messages written."""
         recorder, written = self.recorder, 0
-        if recorder is not None:
-            written = recorder.write_batches({self._topics[k]: chunks for k, chunks in self._raw.items()},
-                                             self._log_times)
-        for key, chunks in self._raw.items():
-            chunks.clear()
-            self._undecoded[key] = 0
-        if self._js:
-            self._log_ns = self._js[-1][0]
+        if keep_samples:
+            self._decode_raw()                  # nothing the record may need goes undecoded
+        elif recorder is not None:
+            self._decode_states()
+        try:
+            if recorder is not None:
+                written = recorder.write_batches({self._topics[k]: chunks for k, chunks in self._raw.items()},
+                                                 self._log_times)
+        finally:
+            for key, chunks in self._raw.items():
+                chunks.clear()
+                self._undecoded[key] = 0
+            if self._js:
+                self._log_ns = self._js[-1][0]
         return written
 
     def _log_times(self, arrivals: np.ndarray) -> np.ndarray:
-        """Log time (ns) of messages that arrived at ``arrivals`` (wall ns): the stamp of the
-        last joint state accepted at or before each (the one before this batch: 0 at first)."""
+        """Log time (ns) of messages that arrived at ``arrivals`` (monotonic ns): the stamp of
+        the last joint state accepted at or before each (the one before this batch: 0 at first)."""
         js_arr = np.asarray(self._arrivals["joint_states"], dtype=np.int64)
         js_ns = np.asarray([ns for ns, _ in self._js], dtype=np.int64)
         at = np.searchsorted(js_arr, arrivals, side="right") - 1
@@ -333,7 +352,7 @@ class RosRobot:
 
     def _clear(self) -> None:
         """Forget the samples of the previous episode (written to the bag first)."""
-        self.flush_recording()
+        self.flush_recording(keep_samples=False)
         self._js.clear()
         for buf in (*self._decoded.values(), *self._arrivals.values()):
             buf.clear()
@@ -362,14 +381,14 @@ class RosRobot:
         while not condition():
             if self.should_stop is not None and self.should_stop():
                 raise Interrupted(f"interrupted while waiting for {what}")
-            self.js_silence.observe(self._js_arrived)
+            self.js_silence.observe(self._acceptable_arrivals())
             if not self._watching and len(self._raw["js"]) > IDLE_FLUSH:
                 self.flush_recording()          # a long wait between episodes: bytes to the bag
             if self._watching and self.js_silence.silent():
                 # this process may itself have been held up (a loaded machine): take what is
                 # queued before concluding that the robot went quiet
                 self.executor.spin_until_future_complete(Future(), timeout_sec=0.1)
-                self.js_silence.observe(self._js_arrived)
+                self.js_silence.observe(self._acceptable_arrivals())
             if self._watching and self.js_silence.silent():
                 self._watching = False
                 self.faults["robot_lost"] += 1
