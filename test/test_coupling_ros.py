@@ -184,8 +184,9 @@ def test_a_dmp_node_without_perception_takes_no_poses_and_refuses_a_coupled_star
     """coupling.perception:=false (the learner's embedded sim on a plain run): no pose
     subscription on the dmp node, plain DMPs run as before, a coupled start is refused by name
     and the arm does not move."""
-    from ballcup_ros.ros.clients.dmp_episode_client import RobotError
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotError, StartRefused
     from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE
+    assert not issubclass(StartRefused, RobotError)         # a configuration: not retried as a fault
     g = ComposedGraph(["-p", "dmp:coupling.perception:=false"])
     try:
         g.robot.wait_for_robot(15)
@@ -196,7 +197,7 @@ def test_a_dmp_node_without_perception_takes_no_poses_and_refuses_a_coupled_star
         assert np.array_equal(plain.q, DirectRobot().run(coupled.dmp).q)
         g.robot.send_expected_perception(coupled.expected)
         before = dmp.stats["rejected_movements"]
-        with pytest.raises(RobotError, match=r"coupling.perception:=false"):
+        with pytest.raises(StartRefused, match=r"coupling.perception:=false"):
             g.robot.run(coupled.rows)
         assert dmp.stats["rejected_movements"] == before + 1 and not dmp.player.active
     finally:

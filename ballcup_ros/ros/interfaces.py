@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
            "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "START_NO_EXPECTED_YET", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash", "policy_hash"]
 
@@ -47,6 +47,8 @@ GOTO_NO_STATE_YET = "no /joint_states received yet"
 #: /dmp/start's refusal of coupled weights before their /dmp/expected_perception arrived (latched,
 #: on a topic of its own: it may come after the weights): worth asking again shortly
 START_NO_EXPECTED_YET = "coupled weights need a /dmp/expected_perception"
+#: how the dmp node refuses coupled weights when it takes no poses (a configuration, not a fault)
+START_NO_PERCEPTION = "coupled weights on a dmp node that takes no poses"
 
 TOPIC_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",

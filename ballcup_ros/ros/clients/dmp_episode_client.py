@@ -50,6 +50,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
+    START_NO_PERCEPTION,
     policy_hash, weights_hash)
 from ballcup_ros.ros.clients.stream_decoding import KEYS, JointSample, decode_chunk
 from ballcup_ros.ros.logic.policy_message import expected_layout, policy_layout
@@ -57,7 +58,7 @@ from ballcup_ros.ros.nodes._ros import publishers_reliability, qos, resolve_sens
 from ballcup_ros.task.episode import EpisodeRecord
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, check_monotonic, pose_rows
 
-__all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "Interrupted"]
+__all__ = ["RosRobot", "RobotTimeout", "RobotError", "RobotLost", "StartRefused", "Interrupted"]
 
 #: joint states taken outside an episode after which a wait writes the streams to the bag
 #: (an operator's long pause between episodes must not pile up bytes: ~40 s at 500 Hz)
@@ -70,6 +71,10 @@ class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
 #: a movement's first state may be this much (stamp time, ns) after the reset's in realtime
 STALE_START_NS = 1_000_000_000
+
+
+class StartRefused(RuntimeError):
+    """The dmp node refuses this kind of movement as configured (not a fault to retry)."""
 
 
 class RobotLost(RobotError):
@@ -663,6 +668,9 @@ class RosRobot:
                 if refused is None and reply.message.startswith(START_NO_EXPECTED_YET) and time.monotonic() < deadline:
                     self.executor.spin_once(timeout_sec=0.05)   # the latched perception is on its way
                     continue
+                if refused is None and reply.message.startswith(START_NO_PERCEPTION):
+                    raise StartRefused(f"/dmp/start refused: {reply.message}; run the dmp node with "
+                                       "coupling.perception:=true to learn a coupled DMP")
                 if refused is None:
                     raise RobotError(f"/dmp/start failed: {reply.message}")
                 if refused.get("weights_hash") == digest:

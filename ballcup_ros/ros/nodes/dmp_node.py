@@ -103,7 +103,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START,
-    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, policy_hash, weights_hash)
+    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, START_NO_PERCEPTION, policy_hash, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
 from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
@@ -427,8 +427,7 @@ class DmpNode(Node):
         if not self.coupled_weights:
             return None, None
         if not self.takes_poses:
-            return None, (f"coupled weights on a dmp node that takes no poses (coupling.perception:=false): "
-                          "it runs plain DMPs only")
+            return None, f"{START_NO_PERCEPTION} (coupling.perception:=false): it runs plain DMPs only"
         n_move = self.dmp.n_steps + 1
         if self.expected is None or len(self.expected) != n_move:
             have = "none" if self.expected is None else f"{len(self.expected)} ticks"

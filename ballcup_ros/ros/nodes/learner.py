@@ -116,7 +116,7 @@ from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.robot.kinematics import CupKinematics
 from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejected, check_dmp
-from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot
+from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot, StartRefused
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, policy_hash, weights_hash)
@@ -470,6 +470,9 @@ class LearnerRun:
             return 1, evaluation
         except RobotTimeout as exc:
             print(f"[learner] error: the robot did not come back: {exc}", file=sys.stderr)
+            return 1, evaluation
+        except StartRefused as exc:           # the robot graph's configuration: retrying cannot help
+            print(f"[learner] error: {exc}", file=sys.stderr)
             return 1, evaluation
         except EpisodeAborted as exc:
             print(f"[learner] error: giving up after {self.loop.max_attempts} aborted tries of one "
