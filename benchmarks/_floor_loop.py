@@ -21,13 +21,6 @@ import time
 import numpy as np
 
 
-def _view(msg, field: str, n: int) -> np.ndarray:
-    """A float64 numpy view of the message's ``array.array`` field, sized ``n`` once."""
-    import array
-    setattr(msg, field, array.array("d", [0.0] * n))
-    return np.frombuffer(getattr(msg, field), dtype=np.float64)
-
-
 class FloorLoop:
     """The loop on its own rclpy context and domain; :meth:`run` times one episode."""
 
@@ -43,7 +36,7 @@ class FloorLoop:
 
         from ballcup_ros.robot.dynamics import InverseDynamics
         from ballcup_ros.sim.simulator import BallCupSim
-        from ballcup_ros.ros.nodes._ros import qos
+        from ballcup_ros.ros.nodes._ros import float64_field, qos
 
         self.rclpy, self.ctx = rclpy, Context()
         rclpy.init(args=["floor"], context=self.ctx, domain_id=domain_id,
@@ -60,12 +53,12 @@ class FloorLoop:
         n, stream = 7, qos("stream")
 
         js, ball, cup = JointState(name=[f"j{i}" for i in range(n)]), PoseStamped(), PoseStamped()
-        self.js_q, self.js_qd, self.js_e = _view(js, "position", n), _view(js, "velocity", n), _view(js, "effort", n)
+        self.js_q, self.js_qd, self.js_e = float64_field(js, "position", n), float64_field(js, "velocity", n), float64_field(js, "effort", n)
         traj = JointTrajectory(joint_names=list(js.name), points=[JointTrajectoryPoint()])
         pt = traj.points[0]
-        self.r_q, self.r_qd, self.r_qdd = _view(pt, "positions", n), _view(pt, "velocities", n), _view(pt, "accelerations", n)
+        self.r_q, self.r_qd, self.r_qdd = float64_field(pt, "positions", n), float64_field(pt, "velocities", n), float64_field(pt, "accelerations", n)
         cmd = Float64MultiArray()
-        self.c = _view(cmd, "data", n)
+        self.c = float64_field(cmd, "data", n)
         self.msgs = js, ball, cup, traj, cmd
         s, r, c = mk
         self.js_pub = s.create_publisher(JointState, "/floor/joint_states", stream)

@@ -294,8 +294,7 @@ class RosRobot:
 
     def _decode_raw(self) -> None:
         """Decode every stream's messages taken since the last decoding."""
-        if any(self._undecoded[k] < len(chunks) for k, chunks in self._raw.items()):
-            self._decode(KEYS)
+        self._decode(KEYS)
 
     @property
     def latest_js_ns(self) -> Optional[int]:

@@ -46,9 +46,14 @@ class ReferenceSample(NamedTuple):
 Sample = Union[JointSample, PoseSample, ReferenceSample]
 
 
-def _stamp(msg) -> int:
-    s = msg.header.stamp
-    return s.sec * 1_000_000_000 + s.nanosec
+def _each_decoded(chunks: Sequence[bytes], msg_type):
+    """rclpy's decoding of each message; None for bytes that do not decode as ``msg_type``."""
+    from rclpy.serialization import deserialize_message
+    for data in chunks:
+        try:
+            yield deserialize_message(data, msg_type)
+        except Exception:  # noqa: BLE001 - undecodable bytes: a bad sample, named by the caller
+            yield None
 
 
 def decode_chunk(key: str, chunks: Sequence[bytes], joint_names: Sequence[str], mapper=None) -> list:
@@ -65,53 +70,49 @@ def decode_chunk(key: str, chunks: Sequence[bytes], joint_names: Sequence[str], 
     mapper : JointStateMapper, optional
         Reused across calls (it caches the message's joint order).
     """
-    from rclpy.serialization import deserialize_message
-
     from ballcup_ros.robot.joint_map import JointStateMapper
+    from ballcup_ros.ros.nodes._ros import stamp_to_ns
     n = len(joint_names)
     out: list = []
     if key == "js":
         from sensor_msgs.msg import JointState
         mapper = mapper or JointStateMapper(joint_names)
-        for data in chunks:
-            try:
-                msg = deserialize_message(data, JointState)
-                mapper(msg.name, msg.position, msg.velocity)
-            except Exception as exc:  # noqa: BLE001 - undecodable bytes or unknown joints: a bad sample
-                out.append(str(exc) or type(exc).__name__)
+        for msg in _each_decoded(chunks, JointState):
+            if msg is None:
+                out.append("undecodable")
                 continue
-            out.append(JointSample(_stamp(msg), tuple(msg.name), tuple(msg.position), tuple(msg.velocity),
-                                   tuple(msg.effort)))
+            try:
+                mapper(msg.name, msg.position, msg.velocity)
+            except ValueError as exc:       # unknown joints, sizes, NaN: a bad sample
+                out.append(str(exc))
+                continue
+            out.append(JointSample(stamp_to_ns(msg.header.stamp), tuple(msg.name), tuple(msg.position),
+                                   tuple(msg.velocity), tuple(msg.effort)))
     elif key in ("ball", "cup"):
         from geometry_msgs.msg import PoseStamped
-        for data in chunks:
-            try:
-                msg = deserialize_message(data, PoseStamped)
-            except Exception:  # noqa: BLE001
+        for msg in _each_decoded(chunks, PoseStamped):
+            if msg is None:
                 out.append("undecodable")
                 continue
             p, o = msg.pose.position, msg.pose.orientation
             norm = o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w
-            if not math.isfinite(p.x + p.y + p.z + norm) or (key == "cup" and not norm > 1e-12):
-                out.append("non-finite pose" if not math.isfinite(p.x + p.y + p.z + norm) else "zero quaternion")
-                continue
-            out.append(PoseSample(_stamp(msg), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
+            if not math.isfinite(p.x + p.y + p.z + norm):
+                out.append("non-finite pose")
+            elif key == "cup" and not norm > 1e-12:
+                out.append("zero quaternion")
+            else:
+                out.append(PoseSample(stamp_to_ns(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
     elif key == "ref":
         from trajectory_msgs.msg import JointTrajectory
-        for data in chunks:
-            try:
-                msg = deserialize_message(data, JointTrajectory)
-            except Exception:  # noqa: BLE001
+        for msg in _each_decoded(chunks, JointTrajectory):
+            if msg is None:
                 out.append("undecodable")
-                continue
-            if len(msg.points) != 1:
+            elif len(msg.points) != 1:
                 out.append(f"{len(msg.points)} points")
-                continue
-            pos = tuple(msg.points[0].positions)
-            if len(pos) != n or not math.isfinite(sum(pos)):
+            elif len(msg.points[0].positions) != n or not math.isfinite(sum(msg.points[0].positions)):
                 out.append("positions not finite or not one per joint")
-                continue
-            out.append(ReferenceSample(_stamp(msg), pos))
+            else:
+                out.append(ReferenceSample(stamp_to_ns(msg.header.stamp), tuple(msg.points[0].positions)))
     else:
         raise ValueError(f"unknown stream {key!r}; expected one of {KEYS}")
     return out
