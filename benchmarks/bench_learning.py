@@ -4,16 +4,16 @@ For each seed, ``learn(episodes, seed)`` runs PoWER from the shipped imitated de
 the deterministic simulator; the benchmark reports, per seed and as medians, the episode of the
 first catch and of regular success (>= 8 of 10 consecutive catches) and the final mean policy's
 outcome, and draws the learning curves (median and interquartile band of the return, the catch
-rate across seeds). Seeds run in parallel worker processes.
+rate across seeds). Seeds run as a sweep on Ray (benchmarks/_sweep.py).
 
-Writes docs/learning.md and docs/figures/learning_curves.png.
-usage: python benchmarks/bench_learning.py [--seeds 10] [--first-seed 10] [--episodes 100] [--workers 2] [--sigma S]
+Writes docs/learning.md and docs/figures/learning_curves.png (beside ``--out``).
+usage: python benchmarks/bench_learning.py [--seeds 10] [--first-seed 10] [--episodes 100] [--sigma S]
+       [--address auto|HOST:PORT] [--num-cpus N] [--serial] [--resume]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import sys
 import time
 from pathlib import Path
@@ -21,31 +21,19 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _sweep import add_arguments, sweep, where as _where  # noqa: E402
 from _timing import machine, table  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
-def one_seed(job):
-    seed, episodes, algorithm, options = job
-    from ballcup_ros.learning.loop import learn
-    t0 = time.perf_counter()
-    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, **options)
-    ev = h.evaluation
-    return {"seed": seed, "returns": h.returns.tolist(), "successes": h.successes.tolist(),
-            "first_catch": h.first_catch, "regular_success": h.regular_success,
-            "final_return": ev.reward if ev else None, "final_success": ev.success if ev else None,
-            "final_miss": ev.miss_distance if ev else None, "wall_time": time.perf_counter() - t0,
-            "crossing_offset": h.crossing_offset,
-            "options": h.options}
-
-
-def run(seeds, episodes, algorithm, options, workers):
-    jobs = [(s, episodes, algorithm, options) for s in seeds]
-    if workers > 1:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            return pool.map(one_seed, jobs)
-    return [one_seed(j) for j in jobs]
+def run(seeds, episodes, algorithm, options, args):
+    """One learning run per seed, as a sweep (``args``: the sweep options, None = serially)."""
+    from ballcup_ros.scale.jobs import learning_job, learning_run
+    jobs = [learning_job(algorithm, s, episodes, **options) for s in seeds]
+    results = sweep(learning_run, jobs, args, "bench_learning",
+                    describe=lambda j, r: f"seed {j['seed']}: first catch {r['first_catch']}")
+    return [dict(r, seed=j["seed"], options=r["recorded_options"]) for j, r in zip(jobs, results)]
 
 
 def _median(xs, budget):
@@ -85,15 +73,15 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=10,
                     help="seeds first-seed .. first-seed + seeds - 1 (default 10..19, held out from "
                          "the tuning on 0..9)")
-    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--algorithm", default="power")
     ap.add_argument("--sigma", type=float, default=None, help="exploration std (default: learn()'s)")
     ap.add_argument("--out", default=str(DOCS / "learning.md"))
+    add_arguments(ap, "bench_learning")
     args = ap.parse_args(argv)
     options = {} if args.sigma is None else {"sigma": args.sigma}
     t0 = time.perf_counter()
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    results = run(seeds, args.episodes, args.algorithm, options, args.workers)
+    results = run(seeds, args.episodes, args.algorithm, options, args)
     wall = time.perf_counter() - t0
     fc = [r["first_catch"] for r in results]
     rs = [r["regular_success"] for r in results]
@@ -102,7 +90,7 @@ def main(argv=None) -> int:
              "yes" if r["final_success"] else "no", f"{sum(r['successes'])}/{args.episodes}",
              f"{r['wall_time']:.0f}") for r in results]
     caught = sum(1 for x in fc if x is not None)
-    fig = DOCS / "figures" / "learning_curves.png"
+    fig = Path(args.out).parent / "figures" / "learning_curves.png"
     fig.parent.mkdir(parents=True, exist_ok=True)
     plot(results, fig, f"{args.algorithm} from the shipped demonstration, {args.seeds} seeds")
     text = "\n".join([
@@ -112,7 +100,7 @@ def main(argv=None) -> int:
         f" --first-seed {args.first_seed}"
         f"{' --sigma ' + str(args.sigma) if args.sigma is not None else ''}` on {machine()}, "
         f"reward crossing plane {results[0]['crossing_offset']} m above the rim, "
-        f"{wall:.0f} s wall time with {args.workers} workers. Options: `{results[0]['options']}`.",
+        f"{wall:.0f} s wall time on {_where(args)}. Options: `{results[0]['options']}`.",
         "",
         f"- seeds that caught the ball within {args.episodes} episodes: {caught}/{args.seeds}",
         f"- first catch, median episode: {_median(fc, args.episodes)} (a seed without a catch "

@@ -11,13 +11,12 @@ episodes and the greedy policy's outcome, beside PoWER's figures from docs/learn
 Writes docs/sarsa.md (design + results), docs/sarsa_results.json and
 docs/figures/sarsa_learning.png.
 usage: python benchmarks/bench_sarsa.py [--seeds 3] [--episodes 300] [--changed-episodes 150]
-       [--workers 2] [--no-scratch] [--from-json]
+       [--no-scratch] [--from-json] [--address auto|HOST:PORT] [--num-cpus N] [--serial] [--resume]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _sweep import add_arguments, sweep  # noqa: E402
 from _timing import machine, table  # noqa: E402
 from bench_algorithms import censored_quartiles  # noqa: E402
 
@@ -252,9 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--changed-episodes", type=int, default=150)
-    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-scratch", action="store_true", help="skip the changed-model run from an empty table")
     ap.add_argument("--from-json", action="store_true", help="rewrite the docs from docs/sarsa_results.json")
+    add_arguments(ap, "bench_sarsa")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     if args.from_json:
@@ -265,11 +265,8 @@ def main(argv=None) -> int:
         args.changed_episodes = len(results[0]["changed_from_nominal"]["successes"])
     else:
         jobs = [(s, args.episodes, args.changed_episodes, not args.no_scratch) for s in range(args.seeds)]
-        if args.workers > 1:
-            with mp.get_context("spawn").Pool(args.workers) as pool:
-                results = pool.map(one_seed, jobs)
-        else:
-            results = [one_seed(j) for j in jobs]
+        results = sweep(one_seed, [list(j) for j in jobs], args, "bench_sarsa",
+                        describe=lambda j, r: f"seed {j[0]}")
         wall = time.perf_counter() - t0
         (DOCS / "sarsa_results.json").write_text(json.dumps({"results": results, "wall_time": wall,
                                                             "changed": CHANGED}))

@@ -317,12 +317,23 @@ def _live_children() -> list[tuple[int, str]]:
     return out
 
 
+#: children that a module- or session-scoped fixture keeps on purpose (a local Ray's processes)
+KEPT_CHILDREN: set[int] = set()
+
+
+@pytest.fixture(scope="session")
+def kept_children() -> set[int]:
+    """The pids a longer-lived fixture starts and stops itself: add them after starting, remove
+    them after stopping (the per-test check below leaves them alone meanwhile)."""
+    return KEPT_CHILDREN
+
+
 @pytest.fixture(autouse=True)
 def _no_child_survives_the_test(request):
     """After every test (and its fixtures' teardown) no child process of pytest may still run:
     a leaked node would keep publishing on its domain. Leftovers are killed and the test errors."""
     yield
-    left = _live_children()
+    left = [(pid, cmd) for pid, cmd in _live_children() if pid not in KEPT_CHILDREN]
     if left:
         for pid, _ in left:
             try:

@@ -10,7 +10,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ballcup_ros"
 #: bottom to top; a module may import from its own layer and the layers before it
-LAYERS = ["common", "robot", "sim", "motion", "task", "io", "learning", "imitation", "envs", "ros"]
+LAYERS = ["common", "robot", "sim", "motion", "task", "io", "learning", "imitation", "envs", "scale", "ros"]
 #: entry points above every layer: the lazy public API and ``python -m ballcup_ros``
 ENTRIES = {"ballcup_ros", "ballcup_ros.__main__"}
 

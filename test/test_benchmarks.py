@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_algorithm_benchmark_quick_mode_reports_every_algorithm(spawn, tmp_path):
     out = tmp_path / "algorithms.md"
     child = spawn.run([sys.executable, str(ROOT / "benchmarks" / "bench_algorithms.py"), "--quick",
-                       "--workers", "1", "--out", str(out)], timeout=300)
+                       "--serial", "--out", str(out)], timeout=300)
     assert child.returncode == 0, child.output()
     text = out.read_text()
     for algorithm in ("power", "reinforce", "enac", "erwr", "fd", "cmaes"):
@@ -34,13 +34,13 @@ def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(mo
     peak = {"power": 20.0, "erwr": 3.0}
     ran = []
 
-    def fake_run_jobs(jobs, workers):
+    def fake_run_jobs(jobs, args, journal_suffix=""):
         ran.extend((a, o["sigma"]) for a, _s, _e, o, _n in jobs)
         return [{"algorithm": a, "options": o, "returns": [-abs(math.log(o["sigma"] / peak[a]))] * 10}
                 for a, _s, _e, o, _n in jobs]
 
     monkeypatch.setattr(bench, "run_jobs", fake_run_jobs)
-    choice, scores = bench.tune(["power", "erwr"], 10, 1, known={"power sigma=30.0": -0.4})
+    choice, scores = bench.tune(["power", "erwr"], 10, None, known={"power sigma=30.0": -0.4})
     assert choice == {"power": {"sigma": 15.0}, "erwr": {"sigma": 4.0}}
     assert sorted({sg for a, sg in ran if a == "erwr"}) == [2.0, 4.0, 8.0, 15.0, 30.0]
     assert sorted({sg for a, sg in ran if a == "power"}) == [8.0, 15.0]      # 30 was known

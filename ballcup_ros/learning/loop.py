@@ -17,6 +17,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from ballcup_ros.learning.batch import rollouts_for
 from ballcup_ros.learning.exploration import (
     DEFAULT_COUPLING_SIGMA, DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma,
     optimizer_options)
@@ -248,26 +249,37 @@ class LearningLoop:
         return self.dmp.rows if isinstance(self.dmp, CoupledPolicy) else self.dmp.weights
 
     def _run(self, params, index: int, kind: str, details: Optional[dict] = None) -> EpisodeLog:
-        policy = self._policy(params)
         t0 = time.perf_counter()
-        rejected = None
+        outcome = self._outcome(self.robot.run, self._policy(params), params)
+        return self._log(params, index, kind, details, outcome, time.perf_counter() - t0)
+
+    def _outcome(self, run, policy, params, first=None):
+        """``(record, result, rejected, attempts)`` of one episode of ``policy`` through ``run``,
+        retrying aborted tries; ``first``: the outcome of a try already made (a batch's)."""
         for attempt in range(1, self.max_attempts + 1):
             try:
-                record = self.robot.run(policy)
-                result = evaluate(record, self.cup, self.crossing_offset)
-                break
+                if first is not None:
+                    got, first = first, None
+                    if isinstance(got, BaseException):
+                        raise got
+                    record = got
+                else:
+                    record = run(policy)
+                return record, evaluate(record, self.cup, self.crossing_offset), None, attempt
             except TrajectoryRejected as exc:
-                record, result, rejected = None, _rejected_result(exc), str(exc)
-                break
+                return None, _rejected_result(exc), str(exc), attempt
             except EpisodeAborted as exc:
                 if self.on_abort is not None:
                     self.on_abort(params, exc, attempt)
                 if attempt == self.max_attempts:
                     raise
+
+    def _log(self, params, index, kind, details, outcome, wall_time) -> EpisodeLog:
+        record, result, rejected, attempt = outcome
         log = EpisodeLog(index=index, params=params.copy() if isinstance(params, np.ndarray) else None,
                          reward=result.reward, success=result.success, t_c=result.t_c,
                          miss_distance=result.miss_distance, kind=kind, attempts=attempt,
-                         wall_time=time.perf_counter() - t0, result=result, rejected=rejected,
+                         wall_time=wall_time, result=result, rejected=rejected,
                          details={**self.optimizer.details(params), **(details or {})})
         if self.on_episode is not None:
             self.on_episode(log, record)
@@ -293,13 +305,50 @@ class LearningLoop:
         return logs[-1]
 
     def _episode(self, params, details: Optional[dict] = None) -> EpisodeLog:
-        log = self._run(params, self.first_index + len(self.logs), "explore", details)
+        return self._keep(self._run(params, self.first_index + len(self.logs), "explore", details))
+
+    def _keep(self, log: EpisodeLog) -> EpisodeLog:
         if not self.keep_records and log.result.record is not None:
             # the time series (~0.6 MB per episode) went to on_episode; keeping every one made
             # a 1000-episode run grow by 600 MB (benchmarks/bench_soak.py)
             log.result = dataclasses.replace(log.result, record=None)
         self.logs.append(log)
         return log
+
+    def step_batch(self, size: int, rollouts) -> list[EpisodeLog]:
+        """One update from ``size`` explored samples: ask them all from the same policy, run them
+        together on ``rollouts`` (``run_many(policies) -> records or exceptions``, e.g.
+        :class:`ballcup_ros.learning.batch.RayRollouts`), then tell each in order. Aborted
+        tries are retried on ``rollouts`` one by one. Returns the batch's logs, in order.
+        ``size=1`` on the loop's own robot is :meth:`step`."""
+        if self.optimizer.in_episode or self.rollouts_per_sample != 1 or self.reevaluate_every:
+            raise ValueError("a batch needs an episodic optimizer, one rollout per sample and no re-evaluation")
+        params = [self.optimizer.ask() for _ in range(size)]
+        policies = []
+        for p in params:                    # _policy reuses one DMP: each sample gets a copy
+            policy = self._policy(p)
+            policies.append(policy.copy() if hasattr(policy, "copy") else policy)
+        t0 = time.perf_counter()
+        first = rollouts.run_many(policies)
+        wall = (time.perf_counter() - t0) / size
+
+        def run_again(policy):              # an aborted try, once more
+            got = rollouts.run_many([policy])[0]
+            if isinstance(got, BaseException):
+                raise got
+            return got
+
+        logs = []
+        for p, policy, got in zip(params, policies, first):
+            outcome = self._outcome(run_again, policy, p, first=got)
+            logs.append(self._keep(self._log(p, self.first_index + len(self.logs), "explore",
+                                             {"batch": size}, outcome, wall)))
+        for p, log in zip(params, logs):
+            if getattr(self.optimizer, "uses_credit", False):
+                self.optimizer.tell(p, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
+            else:
+                self.optimizer.tell(p, max(log.reward, 0.0))
+        return logs
 
     def evaluate_mean(self) -> EpisodeLog:
         """Run the current policy without exploration (not fed to the optimizer)."""
@@ -361,7 +410,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
           record=None, resume_from=None, coupling=None, rollouts_per_sample: int = 1,
-          reevaluate_every: int = 0, **options) -> History:
+          reevaluate_every: int = 0, batch: int = 1, workers=None, **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
     Runs the same episodes as the learner node: the same initial DMP, reward, settle time
@@ -415,6 +464,18 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     reevaluate_every : int
         0 (off) or m >= 2: every m-th episode re-runs PoWER's best stored rollout and ranks its
         memory by mean returns (:class:`LearningLoop`); robust search on a perturbed ``sim``.
+    batch : int
+        Explored samples per update, >= 1: ``batch`` parameter vectors are asked from the same
+        policy, run, then told in order (:meth:`LearningLoop.step_batch`); ``episodes`` stays the
+        count of episodes (the last batch may be smaller). 1 (default) is the episode-by-episode
+        loop. Only for an episodic optimizer (not SARSA), without ``rollouts_per_sample``,
+        ``reevaluate_every``, ``record`` or ``resume_from``.
+    workers : int, optional
+        Where a batch runs: None (default) one episode after another on this process's
+        simulator; n: at once on n Ray actors, each a DirectRobot on its own simulator of
+        ``sim``'s configuration (:class:`ballcup_ros.learning.batch.RayRollouts`; a local Ray on
+        loopback unless Ray is initialised). On the deterministic simulator the results do not
+        depend on ``workers``; on a perturbed one each actor draws its own perturbations.
     **options
         Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
         e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
@@ -434,6 +495,15 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     dmp = default_dmp() if dmp is None else dmp
     if rollouts_per_sample != 1 and (record is not None or resume_from is not None):
         raise ValueError("rollouts_per_sample: not with record or resume_from (not built yet)")
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
+    if batch > 1 and cls.in_episode:
+        raise ValueError(f"batch = {batch}: the {algorithm!r} optimizer learns inside one episode "
+                         "and cannot evaluate several at once (use batch=1)")
+    if batch > 1 and (rollouts_per_sample != 1 or reevaluate_every or record is not None
+                      or resume_from is not None):
+        raise ValueError("batch > 1: not with rollouts_per_sample, reevaluate_every, record or resume_from "
+                         "(not built yet)")
     point = None
     if resume_from is not None:
         point = load_resume_point(resume_from)
@@ -462,10 +532,15 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     writer = None if record is None else ResumeWriter(record, seed=seed, algorithm=algorithm,
                                                      options=recorded, parent=point,
                                                      coupled_policy=dmp if coupled else None)
+    rollouts = None
     try:
         loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,
                             crossing_offset=crossing_offset, first_index=done,
                             rollouts_per_sample=rollouts_per_sample, reevaluate_every=reevaluate_every)
+        if batch > 1 or workers is not None:
+            rollouts = rollouts_for(workers, robot)
+        while rollouts is not None and len(loop.logs) < episodes:
+            loop.step_batch(min(batch, episodes - len(loop.logs)), rollouts)
         while len(loop.logs) < episodes - done:
             loop.rollouts_per_sample = min(rollouts_per_sample, episodes - done - len(loop.logs))
             log = loop.step()
@@ -475,5 +550,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     finally:
         if writer is not None:
             writer.close()
+        if rollouts is not None:
+            rollouts.close()
     history = loop.history(evaluation, seed, algorithm, recorded)
     return history if point is None else point.merged(history)
