@@ -38,6 +38,8 @@ learner:
     cup_source: auto            # mocap (/cup/pose) | kinematics (from the measured joints) | auto (mocap if /cup/pose is published)
     unattended: false           # real arm: true = no operator; wait unattended_wait s after goto_start instead of asking on stdin
     unattended_wait: 10.0       # s to let the ball settle by itself in an unattended run
+    batch: 1                    # explored samples per update, run at once on as many simulated robots
+                                # (/robot_0, /robot_1, ...: every topic and service, tf frames prefixed); use_sim only
     record: true                # MCAP bag of every episode in the run folder
     resume_from: ""             # bag of an earlier run: continue it (its seed, algorithm, options) up to `episodes` in total
     live_view: false            # true: serve the run to Foxglove (foxglove-sdk WebSocket; docs/foxglove_layout.json)

@@ -8,6 +8,7 @@ sarsa_learner:
     use_sim: true               # true: sim and torque in this process; false: the running graph
     sim_overrides: "{}"         # JSON of config/sim.yaml overrides for the embedded sim, e.g. '{"string.length": 0.35}'
     record: true                # MCAP bag of every episode in the run folder
+    batch: 1                    # only 1: SARSA learns inside one episode (the learner's batch is for PoWER & co.)
     robot_timeout: 10.0         # s: no /joint_states at start-up, or the robot gone mid-run -> exit 1
     evaluate_final: true        # one greedy episode (no exploration, no learning) at the end
     q_table_in: ""              # start from this saved table (.npz); "" = q_init everywhere

@@ -52,3 +52,5 @@ sim:
       #                           stamped as that tick's /joint_states, published after it; 0 = neither.
       #                           /tf_static (the world -> base_link mount) and /robot_description (the
       #                           URDF) are latched, published once at start-up whatever this is
+      frame_prefix: ""          # prefix of every frame id it publishes (poses, /tf, markers), e.g.
+      #                           "robot_0/" for robot 0 of several on one /tf; "" = world, base_link, ...

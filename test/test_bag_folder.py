@@ -196,6 +196,9 @@ def test_the_recorder_declares_each_subscription_profile():
         def create_subscription(self, *args, **kwargs):
             return object()
 
+        def resolve_topic_name(self, name):
+            return name
+
     class Writer:
         def __init__(self):
             self.declared = {}

@@ -41,3 +41,13 @@ def test_freeze_moves_the_start_up_objects_out_of_the_collectors_sight():
         assert gc.get_freeze_count() > 0
     finally:
         gc.unfreeze()
+
+
+def test_overlapping_pauses_keep_the_collector_off_until_the_last_one_ends():
+    first, second = collection_paused(), collection_paused()
+    first.__enter__()
+    second.__enter__()
+    first.__exit__(None, None, None)                 # another thread's episode still runs
+    assert not gc.isenabled()
+    second.__exit__(None, None, None)
+    assert gc.isenabled()

@@ -10,9 +10,16 @@ collection, between episodes).
 from __future__ import annotations
 
 import gc
+import threading
 from contextlib import contextmanager
 
 __all__ = ["freeze_startup", "collection_paused"]
+
+# pauses may overlap (the robots of a batch run their episodes in threads of their own): the
+# first one in disables the collector, the last one out restores it
+_lock = threading.Lock()
+_depth = 0
+_was_enabled = False
 
 
 def freeze_startup() -> None:
@@ -24,13 +31,21 @@ def freeze_startup() -> None:
 @contextmanager
 def collection_paused(collect_after: bool = True):
     """No automatic collections inside the block; afterwards the collector is as it was, and
-    with ``collect_after`` the garbage of the block is collected at once."""
-    enabled = gc.isenabled()
-    gc.disable()
+    with ``collect_after`` the garbage of the block is collected at once. Blocks may overlap
+    (in several threads): the collector comes back when the last of them ends."""
+    global _depth, _was_enabled
+    with _lock:
+        if _depth == 0:
+            _was_enabled = gc.isenabled()
+            gc.disable()
+        _depth += 1
     try:
         yield
     finally:
-        if enabled:
-            gc.enable()
-        if collect_after:
+        with _lock:
+            _depth -= 1
+            last = _depth == 0
+            if last and _was_enabled:
+                gc.enable()
+        if last and collect_after:
             gc.collect()

@@ -77,6 +77,11 @@ def _five_increasing(x) -> Optional[str]:
 
 
 #: every parameter of config/sarsa.yaml (the node's and the core's)
+def _only_one(x) -> str | None:
+    return None if x == 1 else ("1: SARSA learns inside one episode and cannot evaluate several at once "
+                                "(the learner's batch is for the episodic optimizers)")
+
+
 SARSA_SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
     Param("seed", int, "seed of the run's Generator", non_negative),
@@ -84,6 +89,7 @@ SARSA_SCHEMA = [
     Param("use_sim", bool, "bring up the simulated robot in this process"),
     Param("sim_overrides", str, "JSON of config/sim.yaml overrides for the embedded sim", json_object('{"string.length": 0.35}')),
     Param("record", bool, "write the MCAP bag"),
+    Param("batch", int, "episodes per update: only 1", _only_one),
     Param("robot_timeout", float, "s", positive),
     Param("evaluate_final", bool, "run the greedy policy at the end"),
     Param("q_table_in", str, "saved Q-table to start from ('' = none)"),
@@ -125,7 +131,7 @@ SARSA_SCHEMA = [
 
 #: the parameters that shape the task and the learner (the rest are the node's)
 TASK_KEYS = [p.name for p in SARSA_SCHEMA if p.name not in (
-    "episodes", "seed", "output_dir", "use_sim", "sim_overrides", "record", "robot_timeout",
+    "episodes", "seed", "output_dir", "use_sim", "sim_overrides", "record", "batch", "robot_timeout",
     "evaluate_final", "q_table_in", "q_table_out")]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from ballcup_ros.ros.logic.operator import OperatorConfirmation
 from ballcup_ros.ros.recording import TopicRecorder
 
 __all__ = ["episode_summary", "start_recording", "take_episode_tail", "drain", "publish_record",
-           "operator_confirmation", "run_dir"]
+           "operator_confirmation", "run_dir", "SharedWriter"]
 
 
 def episode_summary(log, record, seed: int, algorithm: str) -> dict:
@@ -46,6 +47,8 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
     out.update({k: v for k, v in log.details.items() if k != "summary"})
     if "sarsa" in info:
         out["sarsa"] = info["sarsa"]
+    if "robot" in info:                      # which robot of a batch ran it
+        out["robot"] = info["robot"]
     if log.params is not None:
         out["weights"] = [float(v) for v in log.params]
     return out
@@ -131,3 +134,27 @@ def run_dir(base: str, seed: int) -> Path:
         path = Path(base) / f"{stamp}-seed{seed}-{n}"
     path.mkdir(parents=True)
     return path
+
+
+class SharedWriter:
+    """One BagWriter written from several threads (the robots of a batch flush their episodes
+    from their own threads): every write under one lock; everything else as the writer's."""
+
+    def __init__(self, writer):
+        self._writer = writer
+        self._lock = threading.Lock()
+
+    def write(self, *args, **kwargs):
+        with self._lock:
+            return self._writer.write(*args, **kwargs)
+
+    def declare_topic(self, *args, **kwargs):
+        with self._lock:
+            return self._writer.declare_topic(*args, **kwargs)
+
+    def write_metadata(self, *args, **kwargs):
+        with self._lock:
+            return self._writer.write_metadata(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._writer, name)

@@ -53,7 +53,8 @@ class TopicRecorder:
         Keep the messages of its own subscriptions as bytes and write them at
         :meth:`write_batches` (True with ``shared``), not in the callback.
 
-    Messages are written under the topic names given, whatever they are remapped to. Each
+    Messages are written under the names the topics resolve to on ``node`` (remapping rules
+    applied: a robot pushed into ``/robot_0`` records ``/robot_0/joint_states``). Each
     topic's subscription profile (:attr:`profiles`) is declared to the writer as the topic's
     offered QoS (``BagWriter.declare_topic``) when the writer is set, so that the bag replays
     it alike (the latched /dmp/weights: reliable, transient local, depth 1).
@@ -63,6 +64,8 @@ class TopicRecorder:
                  writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None,
                  shared=None, deferred: bool = False):
         self.types = dict(topics)
+        #: ``{topic: the name it is written under}``: as the node resolves it (remaps applied)
+        self.bag_names = {t: node.resolve_topic_name(t) for t in self.types}
         qos_of = dict(qos_of or {})
         shared = {t: sub for t, sub in dict(shared or {}).items() if t in self.types}
         qos_of.update({t: sub.qos_profile for t, sub in shared.items()})
@@ -99,7 +102,7 @@ class TopicRecorder:
         declare = getattr(writer, "declare_topic", None)
         if declare is not None:
             for topic, type_name in self.types.items():
-                declare(topic, type_name, self.profiles[topic])
+                declare(self.bag_names[topic], type_name, self.profiles[topic])
         self._writer = writer
 
     def matched(self, topics) -> bool:
@@ -151,11 +154,11 @@ class TopicRecorder:
         arrival = np.asarray(arrivals, dtype=np.int64)
         order = np.argsort(arrival, kind="stable")
         log_ns = log_times(arrival)
-        write, types, counts = self.writer.write, self.types, self.counts
+        write, types, counts, names = self.writer.write, self.types, self.counts, self.bag_names
         with self._lock:
             for i in order.tolist():
                 topic = topics[i]
-                write(topic, types[topic], datas[i], int(log_ns[i]))
+                write(names[topic], types[topic], datas[i], int(log_ns[i]))
                 counts[topic] += 1
         return len(datas)
 
@@ -171,7 +174,7 @@ class TopicRecorder:
             with self._lock:
                 if self.writer is None:
                     return
-                self.writer.write(topic, type_name, data, self.log_time() or 0)
+                self.writer.write(self.bag_names[topic], type_name, data, self.log_time() or 0)
                 self.counts[topic] += 1
         return keep
 

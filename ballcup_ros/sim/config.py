@@ -9,6 +9,8 @@ The arm and its cup are the robot description's (``config/robot.yaml``,
 """
 from __future__ import annotations
 
+import re
+
 from typing import Any, Mapping
 
 from ballcup_ros.common.params import (
@@ -26,6 +28,12 @@ HARDER_PERTURBATION = {"perturbation": {
     "string_length_std": 0.05 * 0.40 / 3 ** 0.5, "ball_mass_std": 0.20 / 3 ** 0.5,
     "ball_start_std": 0.02 / 3 ** 0.5, "command_delay_max": 2,
     "pose_noise_std": 0.001, "pose_delay_max": 5, "pose_loss": 0.05}}
+
+def frame_prefix_check(x) -> str | None:
+    """'' or path segments of letters, digits and underscores, each ending in '/' ('robot_0/')."""
+    ok = x == "" or (isinstance(x, str) and re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*/)+", x) is not None)
+    return None if ok else "'' or a tf frame prefix such as 'robot_0/' (letters, digits, _, ending in /)"
+
 
 SIM_SCHEMA = [
     Param("mode", str, "lockstep, realtime or hardware (sim node)",
@@ -73,6 +81,8 @@ SIM_SCHEMA = [
           in_range(0.0, 0.5)),
     Param("scene.tf_every", int, "control ticks between two /tf and /scene/markers messages of the "
           "sim node (10 = 50 Hz at 500 Hz); 0 = neither", in_range(0, 100000)),
+    Param("scene.frame_prefix", str, "prefix of every frame id the sim node publishes ('' or e.g. "
+          "'robot_0/': several robots on one /tf)", frame_prefix_check),
 ]
 
 

@@ -43,7 +43,7 @@ Parameters (config/learner.yaml)
   arrival minus stamp - abort the episode), qos.joint_states / .ball / .cup (reliable,
   best_effort or auto: the publishers' QoS found at start-up), cup_source (mocap, kinematics:
   the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
-  and unattended_wait (a real arm without an operator), record, resume_from (a bag of an
+  and unattended_wait (a real arm without an operator), batch (see below), record, resume_from (a bag of an
   earlier run: continue it; see below), live_view, live_view.port, live_view.host (a Foxglove
   WebSocket server of the run: ballcup_ros.ros.live_view)
 
@@ -62,6 +62,15 @@ robot gives the expected perception (the ball relative to the rim per tick), sen
 /dmp/expected_perception and written to the bag's ``coupling`` record, which a resumed run
 reads. The dmp node closes the loop over /ball/pose and /cup/pose (its coupling.sync:
 same_stamp on the lockstep sim, latest on a real arm's motion capture).
+
+Batch (``batch:=K``, K > 1, with use_sim): K simulated robots in this process, robot i's nodes
+and its episode client pushed into ``/robot_<i>`` (every topic and service: /robot_0/joint_states,
+/robot_0/dmp/start, ...; tf frames prefixed ``robot_<i>/``; ballcup_ros.ros.namespacing), each on an
+executor and a thread of its own. Per update K explored samples are asked from the same policy, run
+at once (sample i on robot i), then told in order (LearningLoop.step_batch); the bag holds every
+robot's topics under its namespace and each ``episode`` record names its ``robot``. The final
+evaluation runs on /robot_0. Not with coupling or resume_from yet; an aborted try is retried
+on /robot_0.
 
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes/            a rosbag2 bag folder (metadata.yaml + episodes_0.mcap): every topic of
@@ -95,6 +104,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import rclpy
@@ -122,9 +132,11 @@ from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, policy_hash, weights_hash)
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
-from ballcup_ros.ros.learner_support import start_recording, take_episode_tail
+from ballcup_ros.ros.learner_support import SharedWriter, start_recording, take_episode_tail
+from ballcup_ros.ros.clients.robot_batch import RobotBatch
 from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.logic.operator import OperatorAbsent
+from ballcup_ros.ros.namespacing import frame_prefix, remap_arguments, robot_namespace
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, expected_perception
 from ballcup_ros.ros.nodes._ros import (
@@ -171,6 +183,8 @@ SCHEMA = [
           "of asking on stdin"),
     Param("unattended_wait", float, "s to let the ball settle by itself in an unattended run",
           in_range(0.0, 600.0)),
+    Param("batch", int, "explored samples per update, run at once on as many simulated robots "
+          "(/robot_0, /robot_1, ...; use_sim only); 1 = one robot, episode by episode", in_range(1, 64)),
     Param("record", bool, "write the MCAP bag"),
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
     *live_view_parameters,
@@ -289,6 +303,13 @@ def validate_parameters(node):
     if params["coupling.enabled"] and params["algorithm"] == "power" and credit == "time":
         raise ParameterError("coupling.enabled", True, "false with power.credit time (the gains have no "
                              "time credit)")
+    if params["batch"] > 1:
+        for name, bad, why in (("use_sim", not params["use_sim"], "true (the batch's robots are simulated "
+                                "in this process)"),
+                               ("coupling.enabled", params["coupling.enabled"], "false (not with batch > 1 yet)"),
+                               ("resume_from", bool(params["resume_from"]), "'' (a batch run is not resumable yet)")):
+            if bad:
+                raise ParameterError(name, params[name], f"{why} with batch = {params['batch']}")
     robot = robot_from_file(params["robot_config"])
     dmp, dmp_path = dmp_node.load_dmp_file(params["dmp_file"], robot.n_joints)
     _check_dmp_limits(dmp, dmp_path, robot)
@@ -317,20 +338,43 @@ def _check_dmp_limits(dmp, path: str, robot) -> None:
         raise ParameterError("dmp_file", path, f"a DMP within the joint limits ({exc})") from None
 
 
-def embedded_robot(params: dict, dmp_path: str) -> list:
+def embedded_robot(params: dict, dmp_path: str, namespace: str = "") -> list:
     """The simulated robot's nodes (sim, torque, dmp) for ``use_sim:=true``, on the shipped
     parameters (the command line's -p are the learner's) and the learner's robot and DMP files;
-    for other robot parameters run control_graph and use_sim:=false. [] without use_sim."""
+    for other robot parameters run control_graph and use_sim:=false. [] without use_sim.
+    ``namespace`` (e.g. ``/robot_1``): every name of the robot pushed into it, its tf frames prefixed
+    (:mod:`ballcup_ros.ros.namespacing`)."""
     if not params["use_sim"]:
         return []
-    own = {"use_global_arguments": False}
+    own = {"use_global_arguments": False, "cli_args": remap_arguments(namespace)}
     robot_config = [Parameter("robot_config", value=params["robot_config"])]
     # a plain run's dmp node takes no poses: two takes per control tick fewer (~10 % of an episode)
     perception = Parameter("coupling.perception", value=bool(params["coupling.enabled"]))
-    return [sim_node.make_node(**own, parameter_overrides=robot_config),
+    frames = [Parameter("scene.frame_prefix", value=frame_prefix(namespace))] if namespace else []
+    return [sim_node.make_node(**own, parameter_overrides=[*robot_config, *frames]),
             torque_node.make_node(**own, parameter_overrides=robot_config),
             dmp_node.make_node(**own, parameter_overrides=[*robot_config, Parameter("dmp_file", value=dmp_path),
                                                           perception])]
+
+
+class RobotSlot(NamedTuple):
+    """One simulated robot of a batch: its namespace, its nodes (sim, torque, dmp and the
+    learner's client node, all pushed into the namespace), the client node and their executor."""
+    namespace: str
+    nodes: list
+    node: object
+    executor: object
+
+
+def robot_slot(params: dict, dmp_path: str, namespace: str) -> RobotSlot:
+    """Robot ``namespace`` of a batch: its embedded nodes and a client node of the learner in
+    it, on an executor of their own (its episodes run in a thread of their own)."""
+    client = rclpy.create_node("learner", cli_args=remap_arguments(namespace), use_global_arguments=False)
+    nodes = [*embedded_robot(params, dmp_path, namespace), client]
+    executor = EventsExecutor()
+    for n in nodes:
+        executor.add_node(n)
+    return RobotSlot(namespace, nodes, client, executor)
 
 
 class LearnerRun:
@@ -348,9 +392,12 @@ class LearnerRun:
         Recorded in the bag.
     stop : mapping
         ``stop["flag"]`` is True once SIGINT/SIGTERM arrived.
+    slots : list of RobotSlot, optional
+        The robots of a batch (``batch`` > 1), each with its client node and executor.
     """
 
-    def __init__(self, node, executor, params: dict, point, dmp, dmp_path: str, argv, stop, live_view=None):
+    def __init__(self, node, executor, params: dict, point, dmp, dmp_path: str, argv, stop, live_view=None,
+                 slots=None):
         self.node, self.executor, self.params, self.point = node, executor, params, point
         self.live_view = live_view          # ballcup_ros.ros.live_view.LiveView or None
         self.dmp, self.dmp_path, self.argv, self.stop = dmp, dmp_path, argv, stop
@@ -362,29 +409,37 @@ class LearnerRun:
         self.confirm = operator_confirmation(params["unattended"], params["unattended_wait"],
                                              should_stop=lambda: stop["flag"])
         kinematics = CupKinematics(robot=self.robot_model)
-        self.client = RosRobot(
-            node, executor, self.robot_model.joint_names, dmp.n_basis, dmp.dt, confirm_reset=self.confirm,
+        # one episode client per robot: the embedded robot (or the running graph's), or each of a
+        # batch's robots on its own node and executor
+        self.slots = list(slots or [])
+        self.clients = [RosRobot(
+            n, ex, self.robot_model.joint_names, dmp.n_basis, dmp.dt, confirm_reset=self.confirm,
             data_timeout=params["data_timeout"],
             qos_choice={JOINT_STATES: params["qos.joint_states"], BALL_POSE: params["qos.ball"],
                         CUP_POSE: params["qos.cup"]},
             max_sample_age={"ball": params["max_sample_age.ball"], "cup": params["max_sample_age.cup"]},
             cup_source=params["cup_source"], cup_from_q=kinematics.rim_path,
             max_clock_skew=params["max_clock_skew"])
-        self.client.should_stop = lambda: stop["flag"]
-        self.writer, self.records, self.loop, self.recorder = None, {}, None, None
+            for n, ex in ([(s.node, s.executor) for s in self.slots] or [(node, executor)])]
+        for client in self.clients:
+            client.should_stop = lambda: stop["flag"]
+        self.client = self.clients[0]        # the final evaluation's robot
+        self.writer, self.records, self.loop, self.recorders = None, {}, None, []
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
 
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> int:
         """Wait for the robot, learn, write the outputs; the exit status (0, 1, 2)."""
         try:
-            self.client.wait_for_robot(self.params["robot_timeout"])
+            for client in self.clients:
+                client.wait_for_robot(self.params["robot_timeout"])
         except RobotTimeout as exc:
             print(f"[learner] error: no robot: {exc} (is the sim or the arm's driver running, on "
                   f"this ROS_DOMAIN_ID?)", file=sys.stderr)
             return 1
-        for topic, why in self.client.sensor_qos_names().items():
-            self.log.info(f"{self.node.resolve_topic_name(topic)}: {why}")
+        for client in self.clients:
+            for topic, why in client.sensor_qos_names().items():
+                self.log.info(f"{client.node.resolve_topic_name(topic)}: {why}")
         freeze_startup()                    # the start-up objects are never scanned again
         self.log.info(f"cup pose from {self.client.cup_source}")
         if self.params["coupling.enabled"]:
@@ -406,9 +461,10 @@ class LearnerRun:
         if self.params["record"]:
             self._open_bag()
         self.progress = Progress(self.params["episodes"])
-        self.loop = LearningLoop(_Robot(self.client, self.params["robot_timeout"], self.log.error,
-                                        self.params["gap_limit"], check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model)),
-                                 self.dmp, optimizer, self.robot_model.cup,
+        checked = [_Robot(c, self.params["robot_timeout"], self.log.error, self.params["gap_limit"],
+                          check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model)) for c in self.clients]
+        self.batch = RobotBatch(checked, [s.namespace for s in self.slots]) if self.slots else None
+        self.loop = LearningLoop(checked[0], self.dmp, optimizer, self.robot_model.cup,
                                  on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
                                  crossing_offset=self.params["crossing_offset"], first_index=self.done)
         t0 = time.monotonic()
@@ -420,10 +476,11 @@ class LearnerRun:
         history = self.loop.history(evaluation, self.seed, self.algorithm, self.options)
         if self.point is not None:
             history = self.point.merged(history)
-        drain(self.executor, self.client)
+        for executor, client in self._executors_and_clients():
+            drain(executor, client)
         writer, self.writer = self.writer, None
-        if self.recorder is not None:
-            self.recorder.writer = None      # the outputs close the bag
+        for recorder in self.recorders:
+            recorder.writer = None           # the outputs close the bag
         _write_outputs(self.run_dir, history, self.records.get("best"), time.monotonic() - t0, writer)
         return status
 
@@ -455,10 +512,12 @@ class LearnerRun:
         what was learned."""
         evaluation = None
         try:
-            for _ in range(self.params["episodes"] - self.done):
-                if self.stop["flag"]:
-                    break
-                ep = self.loop.step()
+            left = lambda: self.params["episodes"] - self.done - len(self.loop.logs)  # noqa: E731
+            while left() > 0 and not self.stop["flag"]:
+                if self.batch is not None:     # K samples at once on the K robots, then K tells
+                    ep = self.loop.step_batch(min(len(self.slots), left()), self.batch)[-1]
+                else:
+                    ep = self.loop.step()
                 if self.writer is not None:                  # the optimizer's state after tell
                     self.writer.write_metadata("state", state_record(ep, optimizer))
             if self.params["evaluate_final"] and not self.stop["flag"]:
@@ -498,22 +557,32 @@ class LearnerRun:
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
         wait_for = [t for t in STREAMED if not (t == CUP_POSE and self.client.cup_source == "kinematics")]
-        self.recorder = start_recording(self.client, self.writer, self.params["robot_timeout"], self.log,
-                                        wait_for=wait_for)
+        # a batch's robots flush their episodes from their own threads: one lock for the bag
+        writer = SharedWriter(self.writer) if len(self.clients) > 1 else self.writer
+        self.recorders = [start_recording(c, writer, self.params["robot_timeout"], self.log, wait_for=wait_for)
+                          for c in self.clients]
 
     def close(self) -> None:
         """Close the bag if the run did not get to write its outputs."""
         if self.writer is not None:
-            try:
-                self.client.flush_recording()      # what the last (interrupted) episode took
-            except Exception as exc:  # noqa: BLE001 - closing the bag matters more
-                print(f"[learner] could not write the last messages: {exc}", file=sys.stderr)
+            for client in self.clients:
+                try:
+                    client.flush_recording()      # what the last (interrupted) episode took
+                except Exception as exc:  # noqa: BLE001 - closing the bag matters more
+                    print(f"[learner] could not write the last messages: {exc}", file=sys.stderr)
             self.writer.close()
             self.writer = None
 
     # -- per episode ------------------------------------------------------------------------
+    def _executors_and_clients(self) -> list:
+        """(executor, episode client) of every robot."""
+        return list(zip([s.executor for s in self.slots], self.clients)) or [(self.executor, self.client)]
+
     def _on_episode(self, ep, record) -> None:
-        take_episode_tail(self.executor, self.client)
+        namespaces = [s.namespace for s in self.slots]
+        robot = (record.info.get("robot") if record is not None else None) or (namespaces or [None])[0]
+        executor, client = self._executors_and_clients()[namespaces.index(robot) if robot in namespaces else 0]
+        take_episode_tail(executor, client)
         publish_record(self.episode_pub, self.writer, "episode",
                        episode_summary(ep, record, self.seed, self.algorithm), self.client.latest_js_ns or 0)
         if self.live_view is not None:      # copies the record for its own thread, returns at once
@@ -569,21 +638,25 @@ def main(argv=None) -> int:
         watch.__exit__(None, None, None)
         print(f"[learner] error: {exc}", file=sys.stderr)
         return 2
-    nodes, executor, run, live = [], None, None, None
+    nodes, executor, run, live, slots = [], None, None, None, []
     try:
         node = rclpy.create_node("learner")
         nodes.append(node)
         try:
             params, point, dmp, dmp_path = validate_parameters(node)
             live = _live_view(params, point, node.get_logger())
-            nodes += embedded_robot(params, dmp_path)
+            if params["batch"] == 1:
+                nodes += embedded_robot(params, dmp_path)
+            else:
+                slots = [robot_slot(params, dmp_path, robot_namespace(i)) for i in range(params["batch"])]
         except ParameterError as exc:
             print(f"[learner] error: {exc}", file=sys.stderr)
             return 2
         executor = EventsExecutor()
         for n in nodes:
             executor.add_node(n)
-        run = LearnerRun(node, executor, params, point, dmp, dmp_path, argv, _StopFlag(watch), live_view=live)
+        run = LearnerRun(node, executor, params, point, dmp, dmp_path, argv, _StopFlag(watch), live_view=live,
+                         slots=slots)
         return run.run()
     finally:
         try:
@@ -591,7 +664,9 @@ def main(argv=None) -> int:
                 run.close()
             if live is not None:
                 live.close()
-            teardown(nodes, executor, {})
+            for slot in slots:
+                slot.executor.shutdown(timeout_sec=1.0)
+            teardown(nodes + [n for slot in slots for n in slot.nodes], executor, {})
         finally:
             watch.__exit__(None, None, None)
 

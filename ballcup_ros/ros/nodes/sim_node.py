@@ -45,6 +45,8 @@ Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
   perturbation.*, hardware.*   - see config/sim.yaml; the arm and its cup are config/robot.yaml's
   scene.tf_every              control ticks between two /tf and /scene/markers (default 10 = 50 Hz;
                               0 = neither); each stamped as that tick's /joint_states
+  scene.frame_prefix          prefixed to every frame id it publishes ('' = ``world``, ...; e.g.
+                              ``robot_0/`` for robot 0 of several sharing /tf)
 
 Time: every message of one step carries the same stamp (/tf and /scene/markers too: in hardware
 mode the stamp of that tick's /joint_states, published or lost). Stamps and /clock never run
@@ -157,10 +159,12 @@ class SimNode(Node):
         self._js_q, self._js_qd, self._js_effort = (float64_field(self._js, f, n)
                                                     for f in ("position", "velocity", "effort"))
         self._ball = PoseStamped()
-        self._ball.header.frame_id = "world"
+        self.frames = params["scene.frame_prefix"]      # '' or 'robot_0/' (several robots on one /tf)
+        world = self.frames + WORLD
+        self._ball.header.frame_id = world
         self._ball.pose.orientation.w = 1.0
         self._cup = PoseStamped()
-        self._cup.header.frame_id = "world"
+        self._cup.header.frame_id = world
         self._clock_msg = Clock()
         self._clock_wanted = True
         self._setup_scene(params["scene.tf_every"])
@@ -332,10 +336,11 @@ class SimNode(Node):
             pos, quat = scene.static_poses()
             stamp = ns_to_stamp(self.now_ns)
             self.tf_static_pub.publish(TFMessage(transforms=[
-                _transform(name, stamp, p, q) for name, p, q in zip(scene.static_frames, pos.tolist(), quat.tolist())]))
+                _transform(name, stamp, p, q, self.frames)
+                for name, p, q in zip(scene.static_frames, pos.tolist(), quat.tolist())]))
             if every:
                 self.tf_pub = self.create_publisher(TFMessage, TF, qos("stream"))
-                self._tf_msg = TFMessage(transforms=[_transform(n, stamp) for n in scene.frames])
+                self._tf_msg = TFMessage(transforms=[_transform(n, stamp, prefix=self.frames) for n in scene.frames])
         self.markers_pub = None
         if every:
             self.markers_pub = self.create_publisher(MarkerArray, SCENE_MARKERS, qos("stream"))
@@ -352,7 +357,7 @@ class SimNode(Node):
         out = []
         for mid, kind, scale, rgba, n_points in specs:
             m = Marker(ns="ballcup", id=mid, type=kind, action=Marker.ADD)
-            m.header.frame_id = WORLD
+            m.header.frame_id = self.frames + WORLD
             m.pose.orientation.w = 1.0
             m.scale.x, m.scale.y, m.scale.z = scale
             m.color.r, m.color.g, m.color.b, m.color.a = rgba
@@ -418,9 +423,9 @@ class SimNode(Node):
             pub.publish(msg)
 
 
-def _transform(child: str, stamp, pos=(0.0, 0.0, 0.0), quat=(0.0, 0.0, 0.0, 1.0)) -> TransformStamped:
-    t = TransformStamped(child_frame_id=child)
-    t.header.frame_id, t.header.stamp = WORLD, stamp
+def _transform(child: str, stamp, pos=(0.0, 0.0, 0.0), quat=(0.0, 0.0, 0.0, 1.0), prefix: str = "") -> TransformStamped:
+    t = TransformStamped(child_frame_id=prefix + child)
+    t.header.frame_id, t.header.stamp = prefix + WORLD, stamp
     v, r = t.transform.translation, t.transform.rotation
     v.x, v.y, v.z = pos
     r.x, r.y, r.z, r.w = quat
