@@ -23,7 +23,7 @@ def add_arguments(ap, name: str) -> None:
                    help="CPUs of the local Ray, one job each (default: this machine's)")
     g.add_argument("--serial", action="store_true", help="run the jobs one by one in this process, no Ray")
     g.add_argument("--journal", default=None,
-                   help="JSON lines, one per finished job (default runs/sweeps/<benchmark>.jsonl)")
+                   help=f"JSON lines, one per finished job (default runs/sweeps/{name}.jsonl)")
     g.add_argument("--resume", action="store_true",
                    help="take the jobs the journal already holds (a killed sweep) instead of running them again")
 
@@ -36,13 +36,17 @@ def sweep(fn, jobs, args, label: str, describe=None, journal_suffix: str = "") -
     journal = Path(args.journal) if args.journal else JOURNALS / f"{label}.jsonl"
     if journal_suffix:
         journal = journal.with_name(journal.stem + journal_suffix + journal.suffix)
+    serial = args.serial or len(jobs) <= 1
+    if jobs:
+        places = getattr(args, "ran_on", set())
+        places.add("one process" if serial else (f"a local Ray with {args.num_cpus} CPUs" if args.address is None
+                                                 else f"the Ray cluster at {args.address}"))
+        args.ran_on = places
     return run_sweep(fn, jobs, journal=journal, resume=args.resume, address=args.address,
-                     num_cpus=args.num_cpus, serial=args.serial or len(jobs) <= 1,
-                     label=label, describe=describe)
+                     num_cpus=args.num_cpus, serial=serial, label=label, describe=describe)
 
 
 def where(args) -> str:
-    """Where the sweep ran, for the generated docs."""
-    if args is None or args.serial:
-        return "one process"
-    return f"a local Ray with {args.num_cpus} CPUs" if args.address is None else f"the Ray cluster at {args.address}"
+    """Where the sweeps of this run ran, for the generated docs."""
+    places = sorted(getattr(args, "ran_on", set())) if args is not None else []
+    return " and ".join(places) if places else "nowhere (every job reused)"

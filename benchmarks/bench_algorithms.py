@@ -73,17 +73,13 @@ def perturbed_success_rate(policy, n_eval: int, perturbation=None) -> float:
 
 
 def one_run(job):
+    """One learning run and its final policy on ``n_eval`` perturbed episodes; an error is the
+    sweep's to report (the other jobs go on and are journaled; ``--resume`` runs it again)."""
     algorithm, seed, episodes, options, n_eval = job
     from ballcup_ros.learning.loop import learn
     t0 = time.perf_counter()
-    try:
-        h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
-        rate = perturbed_success_rate(h.weights, n_eval)
-    except Exception as exc:                # one failed run must not lose the others
-        return {"algorithm": algorithm, "seed": seed, "options": options, "error": repr(exc),
-                "returns": [0.0] * episodes, "successes": [0] * episodes, "first_catch": None,
-                "regular_success": None, "eval_success_rate": 0.0, "n_eval": n_eval, "rejected": 0,
-                "wall_time": time.perf_counter() - t0}
+    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
+    rate = perturbed_success_rate(h.weights, n_eval)
     return {"algorithm": algorithm, "seed": seed, "options": options,
             "returns": h.returns.tolist(), "successes": h.successes.astype(int).tolist(),
             "first_catch": h.first_catch, "regular_success": h.regular_success,
@@ -119,10 +115,10 @@ def tune(algorithms, episodes, args, known=None):
     and episodes (reused, not re-run). Returns (choice, scores)."""
     scores = dict(known or {})
     grids = {a: list(TUNING_SIGMAS) for a in algorithms}
-    for _ in range(MAX_EXTENSIONS + 1):
+    for round_ in range(MAX_EXTENSIONS + 1):
         todo = [(a, sg) for a in algorithms for sg in grids[a] if _key(a, sg) not in scores]
         results = run_jobs([(a, s, episodes, {"sigma": sg}, 0) for a, sg in todo for s in TUNING_SEEDS],
-                           args, journal_suffix="_tuning")
+                           args, journal_suffix=f"_tuning{round_}")
         for a, sg in todo:
             rs = [r for r in results if r["algorithm"] == a and r["options"]["sigma"] == sg]
             scores[_key(a, sg)] = float(np.mean([np.mean(r["returns"][-10:]) for r in rs]))

@@ -34,7 +34,7 @@ def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(mo
     peak = {"power": 20.0, "erwr": 3.0}
     ran = []
 
-    def fake_run_jobs(jobs, args, journal_suffix=""):
+    def fake_run_jobs(jobs, args, journal_suffix=""):  # noqa: ARG001
         ran.extend((a, o["sigma"]) for a, _s, _e, o, _n in jobs)
         return [{"algorithm": a, "options": o, "returns": [-abs(math.log(o["sigma"] / peak[a]))] * 10}
                 for a, _s, _e, o, _n in jobs]

@@ -38,7 +38,7 @@ def test_two_namespaced_robots_learn_as_learn_with_batch_2_does_and_the_bag_hold
     assert [e["robot"] for e in learning] == ["/robot_0", "/robot_1", "/robot_0", "/robot_1"]
     assert [e["batch"] for e in learning] == [2, 2, 2, 2]
     assert [e["return"] for e in learning] == history["returns"]
-    assert len(bag.metadata("state")) == 2                               # one per update
+    assert len(bag.metadata("state")) == 4                               # one per tell: it resumes
     for ns in ("/robot_0", "/robot_1"):
         stamps = np.array([m.log_time_ns for m in bag.raw_messages([ns + "/joint_states"])])
         assert stamps.size >= 2 * 2000                                   # its two episodes
@@ -52,6 +52,7 @@ def test_two_namespaced_robots_learn_as_learn_with_batch_2_does_and_the_bag_hold
     (["-p", "batch:=2", "-p", "use_sim:=false"], "use_sim"),
     (["-p", "batch:=2", "-p", "coupling.enabled:=true"], "coupling.enabled"),
     (["-p", "batch:=0"], "batch"),
+    (["-p", "batch:=2", "-p", "algorithm:=cmaes"], "algorithm"),
 ])
 def test_the_learner_refuses_a_batch_it_cannot_run(spawn, tmp_path, args, name):
     child = spawn.exe("learner", "--ros-args", *args, "-p", f"output_dir:={tmp_path}", "-p", "robot_timeout:=2.0")
@@ -63,3 +64,18 @@ def test_the_sarsa_learner_refuses_a_batch(spawn, tmp_path):
     child = spawn.exe("sarsa_learner", "--ros-args", "-p", "batch:=2", "-p", f"output_dir:={tmp_path}")
     assert child.wait(timeout=60) == 2, child.output()
     assert "'batch'" in child.stderr() and "inside one episode" in child.stderr(), child.stderr()
+
+
+def test_a_batch_runs_bag_resumes_episode_by_episode(spawn, tmp_path):
+    from ballcup_ros.learning.loop import learn
+    out, again = tmp_path / "runs", tmp_path / "resumed"
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=2", "-p", "batch:=2", "-p", "seed:=6",
+                      "-p", "evaluate_final:=false", "-p", f"output_dir:={out}")
+    assert child.wait(timeout=300) == 0, child.output()
+    (run,) = [p for p in out.iterdir() if p.is_dir()]
+    child = spawn.exe("learner", "--ros-args", "-p", "episodes:=3", "-p", "evaluate_final:=false",
+                      "-p", f"output_dir:={again}", "-p", f"resume_from:={run / 'episodes'}")
+    assert child.wait(timeout=300) == 0, child.output()
+    (run2,) = [p for p in again.iterdir() if p.is_dir()]
+    returns = json.loads((run2 / "history.json").read_text())["returns"]
+    assert returns[:2] == learn(2, seed=6, batch=2, evaluate_final=False).returns.tolist() and len(returns) == 3

@@ -92,8 +92,13 @@ def test_bad_sweeps_are_refused():
         run_sweep(square, [{"x": 1}, {"x": 1}], serial=True, stream=_quiet())
     with pytest.raises(ValueError, match="journal"):
         run_sweep(square, [{"x": 1}], resume=True, serial=True, stream=_quiet())
-    with pytest.raises(TypeError, match="not JSON"):
-        run_sweep(lambda job: {"v": object()}, [{"x": 1}], serial=True, stream=_quiet())
+    with pytest.raises(SweepFailed) as err:          # that job's failure; the others go on
+        run_sweep(lambda job: {"v": object()} if job["x"] == 1 else {"v": 2}, [{"x": 1}, {"x": 2}],
+                  serial=True, stream=_quiet())
+    assert [job for job, _ in err.value.failures] == [{"x": 1}] and "not JSON" in err.value.failures[0][1]
+    out = _quiet()
+    assert run_sweep(square, [{"x": 3}], serial=True, stream=out, describe=lambda j, r: 1 / 0)[0]["square"] == 9
+    assert "describe failed" in out.getvalue()
 
 
 # -- on a local Ray ------------------------------------------------------------------------------
@@ -187,6 +192,55 @@ def test_a_benchmark_module_not_installed_on_the_workers_runs_and_a_failure_name
     assert Journal(tmp_path / "f.jsonl", resume=True)[{"x": 3}] == {"y": 103}
 
 
+def test_rays_processes_run_with_the_loopback_environment(local_ray, kept_children):
+    """Ray's own processes (the dashboard process too, which asks cloud metadata servers) got the
+    settings that keep them on loopback."""
+    from ballcup_ros.common.local_ray import LOOPBACK_ENV
+    seen = 0
+    for pid in kept_children:
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read()
+            env = dict(x.split("=", 1) for x in open(f"/proc/{pid}/environ", "rb").read().decode(
+                errors="replace").split("\0") if "=" in x)
+        except OSError:
+            continue
+        if b"dashboard" in cmd or b"gcs_server" in cmd or b"raylet" in cmd:
+            seen += 1
+            assert {k: env.get(k) for k in LOOPBACK_ENV} == LOOPBACK_ENV, cmd[:120]
+    assert seen >= 2
+
+
+def test_a_local_ray_is_never_a_cluster_found_by_chance(monkeypatch):
+    """With RAY_ADDRESS pointing somewhere, the local session still starts its own Ray."""
+    import ray
+    from ballcup_ros.common import local_ray
+    calls = []
+    monkeypatch.setenv("RAY_ADDRESS", "ray-head.invalid:6379")
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", lambda **kw: calls.append((kw, os.environ.get("RAY_ADDRESS"))))
+    monkeypatch.setattr(ray, "shutdown", lambda: None)
+    with local_ray.ray_session(num_cpus=1):
+        pass
+    (kw, seen), = calls
+    assert kw["address"] == "local" and seen is None
+    assert os.environ["RAY_ADDRESS"] == "ray-head.invalid:6379"
+
+
+def test_workers_beyond_rays_cpus_are_refused(local_ray):
+    from ballcup_ros.learning.batch import RayRollouts
+    from ballcup_ros.sim.config import load_sim_config
+    with pytest.raises(ValueError, match="2 CPUs"):
+        RayRollouts(3, load_sim_config())
+
+
+def test_a_journal_started_anew_keeps_the_earlier_one(tmp_path):
+    path = tmp_path / "j.jsonl"
+    Journal(path).add({"x": 1}, {"v": 1})
+    again = Journal(path)                                # no resume: a new journal ...
+    assert {"x": 1} not in again and again.kept == tmp_path / "j.1.jsonl"
+    assert Journal(again.kept, resume=True)[{"x": 1}] == {"v": 1}     # ... the old one kept
+
+
 def test_the_loopback_environment_is_not_left_in_this_process(local_ray):
     from ballcup_ros.common.local_ray import LOOPBACK_ENV
     assert all(os.environ.get(k) == ENV_BEFORE.get(k) for k in LOOPBACK_ENV)
@@ -199,17 +253,27 @@ def _same_run(a, b):
     return np.array_equal(a.returns, b.returns) and np.array_equal(a.weights, b.weights)
 
 
+def _actor_pids(**kwargs):
+    from ballcup_ros.learning.loop import learn
+    pids = []
+    history = learn(on_episode=lambda log, record: pids.append(record.info.get("actor_pid")), **kwargs)
+    return history, pids
+
+
 def test_a_batch_of_one_on_ray_actors_is_bit_for_bit_learn_without_batch(local_ray):
     from ballcup_ros.learning.loop import learn
     plain = learn(episodes=3, seed=5, evaluate_final=False)
-    assert _same_run(learn(episodes=3, seed=5, evaluate_final=False, batch=1, workers=2), plain)
+    on_ray, pids = _actor_pids(episodes=3, seed=5, evaluate_final=False, batch=1, workers=2)
+    assert _same_run(on_ray, plain)
+    assert None not in pids and os.getpid() not in pids                 # the episodes ran on actors
 
 
 def test_a_batch_on_two_ray_actors_equals_the_same_batch_run_in_this_process(local_ray):
     from ballcup_ros.learning.loop import learn
-    serial = learn(episodes=5, seed=2, evaluate_final=False, batch=2)
-    on_ray = learn(episodes=5, seed=2, evaluate_final=False, batch=2, workers=2)
+    serial, here = _actor_pids(episodes=5, seed=2, evaluate_final=False, batch=2)
+    on_ray, pids = _actor_pids(episodes=5, seed=2, evaluate_final=False, batch=2, workers=2)
     assert _same_run(on_ray, serial)
+    assert set(here) == {None} and len(set(pids)) == 2 and None not in pids    # both actors, none here
     assert len(on_ray.returns) == 5                              # the last batch holds one sample
     assert [e.details["batch"] for e in on_ray.episodes] == [2, 2, 2, 2, 1]
     # two samples asked from the same policy, then told: not the episode-by-episode run
@@ -244,8 +308,46 @@ def test_a_refused_movement_in_a_batch_is_scored_zero_and_told():
     (dict(batch=2, algorithm="sarsa"), "learns inside one episode"),
     (dict(batch=2, rollouts_per_sample=2), "not with rollouts_per_sample"),
     (dict(batch=2, reevaluate_every=2), "not with rollouts_per_sample, reevaluate_every"),
+    (dict(workers=2, record="x.mcap"), "not with rollouts_per_sample, reevaluate_every, record"),
+    (dict(workers=2, algorithm="sarsa"), "learns inside one episode"),
+    *[(dict(batch=2, algorithm=a), "cannot take several samples") for a in ("reinforce", "enac", "erwr", "fd", "cmaes")],
 ])
 def test_bad_batches_are_refused_before_anything_runs(bad, match):
     from ballcup_ros.learning.loop import learn
     with pytest.raises(ValueError, match=match):
         learn(episodes=2, **bad)
+
+
+def test_samples_of_a_batch_logged_before_one_that_ends_the_run_are_told():
+    import numpy as np
+    from ballcup_ros.learning.loop import LearningLoop
+    from ballcup_ros.learning.power import PoWER
+    from ballcup_ros.task.episode import DirectRobot, default_dmp
+
+    robot = DirectRobot()
+
+    class SecondInterrupted:
+        def run_many(self, policies):
+            return [robot.run(policies[0]), KeyboardInterrupt()]
+
+    dmp = default_dmp()
+    optimizer = PoWER(dmp.weights_flat, sigma=1.0, rng=np.random.default_rng(0))
+    loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry)
+    with pytest.raises(KeyboardInterrupt):
+        loop.step_batch(2, SecondInterrupted())
+    assert len(loop.logs) == 1 and optimizer.n_episodes == 1
+
+
+@pytest.mark.ros
+def test_learner_runs_side_by_side_in_ray_workers_each_on_a_ros_domain_of_its_own(local_ray):
+    """Two learners over topics at once, one per Ray worker: each claims its own domain (neither
+    the test session's) and learns what learn() learns, so neither heard the other."""
+    from ballcup_ros.learning.loop import learn
+    from ballcup_ros.ros.sweep_jobs import learner_job, learner_run
+    seeds = (4, 5)
+    results = run_sweep(learner_run, [learner_job(s, 2, evaluate_final=False, record=False) for s in seeds],
+                        stream=_quiet())
+    domains = [r["domain"] for r in results]
+    assert len(set(domains)) == 2 and str(domains[0]) != os.environ.get("ROS_DOMAIN_ID"), domains
+    for seed, r in zip(seeds, results):
+        assert r["returns"] == learn(2, seed=seed, evaluate_final=False).returns.tolist()

@@ -60,7 +60,8 @@ def ray_session(address: Optional[str] = None, num_cpus: Optional[int] = None) -
     Parameters
     ----------
     address : str, optional
-        None: a local Ray on loopback; ``"auto"``: the cluster this machine's ``ray start`` made;
+        None: a new local Ray on loopback (never a running cluster, whatever ``RAY_ADDRESS`` or an
+        earlier ``ray start`` on this machine say); ``"auto"``: the cluster this machine's ``ray start`` made;
         ``"HOST:PORT"``: the head node's GCS address.
     num_cpus : int, optional
         CPUs of a local Ray (default all of this machine's); ignored when joining a cluster.
@@ -80,9 +81,14 @@ def ray_session(address: Optional[str] = None, num_cpus: Optional[int] = None) -
         # Ray reads the "clusters disabled" switch when it is imported; this process imported it
         # already, so the switch is also set where the node address is decided, for this start
         from ray._private import ray_constants
-        with _environment(LOOPBACK_ENV), _attribute(ray_constants, "ENABLE_RAY_CLUSTER", False):
-            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False)
+        saved_address = os.environ.pop("RAY_ADDRESS", None)    # "local": never a cluster found by chance
+        try:
+            with _environment(LOOPBACK_ENV), _attribute(ray_constants, "ENABLE_RAY_CLUSTER", False):
+                ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False)
+        finally:
+            if saved_address is not None:
+                os.environ["RAY_ADDRESS"] = saved_address
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:

@@ -3,6 +3,7 @@ once on Ray actors that each own a simulator (no rclpy; Ray imported only by
 :class:`RayRollouts`)."""
 from __future__ import annotations
 
+import os
 from typing import Sequence
 
 import numpy as np
@@ -39,18 +40,21 @@ class _SimulatedRobot:
         self.robot = DirectRobot(BallCupSim(config, rng=np.random.default_rng(seed)))
 
     def run(self, policy):
-        return self.robot.run(policy)
+        record = self.robot.run(policy)
+        record.info["actor_pid"] = os.getpid()      # where it ran (the tests check that actors did)
+        return record
 
 
 class RayRollouts:
-    """The batch's episodes at once on ``n_workers`` Ray actors, each a DirectRobot on its own
-    :class:`~ballcup_ros.sim.simulator.BallCupSim` built from ``sim_config`` (policy ``i`` of a
-    batch on actor ``i mod n_workers``).
+    """The batch's episodes on ``n_workers`` Ray actors, each a DirectRobot on its own
+    :class:`~ballcup_ros.sim.simulator.BallCupSim` built from ``sim_config``: policy ``i`` of a
+    batch on actor ``i mod n_workers`` (at once up to ``n_workers``, in turn beyond). Records
+    carry ``info["actor_pid"]``.
 
     Parameters
     ----------
     n_workers : int
-        Actors (>= 1), one CPU each.
+        Actors (>= 1), one CPU each; ValueError when Ray has fewer CPUs.
     sim_config : dict
         The simulator's configuration (``BallCupSim.config``).
     seed : int
@@ -68,6 +72,10 @@ class RayRollouts:
         from ballcup_ros.common.local_ray import ray_session
         self._session = ray_session(address)
         self._session.__enter__()
+        cpus = ray.cluster_resources().get("CPU", 0)
+        if n_workers > cpus:                # the actors beyond the CPUs would never start
+            self._session.__exit__(None, None, None)
+            raise ValueError(f"workers = {n_workers}: Ray has {cpus:g} CPUs (one per actor)")
         actor = ray.remote(num_cpus=1)(_SimulatedRobot)
         self._actors = [actor.remote(sim_config, int(seed) + i) for i in range(int(n_workers))]
         self._ray = ray
@@ -80,6 +88,8 @@ class RayRollouts:
                 out.append(self._ray.get(ref))
             except self._ray.exceptions.RayTaskError as exc:
                 out.append(exc.as_instanceof_cause())    # TrajectoryRejected stays one
+            except self._ray.exceptions.RayError as exc:  # an actor lost: this sample's outcome
+                out.append(exc)
         return out
 
     def close(self) -> None:

@@ -21,7 +21,7 @@ from ballcup_ros.learning.batch import rollouts_for
 from ballcup_ros.learning.exploration import (
     DEFAULT_COUPLING_SIGMA, DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma,
     optimizer_options)
-from ballcup_ros.learning.policy_search import EpisodicOptimizer, optimizer_class
+from ballcup_ros.learning.policy_search import EpisodicOptimizer, episodic_optimizers, optimizer_class
 from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
 from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.motion.dmp import DMP
@@ -315,14 +315,20 @@ class LearningLoop:
         self.logs.append(log)
         return log
 
-    def step_batch(self, size: int, rollouts) -> list[EpisodeLog]:
+    def step_batch(self, size: int, rollouts, on_told: Callable | None = None) -> list[EpisodeLog]:
         """One update from ``size`` explored samples: ask them all from the same policy, run them
-        together on ``rollouts`` (``run_many(policies) -> records or exceptions``, e.g.
-        :class:`ballcup_ros.learning.batch.RayRollouts`), then tell each in order. Aborted
-        tries are retried on ``rollouts`` one by one. Returns the batch's logs, in order.
-        ``size=1`` on the loop's own robot is :meth:`step`."""
+        on ``rollouts`` (``run_many(policies) -> records or exceptions``, e.g.
+        :class:`ballcup_ros.learning.batch.RayRollouts`: at once), then tell each in order and
+        call ``on_told(log)`` after each tell (the learner records the optimizer's state there).
+        Aborted tries are retried on ``rollouts`` one by one. A sample whose run fails for good
+        (the robot lost, an interrupt) ends the run: the batch's other samples are logged and
+        told first, then its error is raised. Returns the batch's logs, in order. ``size=1``
+        gives :meth:`step`'s episode (with ``details["batch"]``)."""
         if self.optimizer.in_episode or self.rollouts_per_sample != 1 or self.reevaluate_every:
             raise ValueError("a batch needs an episodic optimizer, one rollout per sample and no re-evaluation")
+        if size > 1 and not getattr(self.optimizer, "batchable", False):
+            raise ValueError(f"{type(self.optimizer).__name__} cannot take {size} samples of one policy "
+                             "before its update")
         params = [self.optimizer.ask() for _ in range(size)]
         policies = []
         for p in params:                    # _policy reuses one DMP: each sample gets a copy
@@ -338,16 +344,25 @@ class LearningLoop:
                 raise got
             return got
 
-        logs = []
+        logs, told, fatal = [], [], None
         for p, policy, got in zip(params, policies, first):
-            outcome = self._outcome(run_again, policy, p, first=got)
+            try:
+                outcome = self._outcome(run_again, policy, p, first=got)
+            except BaseException as exc:    # ends the run, after the others are logged and told
+                fatal = fatal or exc
+                continue
             logs.append(self._keep(self._log(p, self.first_index + len(self.logs), "explore",
                                              {"batch": size}, outcome, wall)))
-        for p, log in zip(params, logs):
+            told.append(p)
+        for p, log in zip(told, logs):
             if getattr(self.optimizer, "uses_credit", False):
                 self.optimizer.tell(p, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
             else:
                 self.optimizer.tell(p, max(log.reward, 0.0))
+            if on_told is not None:
+                on_told(log)
+        if fatal is not None:
+            raise fatal
         return logs
 
     def evaluate_mean(self) -> EpisodeLog:
@@ -497,13 +512,17 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         raise ValueError("rollouts_per_sample: not with record or resume_from (not built yet)")
     if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
         raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
-    if batch > 1 and cls.in_episode:
-        raise ValueError(f"batch = {batch}: the {algorithm!r} optimizer learns inside one episode "
-                         "and cannot evaluate several at once (use batch=1)")
-    if batch > 1 and (rollouts_per_sample != 1 or reevaluate_every or record is not None
-                      or resume_from is not None):
-        raise ValueError("batch > 1: not with rollouts_per_sample, reevaluate_every, record or resume_from "
-                         "(not built yet)")
+    batched = batch > 1 or workers is not None
+    if batched and cls.in_episode:
+        raise ValueError(f"batch = {batch}, workers = {workers!r}: the {algorithm!r} optimizer learns inside "
+                         "one episode and cannot evaluate several at once (use batch=1 without workers)")
+    if batch > 1 and not cls.batchable:
+        raise ValueError(f"batch = {batch}: the {algorithm!r} optimizer cannot take several samples of one "
+                         f"policy before its update (batchable: {[n for n in episodic_optimizers() if optimizer_class(n).batchable]})")
+    if batched and (rollouts_per_sample != 1 or reevaluate_every or record is not None
+                    or resume_from is not None):
+        raise ValueError("batch > 1 or workers: not with rollouts_per_sample, reevaluate_every, record or "
+                         "resume_from (not built yet)")
     point = None
     if resume_from is not None:
         point = load_resume_point(resume_from)

@@ -125,6 +125,13 @@ class Optimizer(abc.ABC):
     in_episode: ClassVar[bool] = False
     #: True when :meth:`state_dict` lets a run resume (``ballcup_ros.learning.resume``)
     resumable: ClassVar[bool] = False
+    #: True when :meth:`ask` may be called K times before K tells (a batch of samples from the
+    #: same policy): each sample drawn afresh and scored against the policy it came from.
+    #: PoWER's update (a return-weighted mean of the best rollouts' explorations) is; an
+    #: optimizer that derives its next sample from the tells so far (CMA-ES's generations,
+    #: finite differences' perturbation groups) or scores a sample against the mean at the
+    #: time of the tell (REINFORCE, eNAC, eRWR) is not.
+    batchable: ClassVar[bool] = False
     #: True when ``tell`` takes the per-parameter ``credit`` (see the module notes)
     uses_credit: bool = False
     #: the class of the run's history (None: the learning loop's ``History``)

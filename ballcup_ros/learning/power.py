@@ -97,6 +97,8 @@ class PoWER(EpisodicOptimizer):
     mean (and an adaptive sigma) stay unchanged: there is no division by zero.
     """
 
+    batchable = True
+
     batch_size = 1
 
     def __init__(self, mean, rng: RngLike = None, *, sigma, n_best: int = 10,

@@ -69,16 +69,19 @@ def operator_confirmation(unattended: bool = False, wait: float = 10.0, should_s
     return confirm
 
 
-def start_recording(robot, writer, timeout: float, log, wait_for=STREAMED) -> TopicRecorder:
+def start_recording(robot, writer, timeout: float, log, wait_for=STREAMED, topics=RECORDED,
+                    namespaced: bool = False) -> TopicRecorder:
     """Record the recorded topics into ``writer`` through the episode client ``robot`` (a
     :class:`~ballcup_ros.ros.clients.dmp_episode_client.RosRobot`): a deferred
     :class:`~ballcup_ros.ros.recording.TopicRecorder` sharing the client's raw subscriptions of
     its streams (subscribing the rest itself), written at the client's ``flush_recording``
     (after each episode; :func:`take_episode_tail`, :func:`drain`). Waits (up to ``timeout``
     s) until the publishers of ``wait_for`` are matched; on a timeout it warns and records
-    what comes."""
-    recorder = TopicRecorder(robot.node, {t: TOPIC_TYPES[t] for t in RECORDED}, lambda: robot.latest_js_ns,
-                             writer, latched=LATCHED, shared=robot.stream_subscriptions)
+    what comes. ``topics``: what it records (default every recorded topic); ``namespaced``:
+    under the names they resolve to on the client's node (a robot of a batch)."""
+    recorder = TopicRecorder(robot.node, {t: TOPIC_TYPES[t] for t in topics}, lambda: robot.latest_js_ns,
+                             writer, latched=[t for t in LATCHED if t in topics], shared=robot.stream_subscriptions,
+                             resolve_names=namespaced)
     robot.attach_recorder(recorder)
     spin_until = robot.spin_until
     try:

@@ -53,8 +53,12 @@ class TopicRecorder:
         Keep the messages of its own subscriptions as bytes and write them at
         :meth:`write_batches` (True with ``shared``), not in the callback.
 
-    Messages are written under the names the topics resolve to on ``node`` (remapping rules
-    applied: a robot pushed into ``/robot_0`` records ``/robot_0/joint_states``). Each
+    resolve_names : bool
+        Write each topic under the name it resolves to on ``node`` (remapping rules applied: a
+        robot of a batch pushed into ``/robot_0`` records ``/robot_0/joint_states``); False
+        (default) under the names given, whatever they are remapped to.
+
+    Each
     topic's subscription profile (:attr:`profiles`) is declared to the writer as the topic's
     offered QoS (``BagWriter.declare_topic``) when the writer is set, so that the bag replays
     it alike (the latched /dmp/weights: reliable, transient local, depth 1).
@@ -62,10 +66,10 @@ class TopicRecorder:
 
     def __init__(self, node, topics: Mapping[str, str], log_time: Callable[[], Optional[int]],
                  writer=None, latched=(), screen_nonfinite: bool = True, qos_of=None,
-                 shared=None, deferred: bool = False):
+                 shared=None, deferred: bool = False, resolve_names: bool = False):
         self.types = dict(topics)
-        #: ``{topic: the name it is written under}``: as the node resolves it (remaps applied)
-        self.bag_names = {t: node.resolve_topic_name(t) for t in self.types}
+        #: ``{topic: the name it is written under}``
+        self.bag_names = {t: node.resolve_topic_name(t) if resolve_names else t for t in self.types}
         qos_of = dict(qos_of or {})
         shared = {t: sub for t, sub in dict(shared or {}).items() if t in self.types}
         qos_of.update({t: sub.qos_profile for t, sub in shared.items()})

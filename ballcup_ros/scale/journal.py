@@ -34,18 +34,26 @@ class Journal:
         The file; its folder is made.
     resume : bool
         Keep the jobs an earlier run finished (a last line cut by a kill is dropped);
-        False starts the file anew.
+        False starts a new journal, an earlier one with jobs in it kept beside it as
+        ``<name>.<n>.jsonl`` (:attr:`kept`).
     """
 
     def __init__(self, path, resume: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.done: dict[str, Any] = {}
+        self.kept: Path | None = None
         if resume and self.path.exists():
             self.done = dict(self._read())
             self._rewrite()            # drops a torn last line so that appends start clean
-        else:
-            self.path.write_text("")
+            return
+        if self.path.exists() and self.path.stat().st_size > 0:     # forgetting --resume loses nothing
+            n = 1
+            while (kept := self.path.with_name(f"{self.path.stem}.{n}{self.path.suffix}")).exists():
+                n += 1
+            os.replace(self.path, kept)
+            self.kept = kept
+        self.path.write_text("")
 
     def _read(self) -> Iterator[tuple[str, Any]]:
         with self.path.open(encoding="utf-8") as f:

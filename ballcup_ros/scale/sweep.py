@@ -112,14 +112,24 @@ def run_sweep(fn: Callable[[Any], Any], jobs: Sequence[Any], *, journal=None, re
     book = Journal(journal, resume=resume) if journal is not None else _MemoryJournal()
     todo = [j for j in jobs if j not in book]
     out = stream if stream is not None else sys.stderr
+    if getattr(book, "kept", None) is not None:
+        out.write(f"{label}: the earlier journal is kept as {book.kept} (--resume continues a journal)\n")
     where = "this process" if serial else ("a local Ray" if address is None else f"Ray at {address}")
     out.write(f"{label}: {len(jobs)} jobs, {len(jobs) - len(todo)} from the journal, {len(todo)} to run "
               f"on {where}" + (f" (journal {journal})" if journal is not None else "") + "\n")
     failures = []
 
     def finished(job, result):
-        book.add(job, _as_json(job, result))
-        progress.finished(describe(job, result) if describe else "")
+        try:
+            book.add(job, _as_json(job, result))
+        except TypeError as exc:            # this job's failure, not the sweep's
+            failures.append((job, str(exc)))
+            return
+        try:
+            note = describe(job, result) if describe else ""
+        except Exception as exc:  # noqa: BLE001 - a label must not end the sweep
+            note = f"(describe failed: {exc!r})"
+        progress.finished(note)
 
     if serial:
         progress = Progress(len(todo), label, stream=out)

@@ -68,9 +68,11 @@ and its episode client pushed into ``/robot_<i>`` (every topic and service: /rob
 /robot_0/dmp/start, ...; tf frames prefixed ``robot_<i>/``; ballcup_ros.ros.namespacing), each on an
 executor and a thread of its own. Per update K explored samples are asked from the same policy, run
 at once (sample i on robot i), then told in order (LearningLoop.step_batch); the bag holds every
-robot's topics under its namespace and each ``episode`` record names its ``robot``. The final
-evaluation runs on /robot_0. Not with coupling or resume_from yet; an aborted try is retried
-on /robot_0.
+robot's topics under its namespace (/tf and /tf_static once, shared) and each ``episode`` record
+names its ``robot``; a ``state`` record follows each tell, so the bag resumes (with batch 1).
+The final evaluation runs on /robot_0, and so does the retry of an aborted try. Only for an
+optimizer that takes several samples of one policy per update (power); not with coupling or
+resume_from yet.
 
 Output (a new folder ``<output_dir>/<date-time>-seed<seed>/``)
   episodes/            a rosbag2 bag folder (metadata.yaml + episodes_0.mcap): every topic of
@@ -129,7 +131,7 @@ from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejecte
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot, StartRefused
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, STREAMED, policy_hash, weights_hash)
+    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, RECORDED, STREAMED, TF, TF_STATIC, policy_hash, weights_hash)
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import SharedWriter, start_recording, take_episode_tail
@@ -307,7 +309,10 @@ def validate_parameters(node):
         for name, bad, why in (("use_sim", not params["use_sim"], "true (the batch's robots are simulated "
                                 "in this process)"),
                                ("coupling.enabled", params["coupling.enabled"], "false (not with batch > 1 yet)"),
-                               ("resume_from", bool(params["resume_from"]), "'' (a batch run is not resumable yet)")):
+                               ("resume_from", bool(params["resume_from"]), "'' (a batch run does not resume "
+                                "yet; its bag resumes with batch 1)"),
+                               ("algorithm", not optimizer_class(params["algorithm"]).batchable,
+                                "one that takes several samples of one policy per update (power)")):
             if bad:
                 raise ParameterError(name, params[name], f"{why} with batch = {params['batch']}")
     robot = robot_from_file(params["robot_config"])
@@ -408,7 +413,6 @@ class LearnerRun:
         self.robot_model = robot_from_file(params["robot_config"])
         self.confirm = operator_confirmation(params["unattended"], params["unattended_wait"],
                                              should_stop=lambda: stop["flag"])
-        kinematics = CupKinematics(robot=self.robot_model)
         # one episode client per robot: the embedded robot (or the running graph's), or each of a
         # batch's robots on its own node and executor
         self.slots = list(slots or [])
@@ -418,7 +422,7 @@ class LearnerRun:
             qos_choice={JOINT_STATES: params["qos.joint_states"], BALL_POSE: params["qos.ball"],
                         CUP_POSE: params["qos.cup"]},
             max_sample_age={"ball": params["max_sample_age.ball"], "cup": params["max_sample_age.cup"]},
-            cup_source=params["cup_source"], cup_from_q=kinematics.rim_path,
+            cup_source=params["cup_source"], cup_from_q=CupKinematics(robot=self.robot_model).rim_path,  # one each: threads
             max_clock_skew=params["max_clock_skew"])
             for n, ex in ([(s.node, s.executor) for s in self.slots] or [(node, executor)])]
         for client in self.clients:
@@ -472,7 +476,7 @@ class LearnerRun:
               f"{self.seed}; output {self.run_dir}" + (f"; resumed from {self.point.bag} after episode "
                                                       f"{self.done}" if self.point is not None else ""),
               flush=True)
-        status, evaluation = self._learn(optimizer)
+        status, evaluation = self._learn()
         history = self.loop.history(evaluation, self.seed, self.algorithm, self.options)
         if self.point is not None:
             history = self.point.merged(history)
@@ -507,7 +511,7 @@ class LearnerRun:
         self.client.send_expected_perception(expected)
         return CoupledPolicy(self.dmp.copy(), CouplingGains(self.dmp.n_joints, N_FEATURES, n_basis), expected)
 
-    def _learn(self, optimizer) -> tuple[int, object]:
+    def _learn(self) -> tuple[int, object]:
         """The episodes (and the final evaluation); a fault ends them with status 1, keeping
         what was learned."""
         evaluation = None
@@ -515,11 +519,9 @@ class LearnerRun:
             left = lambda: self.params["episodes"] - self.done - len(self.loop.logs)  # noqa: E731
             while left() > 0 and not self.stop["flag"]:
                 if self.batch is not None:     # K samples at once on the K robots, then K tells
-                    ep = self.loop.step_batch(min(len(self.slots), left()), self.batch)[-1]
+                    self.loop.step_batch(min(len(self.slots), left()), self.batch, on_told=self._record_state)
                 else:
-                    ep = self.loop.step()
-                if self.writer is not None:                  # the optimizer's state after tell
-                    self.writer.write_metadata("state", state_record(ep, optimizer))
+                    self._record_state(self.loop.step())
             if self.params["evaluate_final"] and not self.stop["flag"]:
                 evaluation = self.loop.evaluate_mean()
         except Interrupted:
@@ -543,6 +545,11 @@ class LearnerRun:
             return 1, evaluation
         return 0, evaluation
 
+    def _record_state(self, ep) -> None:
+        """The optimizer's state after the tell of ``ep`` into the bag (a run resumes from it)."""
+        if self.writer is not None:
+            self.writer.write_metadata("state", state_record(ep, self.loop.optimizer))
+
     def _open_bag(self) -> None:
         point = self.point
         meta = {"seed": str(self.seed), "algorithm": self.algorithm, "options": json.dumps(self.options),
@@ -558,9 +565,15 @@ class LearnerRun:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
         wait_for = [t for t in STREAMED if not (t == CUP_POSE and self.client.cup_source == "kinematics")]
         # a batch's robots flush their episodes from their own threads: one lock for the bag
-        writer = SharedWriter(self.writer) if len(self.clients) > 1 else self.writer
-        self.recorders = [start_recording(c, writer, self.params["robot_timeout"], self.log, wait_for=wait_for)
-                          for c in self.clients]
+        if not self.slots:
+            self.recorders = [start_recording(self.client, self.writer, self.params["robot_timeout"], self.log,
+                                              wait_for=wait_for)]
+        else:                               # /tf and /tf_static are shared: robot 0's recorder takes them
+            writer, shared = SharedWriter(self.writer), (TF, TF_STATIC)
+            self.recorders = [start_recording(c, writer, self.params["robot_timeout"], self.log, wait_for=wait_for,
+                                              topics=[t for t in RECORDED if i == 0 or t not in shared],
+                                              namespaced=True)
+                              for i, c in enumerate(self.clients)]
 
     def close(self) -> None:
         """Close the bag if the run did not get to write its outputs."""
@@ -584,7 +597,7 @@ class LearnerRun:
         executor, client = self._executors_and_clients()[namespaces.index(robot) if robot in namespaces else 0]
         take_episode_tail(executor, client)
         publish_record(self.episode_pub, self.writer, "episode",
-                       episode_summary(ep, record, self.seed, self.algorithm), self.client.latest_js_ns or 0)
+                       episode_summary(ep, record, self.seed, self.algorithm), client.latest_js_ns or 0)
         if self.live_view is not None:      # copies the record for its own thread, returns at once
             self.live_view.episode(ep, record)
         if ep.kind != "explore":
