@@ -89,7 +89,7 @@ def report(results, args, startup, wall) -> str:
         f"Ray started in {startup:.1f} s (once, not in the runs; each run's actors start inside its time). "
         f"Seeds {args.first_seed}.."
         f"{args.first_seed + args.seeds - 1}, {args.episodes} episodes each, from the shipped demonstration, "
-        "on the deterministic simulator. K explored samples per update, run at once, told in order. "
+        "on the deterministic simulator. K explored samples per update, run on the actors, then told in order. "
         "Median [IQR] over seeds; a run that never got there counts as later than the budget.",
         "",
         table(["K (batch)", "where the batch runs", "episodes per second", "speed vs K=1",

@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     marker = "<!-- bench_learning:end -->"       # the hand-written reading below it is kept
     old = out.read_text() if out.exists() else ""
     out.write_text(text + "\n" + marker + (old.split(marker, 1)[1] if marker in old else "\n"))
-    (DOCS / "learning_results.json").write_text(json.dumps(results))
+    out.with_name("learning_results.json").write_text(json.dumps(results))
     print(text)
     return 0
 

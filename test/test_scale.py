@@ -166,13 +166,15 @@ def test_the_local_ray_listens_on_loopback_only(local_ray):
 
 
 def test_learning_runs_on_ray_are_bit_for_bit_the_same_jobs_run_serially(local_ray, tmp_path):
-    jobs = [learning_job(a, s, 3) for a in ("power", "reinforce") for s in (0, 1)]
+    """eNAC's least squares sum differently on two BLAS threads (this process) than on one (a Ray
+    worker) from its first update on (episode 11 here): the sweep runs every job on one thread."""
+    jobs = [learning_job(a, s, 12) for a in ("power", "enac") for s in (0, 1)]
     serial = run_sweep(learning_run, jobs, serial=True, stream=_quiet())
     on_ray = run_sweep(learning_run, jobs, journal=tmp_path / "j.jsonl", stream=_quiet())
     drop = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]  # noqa: E731
     assert drop(on_ray) == drop(serial)
     assert [r["returns"] for r in on_ray][0] != [r["returns"] for r in on_ray][1]    # seeds differ
-    assert all(len(r["returns"]) == 3 and r["weights"] for r in on_ray)
+    assert all(len(r["returns"]) == 12 and r["weights"] for r in on_ray)
     lines = [json.loads(x) for x in (tmp_path / "j.jsonl").read_text().splitlines()]
     assert sorted(job_key(x["job"]) for x in lines) == sorted(job_key(j) for j in jobs)
 
@@ -351,3 +353,11 @@ def test_learner_runs_side_by_side_in_ray_workers_each_on_a_ros_domain_of_its_ow
     assert len(set(domains)) == 2 and str(domains[0]) != os.environ.get("ROS_DOMAIN_ID"), domains
     for seed, r in zip(seeds, results):
         assert r["returns"] == learn(2, seed=seed, evaluate_final=False).returns.tolist()
+
+
+@pytest.mark.parametrize("address, loopback", [
+    ("127.0.0.1:6390", True), ("localhost:6379", True), ("[::1]:6379", True),
+    ("ray-head.invalid:6379", False), ("auto", False)])
+def test_a_cluster_on_loopback_is_joined_on_loopback(address, loopback):
+    from ballcup_ros.common.local_ray import _on_loopback
+    assert _on_loopback(address) is loopback

@@ -51,6 +51,12 @@ def _attribute(obj, name: str, value) -> Iterator[None]:
         setattr(obj, name, saved)
 
 
+def _on_loopback(address: str) -> bool:
+    """True for ``127.x.y.z:PORT``, ``localhost:PORT`` and ``[::1]:PORT``."""
+    host = address.rsplit(":", 1)[0].strip("[]") if ":" in address else address
+    return host == "localhost" or host == "::1" or host.startswith("127.")
+
+
 @contextlib.contextmanager
 def ray_session(address: Optional[str] = None, num_cpus: Optional[int] = None) -> Iterator[None]:
     """Ray for the duration of the block: an already initialised Ray is used as it is (and left
@@ -89,6 +95,12 @@ def ray_session(address: Optional[str] = None, num_cpus: Optional[int] = None) -
         finally:
             if saved_address is not None:
                 os.environ["RAY_ADDRESS"] = saved_address
+    elif _on_loopback(address):
+        # a cluster on this machine's loopback (ray start --node-ip-address=127.0.0.1): Ray would
+        # turn 127.0.0.1 into the machine's outward address and look for the head there
+        from ray._private import ray_constants
+        with _environment(LOOPBACK_ENV), _attribute(ray_constants, "ENABLE_RAY_CLUSTER", False):
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:

@@ -76,12 +76,12 @@ def _five_increasing(x) -> Optional[str]:
     return None
 
 
-#: every parameter of config/sarsa.yaml (the node's and the core's)
 def _only_one(x) -> str | None:
     return None if x == 1 else ("1: SARSA learns inside one episode and cannot evaluate several at once "
                                 "(the learner's batch is for the episodic optimizers)")
 
 
+#: every parameter of config/sarsa.yaml (the node's and the core's)
 SARSA_SCHEMA = [
     Param("episodes", int, "learning episodes", in_range(1, 100000)),
     Param("seed", int, "seed of the run's Generator", non_negative),

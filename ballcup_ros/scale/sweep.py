@@ -11,7 +11,7 @@ from typing import Any, Callable, Optional, Sequence
 from ballcup_ros.scale.journal import Journal, job_key
 from ballcup_ros.scale.progress import Progress
 
-__all__ = ["SweepFailed", "run_sweep"]
+__all__ = ["SweepFailed", "run_sweep", "run_job"]
 
 
 class SweepFailed(RuntimeError):
@@ -49,6 +49,17 @@ class _MemoryJournal(dict):
         self[job_key(job)] = result
 
 
+def run_job(fn: Callable[[Any], Any], job: Any) -> Any:
+    """``fn(job)`` with the BLAS and OpenMP pools at one thread, where the job runs: a Ray worker
+    (Ray sets ``OMP_NUM_THREADS=1`` for one-CPU tasks, a cluster may not) and this process alike.
+    The thread count changes floating-point sums in the linear algebra of eNAC, finite
+    differences and CMA-ES, and their runs with them: one thread everywhere makes a job's result
+    the same wherever it runs (``test/test_scale.py``)."""
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return fn(job)
+
+
 def _pickle_module_by_value(fn) -> None:
     """Functions of a benchmark script imported as a module (not installed on the workers) are
     sent with their code; those of ``__main__`` are already, those of the package are imported."""
@@ -69,7 +80,7 @@ def run_sweep(fn: Callable[[Any], Any], jobs: Sequence[Any], *, journal=None, re
     ----------
     fn : callable
         ``fn(job) -> result``: a module-level function, deterministic in its job (a seed is
-        part of the job), returning JSON data.
+        part of the job), returning JSON data; run with single-threaded BLAS (:func:`run_job`).
     jobs : sequence
         JSON data each (dicts of algorithm, seed, options, ...); no job twice.
     journal : str or Path, optional
@@ -135,7 +146,7 @@ def run_sweep(fn: Callable[[Any], Any], jobs: Sequence[Any], *, journal=None, re
         progress = Progress(len(todo), label, stream=out)
         for job in todo:
             try:
-                result = fn(job)
+                result = run_job(fn, job)
             except Exception as exc:                # the other jobs still run
                 import traceback
                 failures.append((job, "".join(traceback.format_exception(exc))))
@@ -146,9 +157,10 @@ def run_sweep(fn: Callable[[Any], Any], jobs: Sequence[Any], *, journal=None, re
         from ballcup_ros.common.local_ray import ray_session
         with ray_session(address, num_cpus):
             _pickle_module_by_value(fn)
-            task = ray.remote(num_cpus=1)(fn)
+            task = ray.remote(num_cpus=1)(run_job)
             progress = Progress(len(todo), label, stream=out)     # from here: Ray's start-up is not in the ETA
-            pending = {task.remote(job): job for job in todo}
+            fn_ref = ray.put(fn)
+            pending = {task.remote(fn_ref, job): job for job in todo}
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 job = pending.pop(ready[0])
