@@ -127,16 +127,8 @@ def _is_loopback(hex_addr: str) -> bool:
 
 
 def _children():
-    me = os.getpid()
-    out = set()
-    for entry in os.listdir("/proc"):
-        try:
-            stat = open(f"/proc/{entry}/stat").read()
-            if entry.isdigit() and int(stat[stat.rindex(")") + 2:].split()[1]) == me:
-                out.add(int(entry))
-        except (OSError, ValueError):
-            continue
-    return out
+    from conftest import _live_children
+    return {pid for pid, _ in _live_children()}
 
 
 @pytest.fixture(scope="module")

@@ -83,26 +83,23 @@ def ray_session(address: Optional[str] = None, num_cpus: Optional[int] = None) -
     if ray.is_initialized():
         yield
         return
-    if address is None:
-        # Ray reads the "clusters disabled" switch when it is imported; this process imported it
-        # already, so the switch is also set where the node address is decided, for this start
+    if address is not None and not _on_loopback(address):
+        ray.init(address=address, log_to_driver=False, configure_logging=False)
+    else:
+        # a local Ray, or a cluster on this machine's loopback (ray start --node-ip-address=127.0.0.1):
+        # Ray would turn 127.0.0.1 into the machine's outward address. It reads its "clusters
+        # disabled" switch when imported; this process imported it already, so the switch is also
+        # set where the node address is decided, for this start
         from ray._private import ray_constants
-        saved_address = os.environ.pop("RAY_ADDRESS", None)    # "local": never a cluster found by chance
+        local = {"address": "local", "num_cpus": num_cpus, "include_dashboard": False} if address is None \
+            else {"address": address}
+        saved_address = os.environ.pop("RAY_ADDRESS", None)    # never a cluster found by chance
         try:
             with _environment(LOOPBACK_ENV), _attribute(ray_constants, "ENABLE_RAY_CLUSTER", False):
-                ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
+                ray.init(**local, log_to_driver=False, configure_logging=False)
         finally:
             if saved_address is not None:
                 os.environ["RAY_ADDRESS"] = saved_address
-    elif _on_loopback(address):
-        # a cluster on this machine's loopback (ray start --node-ip-address=127.0.0.1): Ray would
-        # turn 127.0.0.1 into the machine's outward address and look for the head there
-        from ray._private import ray_constants
-        with _environment(LOOPBACK_ENV), _attribute(ray_constants, "ENABLE_RAY_CLUSTER", False):
-            ray.init(address=address, log_to_driver=False, configure_logging=False)
-    else:
-        ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:
         yield
     finally:

@@ -101,9 +101,7 @@ class RayRollouts:
 
 def rollouts_for(workers, robot):
     """``workers=None``: :class:`SerialRollouts` on ``robot``; an int: :class:`RayRollouts` with
-    that many actors on ``robot.sim``'s configuration; anything with ``run_many``: itself."""
+    that many actors on ``robot.sim``'s configuration."""
     if workers is None:
         return SerialRollouts(robot)
-    if hasattr(workers, "run_many"):
-        return workers
     return RayRollouts(workers, robot.sim.config, seed=int(robot.sim.config.get("seed") or 0))

@@ -427,6 +427,9 @@ class LearnerRun:
             for n, ex in ([(s.node, s.executor) for s in self.slots] or [(node, executor)])]
         for client in self.clients:
             client.should_stop = lambda: stop["flag"]
+        #: {namespace: (executor, episode client)} of every robot (None: the one robot of batch 1)
+        self.robots = ({s.namespace: (s.executor, c) for s, c in zip(self.slots, self.clients)}
+                       or {None: (executor, self.clients[0])})
         self.client = self.clients[0]        # the final evaluation's robot
         self.writer, self.records, self.loop, self.recorders = None, {}, None, []
         self.episode_pub = node.create_publisher(String, LEARNER_EPISODE, qos("state"))
@@ -467,7 +470,7 @@ class LearnerRun:
         self.progress = Progress(self.params["episodes"])
         checked = [_Robot(c, self.params["robot_timeout"], self.log.error, self.params["gap_limit"],
                           check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model)) for c in self.clients]
-        self.batch = RobotBatch(checked, [s.namespace for s in self.slots]) if self.slots else None
+        self.robot_batch = RobotBatch(checked, [s.namespace for s in self.slots]) if self.slots else None
         self.loop = LearningLoop(checked[0], self.dmp, optimizer, self.robot_model.cup,
                                  on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
                                  crossing_offset=self.params["crossing_offset"], first_index=self.done)
@@ -480,7 +483,7 @@ class LearnerRun:
         history = self.loop.history(evaluation, self.seed, self.algorithm, self.options)
         if self.point is not None:
             history = self.point.merged(history)
-        for executor, client in self._executors_and_clients():
+        for executor, client in self.robots.values():
             drain(executor, client)
         writer, self.writer = self.writer, None
         for recorder in self.recorders:
@@ -518,8 +521,8 @@ class LearnerRun:
         try:
             left = lambda: self.params["episodes"] - self.done - len(self.loop.logs)  # noqa: E731
             while left() > 0 and not self.stop["flag"]:
-                if self.batch is not None:     # K samples at once on the K robots, then K tells
-                    self.loop.step_batch(min(len(self.slots), left()), self.batch, on_told=self._record_state)
+                if self.robot_batch is not None:   # K samples at once on the K robots, then K tells
+                    self.loop.step_batch(min(len(self.slots), left()), self.robot_batch, on_told=self._record_state)
                 else:
                     self._record_state(self.loop.step())
             if self.params["evaluate_final"] and not self.stop["flag"]:
@@ -587,14 +590,10 @@ class LearnerRun:
             self.writer = None
 
     # -- per episode ------------------------------------------------------------------------
-    def _executors_and_clients(self) -> list:
-        """(executor, episode client) of every robot."""
-        return list(zip([s.executor for s in self.slots], self.clients)) or [(self.executor, self.client)]
-
     def _on_episode(self, ep, record) -> None:
-        namespaces = [s.namespace for s in self.slots]
-        robot = (record.info.get("robot") if record is not None else None) or (namespaces or [None])[0]
-        executor, client = self._executors_and_clients()[namespaces.index(robot) if robot in namespaces else 0]
+        # the robot that ran it (a refused movement ran nowhere: the first robot's tail is taken)
+        robot = record.info.get("robot") if record is not None else None
+        executor, client = self.robots.get(robot) or next(iter(self.robots.values()))
         take_episode_tail(executor, client)
         publish_record(self.episode_pub, self.writer, "episode",
                        episode_summary(ep, record, self.seed, self.algorithm), client.latest_js_ns or 0)
