@@ -157,3 +157,25 @@ def test_graph_survives_bad_commands_and_references(graph, dmp_file):
     assert np.all(np.isfinite(graph.node("sim").sim.data.qpos))
     for thing in (sub, cmd_pub, ref_pub):
         (ctx_node.destroy_subscription if thing is sub else ctx_node.destroy_publisher)(thing)
+
+
+def test_a_dmp_node_without_joint_states_refuses_to_start_and_the_client_says_why(dmp_file):
+    """A dmp node whose /joint_states subscription has matched no publisher yet (discovery can
+    take seconds on a loaded host) refuses /dmp/start instead of starting a movement it cannot
+    answer; the episode client asks again, resetting the sim (which publishes its state again),
+    and names the cause when it never gets one."""
+    from ballcup_ros.motion.dmp import DMP
+    from ballcup_ros.ros.clients.dmp_episode_client import RobotError
+    from ballcup_ros.ros.interfaces import NO_STATE_YET
+    g = ComposedGraph(["-p", f"dmp:dmp_file:={dmp_file}", "-r", "dmp:/joint_states:=/unmatched/joint_states"])
+    try:
+        g.robot.wait_for_robot(15)
+        reply = g.robot.call(g.robot.start_client)
+        assert not reply.success and reply.message == NO_STATE_YET
+        g.robot.no_state_wait = 1.0
+        with pytest.raises(RobotError, match="the dmp node has had no /joint_states"):
+            g.robot.run(DMP.load(dmp_file).weights)
+        assert g.robot.faults["stateless_starts"] >= 3
+        assert g.node("dmp").stats["motions"] == 0                 # nothing was started
+    finally:
+        g.close()

@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
            "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "GOTO_NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "DMP_GOTO_START", "DMP_STOP", "NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash", "policy_hash"]
 
@@ -41,9 +41,10 @@ SIM_RESET = "/sim/reset"
 DMP_START = "/dmp/start"
 DMP_GOTO_START = "/dmp/goto_start"
 DMP_STOP = "/dmp/stop"
-#: /dmp/goto_start's refusal while the dmp node has not had a /joint_states yet (it just started,
-#: or its subscription has not matched the driver's publisher): worth asking again shortly
-GOTO_NO_STATE_YET = "no /joint_states received yet"
+#: /dmp/goto_start's and /dmp/start's refusal while the dmp node has not had a /joint_states yet
+#: (it just started, or its subscription has not matched the driver's publisher: discovery can
+#: take seconds on a loaded host): worth asking again shortly
+NO_STATE_YET = "no /joint_states received yet"
 #: /dmp/start's refusal of coupled weights before their /dmp/expected_perception arrived (latched,
 #: on a topic of its own: it may come after the weights): worth asking again shortly
 START_NO_EXPECTED_YET = "coupled weights need a /dmp/expected_perception"

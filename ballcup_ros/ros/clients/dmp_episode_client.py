@@ -49,7 +49,7 @@ from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
+    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
     START_NO_PERCEPTION,
     policy_hash, weights_hash)
 from ballcup_ros.ros.clients.stream_decoding import KEYS, JointSample, decode_chunk
@@ -71,10 +71,16 @@ class RobotError(RuntimeError):
     """The robot answered, but not as expected (a service failed, stale weights, a gap)."""
 #: a movement's first state may be this much (stamp time, ns) after the reset's in realtime
 STALE_START_NS = 1_000_000_000
+#: s an episode's /dmp/start is asked again while the dmp node has had no /joint_states
+NO_STATE_WAIT = 10.0
 
 
 class StartRefused(RuntimeError):
     """The dmp node refuses this kind of movement as configured (not a fault to retry)."""
+
+
+class _DmpWithoutState(RuntimeError):
+    """/dmp/start refused: the dmp node has had no /joint_states yet (ask again)."""
 
 
 class RobotLost(RobotError):
@@ -140,8 +146,9 @@ class RosRobot:
         self._js_accepted = 0                   # of them decoded and accepted
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
+        self.no_state_wait = NO_STATE_WAIT      # s of asking /dmp/start again while the dmp node has no state
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
-                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stale_events=0,
+                           bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stateless_starts=0, stale_events=0,
                            foreign_movements=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
@@ -491,10 +498,9 @@ class RosRobot:
             return info
         reply = self.call(self.goto_client)
         deadline = time.monotonic() + 5.0
-        while not reply.success and reply.message == GOTO_NO_STATE_YET and time.monotonic() < deadline:
+        while not reply.success and reply.message == NO_STATE_YET and time.monotonic() < deadline:
             # the dmp node has not had a state yet (just started, or not matched to the driver)
-            resume = time.monotonic() + 0.1
-            self.spin_until(lambda: time.monotonic() >= resume, 1.0, "a pause before asking again")
+            self._pause(0.1)
             reply = self.call(self.goto_client)
         if not reply.success:
             raise RobotError(f"/dmp/goto_start failed: {reply.message}")
@@ -503,6 +509,11 @@ class RosRobot:
         if self.confirm_reset is not None:
             self.confirm_reset()
         return {"goto_start": json.loads(reply.message)}
+
+    def _pause(self, seconds: float) -> None:
+        """Spin for ``seconds`` (messages keep coming in)."""
+        resume = time.monotonic() + seconds
+        self.spin_until(lambda: time.monotonic() >= resume, seconds + 1.0, "a pause before asking again")
 
     def _wait_service(self, client, seconds: float) -> bool:
         try:
@@ -595,19 +606,32 @@ class RosRobot:
         TrajectoryRejected
             The dmp node refused the movement (a limit); the robot did not move.
         """
-        for attempt in range(3):
-            if attempt or reset_info is None:
+        stale, stateless_until = 0, time.monotonic() + self.no_state_wait
+        while True:
+            if reset_info is None:
                 reset_info = self.reset()
             digest = self.send_weights(weights)
-            start_info = self._start_with(digest, timeout=5.0)
+            try:
+                start_info = self._start_with(digest, timeout=5.0)
+            except _DmpWithoutState:
+                # the dmp node's subscription has not matched the robot's publisher yet (or missed
+                # the reset's state): a lockstep sim publishes its state again at the next reset
+                if time.monotonic() > stateless_until:
+                    raise RobotError(f"/dmp/start refused for {self.no_state_wait:g} s: the dmp node has "
+                                     "had no /joint_states (is its qos.joint_states the driver's?)") from None
+                self.faults["stateless_starts"] += 1
+                self._pause(0.1)
+                reset_info = None if self.has_sim_reset else reset_info
+                continue
             expected = reset_info.get("episode_start_ns")
-            first = start_info.get("first_stamp_ns")
+            first = start_info["first_stamp_ns"]
             # DDS does not order the reset state and the /dmp/start request: the dmp node may
             # start on an older state (e.g. a dead sim's last one). Its first state must be the
             # reset's (lockstep) or a little later (realtime: the sim runs on): else stop, restart
-            if (expected is None or first is None or expected <= first <= expected + STALE_START_NS
-                    or attempt == 2):
+            if expected is None or expected <= first <= expected + STALE_START_NS or stale == 2:
                 break
+            stale += 1
+            reset_info = None
             self.faults["stale_starts"] += 1
             if self.stop_motion():
                 try:
@@ -664,6 +688,8 @@ class RosRobot:
             reply = self.call(self.start_client)
             if not reply.success:
                 refused = _refusal(reply.message)
+                if refused is None and reply.message == NO_STATE_YET:
+                    raise _DmpWithoutState(reply.message)
                 if refused is None and reply.message.startswith(START_NO_EXPECTED_YET) and time.monotonic() < deadline:
                     self.executor.spin_once(timeout_sec=0.05)   # the latched perception is on its way
                     continue

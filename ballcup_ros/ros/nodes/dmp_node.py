@@ -54,7 +54,9 @@ Parameters (config/dmp.yaml)
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
-latest /joint_states is answered at once (the lockstep sim is waiting for it). Outside
+latest /joint_states is answered at once (the lockstep sim is waiting for it); a node that has
+had no /joint_states yet refuses /dmp/start and /dmp/goto_start ("no /joint_states received
+yet": its subscription may not have matched the driver yet; ask again). Outside
 motions nothing is published, so a lockstep sim pauses. After the movement the reference
 holds the final posture for settle_time, then /dmp/done is published. The reference of a
 state is the trajectory's sample at that state's stamp (first stamp + k dt), so lost states
@@ -103,7 +105,7 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START,
-    DMP_STOP, DMP_WEIGHTS, GOTO_NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, START_NO_PERCEPTION, policy_hash, weights_hash)
+    DMP_STOP, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, START_NO_PERCEPTION, policy_hash, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
 from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
@@ -389,6 +391,11 @@ class DmpNode(Node):
     def _on_start(self, _request, response):
         if self.player.active:
             return self._busy(response)
+        if self.latest is None:
+            # a movement started without a state would answer nothing until one came, and a
+            # lockstep sim waits for that answer: the state_timeout would abort it
+            response.success, response.message = False, NO_STATE_YET
+            return response
         self.dmp.weights = self.weights
         source, refusal = self._coupled_source()
         if refusal is not None:
@@ -442,7 +449,7 @@ class DmpNode(Node):
         if self.player.active:
             return self._busy(response)
         if self.latest is None:
-            response.success, response.message = False, GOTO_NO_STATE_YET
+            response.success, response.message = False, NO_STATE_YET
             return response
         q_now, target = self.latest[2], self.dmp.start
         outside = [f"{n} {x:.3f} rad not in [{a:.3f}, {b:.3f}]" for n, x, a, b in
