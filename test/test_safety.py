@@ -263,9 +263,44 @@ def _float_slots(msg, path=()):
                     yield path + (name, i), (lambda m: m), (name, i)
 
 
+def _zero_padding(data: bytes, cls) -> bytes:
+    """``data`` (a serialized ``cls``) with its padding bytes set to 0.
+
+    rclpy's serializer writes no padding: the alignment bytes of CDR hold whatever the buffer
+    held before (heap leftovers - the bits of an earlier message's NaN among them). A byte is
+    padding when flipping it leaves the decoded message as it was; no layout is written down."""
+    from rclpy.serialization import deserialize_message
+    original = deserialize_message(data, cls)
+    out = bytearray(data)
+    for i in range(4, len(data)):
+        flipped = bytearray(data)
+        flipped[i] ^= 0xFF
+        try:
+            same = deserialize_message(bytes(flipped), cls) == original
+        except Exception:  # noqa: BLE001 - a length or a header byte: not padding
+            same = False
+        if same:
+            out[i] = 0
+    return bytes(out)
+
+
+def _serialized_after_nan(msg) -> list[bytes]:
+    """``msg`` serialized right after (and so into the freed buffer of) a message of NaNs of
+    each size near its own, as earlier tests of the suite leave them: one result per size."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray
+    n = len(serialize_message(msg)) // 8
+    out = []
+    for size in range(max(1, n - 8), n + 8):
+        serialize_message(Float64MultiArray(data=[float("nan")] * size))
+        out.append(serialize_message(msg))
+    return out
+
+
 def test_nonfinite_screen_never_misses_and_decoding_confirms():
     """A NaN or inf in any float slot of every recorded message type is flagged by the cheap
-    screen; the clean messages are not; decoding (message_is_finite) agrees on all."""
+    screen; the clean messages are not (their padding zeroed: rclpy leaves it as the buffer
+    held it); decoding (message_is_finite) agrees on all."""
     import copy
 
     from rclpy.serialization import deserialize_message, serialize_message
@@ -274,7 +309,7 @@ def test_nonfinite_screen_never_misses_and_decoding_confirms():
     tried = 0
     for clean in _messages():
         data = serialize_message(clean)
-        assert not may_hold_nonfinite(data), type(clean).__name__
+        assert not may_hold_nonfinite(_zero_padding(data, type(clean))), type(clean).__name__
         assert message_is_finite(deserialize_message(data, type(clean)))
         for path, owner_of, leaf in list(_float_slots(clean)):
             for bad in (float("nan"), float("inf"), -float("inf")):
@@ -291,6 +326,55 @@ def test_nonfinite_screen_never_misses_and_decoding_confirms():
                 assert not message_is_finite(deserialize_message(data, type(clean))), path
                 tried += 1
     assert tried > 100
+
+
+def test_padding_left_by_the_serializer_holds_what_the_buffer_held():
+    """The cause of a clean message flagged in the suite's order: serialized after a buffer of
+    NaNs was freed, the clean JointState's alignment padding holds NaN bits, so the screen says
+    'maybe' - which it may (a True is confirmed by decoding) - while the same message with its
+    padding zeroed screens clean."""
+    from rclpy.serialization import deserialize_message
+
+    from ballcup_ros.ros.nodes._ros import message_is_finite
+    clean = _messages()[0]
+    flagged = 0
+    for data in _serialized_after_nan(clean):
+        flagged += may_hold_nonfinite(data)
+        assert message_is_finite(deserialize_message(data, type(clean)))
+        assert not may_hold_nonfinite(_zero_padding(data, type(clean)))
+    assert flagged > 0
+
+
+@pytest.mark.ros
+def test_the_recorder_keeps_a_clean_message_whose_padding_holds_nan_bits(tmp_path):
+    """A clean message the screen flags for its padding is decoded, found finite and written:
+    the recorder drops only what decoding confirms."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.serialization import serialize_message
+    from rclpy.signals import SignalHandlerOptions
+
+    from ballcup_ros.io.bag import BagReader, BagWriter
+    from ballcup_ros.ros.recording import TopicRecorder
+    clean = _messages()[0]
+    data = next(d for d in _serialized_after_nan(clean) if may_hold_nonfinite(d))
+    with_nan = _messages()[0]
+    with_nan.position = [float("nan")] + [0.1] * 6
+    bad = serialize_message(with_nan)
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("padding_probe", context=ctx)
+        writer = BagWriter(tmp_path / "bag")
+        recorder = TopicRecorder(node, {"/joint_states": "sensor_msgs/msg/JointState"}, lambda: 0,
+                                 writer=writer, deferred=True)
+        written = recorder.write_batches({"/joint_states": [(1, data), (2, bad)]}, lambda a: a)
+        writer.close()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert written == 1 and recorder.dropped == {"/joint_states": 1}
+    assert BagReader(tmp_path / "bag").message_count("/joint_states") == 1
 
 
 def test_batch_screen_answers_as_the_single_message_screen():
