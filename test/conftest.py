@@ -7,9 +7,10 @@ rclpy) the project's DDS defaults are applied to ``os.environ`` for the whole se
 profile (127.0.0.1 + shared memory), Fast DDS. Where ``ROS_DOMAIN_ID`` is unset, this file
 claims a domain id in 1..100 that no other test session on this machine holds (an exclusive
 ``flock`` on ``$TMPDIR/ballcup_ros-domain-locks/<id>.lock``, released when the session ends,
-however it ends), so parallel sessions never meet. Values already set in the environment are
-respected, as are ``BALLCUP_ROS_NETWORK=robot`` (then nothing is set: you own the DDS settings);
-the pytest header shows what the session uses.
+however it ends), so parallel sessions never meet; each pytest-xdist worker is a session of its
+own and claims its own domain (a ``ROS_DOMAIN_ID`` you set applies to a run without workers).
+Other values already set in the environment are respected, as is ``BALLCUP_ROS_NETWORK=robot``
+(then nothing is set: you own the DDS settings); the pytest header shows what the session uses.
 
 Fixtures
 --------
@@ -28,7 +29,8 @@ Fixtures
 ``free_domain_id``
     Another domain id, claimed like the session's, for tests that need a second, separate graph.
 ``figures``
-    A session-wide ``dict``: ``figures["colcon build [s]"] = 12.3`` prints it in the summary.
+    A ``dict``: ``figures["colcon build [s]"] = 12.3`` prints it in the summary (also from
+    pytest-xdist workers: it travels in the test's report).
 
 A session finaliser (and ``atexit``, for interrupted runs) SIGKILLs the process group of every
 child still alive, so that no node keeps publishing on a domain after its test.
@@ -74,10 +76,19 @@ _held = _ros_env._held
 # The session's DDS settings, applied before anything imports rclpy
 # --------------------------------------------------------------------------------------------
 _RCLPY_EARLY = "rclpy" in sys.modules
+#: set to the id a session claimed, so that its pytest-xdist workers (started with its
+#: environment) know the domain is not the user's and claim one each
+_CLAIMED_VAR = "BALLCUP_TEST_CLAIMED_DOMAIN"
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+if _WORKER and os.environ.get("ROS_DOMAIN_ID") == os.environ.get(_CLAIMED_VAR):
+    del os.environ["ROS_DOMAIN_ID"]                 # the controller's: claim one of this worker's own
 _USER_SET = {k: os.environ[k] for k in DDS_VARS if os.environ.get(k)}
 _ROBOT = os.environ.get(_ros_env.NETWORK_SWITCH, "").strip().lower() == "robot"
+if _WORKER and "ROS_DOMAIN_ID" in _USER_SET and not _ROBOT:
+    # parallel workers on one domain would answer each other's graphs
+    del os.environ["ROS_DOMAIN_ID"], _USER_SET["ROS_DOMAIN_ID"]
 if not _ROBOT and not os.environ.get("ROS_DOMAIN_ID"):
-    os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
+    os.environ["ROS_DOMAIN_ID"] = os.environ[_CLAIMED_VAR] = str(claim_domain_id())
 _ros_env.apply_dds_defaults(announce=False)
 #: the session's DDS settings (what children get)
 SESSION_DDS = {k: os.environ[k] for k in DDS_VARS if k in os.environ}
@@ -381,12 +392,28 @@ def spawn(ros_env, tmp_path, request):
 
 
 _FIGURES: dict[str, object] = {}
+#: the user property that carries a figure from a test's report to the summary (pytest-xdist
+#: workers send reports, not their memory, to the process that prints the summary)
+_FIGURE_PROPERTY = "ballcup_ros figure"
 
 
-@pytest.fixture(scope="session")
-def figures() -> dict[str, object]:
-    """Figures worth a line in the terminal summary (no assertions on them)."""
-    return _FIGURES
+@pytest.fixture
+def figures(request) -> dict[str, object]:
+    """Figures worth a line in the terminal summary (no assertions on them): a dict the test
+    fills; its items reach the summary through the test's report."""
+    mine: dict[str, object] = {}
+    yield mine
+    for key, value in mine.items():
+        request.node.user_properties.append((_FIGURE_PROPERTY, (key, repr(value) if not isinstance(
+            value, (int, float, str, list, tuple, type(None))) else value)))
+
+
+def pytest_runtest_logreport(report):
+    if report.when == "teardown":
+        for name, item in report.user_properties:
+            if name == _FIGURE_PROPERTY:
+                key, value = item
+                _FIGURES[key] = value
 
 
 def pytest_terminal_summary(terminalreporter):

@@ -92,6 +92,7 @@ def test_missing_definition_and_bad_type_names_are_clear(tmp_path):
             w.add_topic("/x", "nonexistent_msgs/msg/Foo")
 
 
+@pytest.mark.process
 def test_core_bag_module_works_without_rclpy(spawn, tmp_path):
     code = textwrap.dedent(f"""
         import sys
@@ -427,6 +428,7 @@ def _check_cut_bag(path: Path):
     return r, len(episodes), current
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("chunk_size", [1024 * 1024, 32 * 1024])
 def test_kill_9_mid_episode_loses_only_that_episode(spawn, tmp_path, chunk_size):
     script = tmp_path / "writer.py"
@@ -472,6 +474,7 @@ def test_kill_9_mid_episode_loses_only_that_episode(spawn, tmp_path, chunk_size)
     assert rosbags_read(trimmed)[3] == 20_000
 
 
+@pytest.mark.process
 def test_kill_9_at_random_moments(spawn, tmp_path, figures):
     script = tmp_path / "writer.py"
     script.write_text(CHILD)

@@ -119,6 +119,7 @@ def test_rclpy_profiles_are_recorded_as_rosbag2_writes_them():
         qos_profile({"reliability": "sometimes"})
 
 
+@pytest.mark.process
 def test_metadata_yaml_after_a_flush_of_a_writer_never_closed_and_repair(tmp_path):
     """A writer killed after a flush (simulated in a child process that exits without closing)
     leaves a folder with a metadata.yaml describing what was flushed; repair() makes it a

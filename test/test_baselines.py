@@ -82,6 +82,7 @@ def test_registry():
         assert type(opt)(np.zeros(3), 0, **opt.options()).options() == opt.options()
 
 
+@pytest.mark.process
 def test_imports_without_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None\n"
             "import numpy as np\n"

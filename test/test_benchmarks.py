@@ -2,9 +2,12 @@
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.process
 def test_algorithm_benchmark_quick_mode_reports_every_algorithm(spawn, tmp_path):
     out = tmp_path / "algorithms.md"
     child = spawn.run([sys.executable, str(ROOT / "benchmarks" / "bench_algorithms.py"), "--quick",
@@ -48,6 +51,7 @@ def test_sigma_tuning_grows_past_an_edge_by_the_same_rule_for_every_algorithm(mo
     assert scores["power sigma=30.0"] == -0.4 and "erwr sigma=2.0" in scores
 
 
+@pytest.mark.process
 def test_robustness_benchmark_smoke_run_reports_every_variant_and_reuses_runs(spawn, tmp_path):
     out = tmp_path / "robustness.md"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_robust.py"), "--quick", "--out", str(out)]

@@ -11,6 +11,8 @@ import pytest
 
 from test_architecture import GRAPH
 
+pytestmark = pytest.mark.process
+
 #: every module below the ros layer (from the package's files, so a new one is checked too),
 #: the lazy top level and the DDS defaults the entry points apply before rclpy starts
 CORE_MODULES = ["ballcup_ros", "ballcup_ros.ros.executables", "ballcup_ros.ros.dds",

@@ -255,6 +255,7 @@ def test_session_env_has_the_loopback_defaults(ros_env):
     assert Path(ros_env["FASTRTPS_DEFAULT_PROFILES_FILE"]).is_file()
 
 
+@pytest.mark.process
 def test_claimed_domains_are_locked_against_other_sessions(session_domain_id, free_domain_id,
                                                            spawn):
     assert 1 <= free_domain_id <= 100 and free_domain_id != session_domain_id

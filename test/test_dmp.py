@@ -100,6 +100,7 @@ def rk4_rollout(dmp, t_end, h=0.0005):
 
 # ----------------------------------------------------------------------------- import
 
+@pytest.mark.process
 def test_import_without_rclpy():
     code = textwrap.dedent("""
         import sys

@@ -59,6 +59,7 @@ def _assert_bag_finite(path):
 
 # -- 1. the sim dies mid-episode ------------------------------------------------------------------
 
+@pytest.mark.realtime
 def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ros_env, free_domain_id,
                                                                        tmp_path, dmp_file, figures):
     from sensor_msgs.msg import JointState
@@ -164,7 +165,7 @@ def _realtime_graph(spawn, env, dmp_file, sim_args=(), dmp_args=(), relay_args=(
     return children
 
 
-@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
+@pytest.mark.realtime
 def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id, tmp_path, dmp_file, figures):
     """20 % of /joint_states lost between the realtime sim and everyone else: the learner runs
     its episode, flags its gaps in the record (gaps, max_gap) and learns from it; the movement
@@ -201,6 +202,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
         assert child.stop() == 0 and not child.killed, child.output()
 
 
+@pytest.mark.realtime
 def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, free_domain_id, dmp_file, figures):
     """/dmp/reference delivered 0.5 s late (ten times the 0.05 s watchdog): the torque node
     holds the arm where it is instead of following stale references."""
@@ -228,7 +230,7 @@ def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, f
         assert child.stop() == 0 and not child.killed, child.output()
 
 
-@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
+@pytest.mark.realtime
 def test_delayed_commands_still_track_within_the_limits(spawn, ros_env, free_domain_id, dmp_file, figures):
     """Torque commands delivered 10 ms (5 ticks) late to the realtime sim: the episode completes,
     every state is finite and no applied torque exceeds the effort limits. The loop is not

@@ -90,6 +90,7 @@ def _run(*args, cwd=None):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.process
 def test_cli_writes_the_dmp(tmp_path):
     out = tmp_path / "dmp.yaml"
     res = _run("--ros-args", "-p", f"bag:={BAG}", "-p", "n_basis:=21", "-p", f"output:={out}")
@@ -127,6 +128,7 @@ def _bag(path, *, names=JOINTS, n=400, stamps=None, nan_at=None, topic="/joint_s
     return path
 
 
+@pytest.mark.process
 def test_a_good_small_bag_fits(tmp_path):
     out = tmp_path / "ok.json"
     res = _run("--bag", str(_bag(tmp_path / "ok.mcap")), "--output", str(out), "--n-basis", "11")
@@ -143,6 +145,7 @@ def test_a_good_small_bag_fits(tmp_path):
     ("not_a_bag", "not"),
     ("no_movement", "no movement"),
 ])
+@pytest.mark.process
 def test_bad_bags_are_rejected(tmp_path, case, expected):
     path = tmp_path / f"{case}.mcap"
     if case == "no_joint_states":

@@ -45,6 +45,7 @@ def test_the_step_env_passes_gymnasiums_checker(kwargs):
     assert env.action_space.shape == (7,)
 
 
+@pytest.mark.process
 def test_make_works_in_a_fresh_interpreter_and_the_package_does_not_import_gymnasium(spawn):
     code = ("import sys, ballcup_ros\n"
             "assert 'gymnasium' not in sys.modules\n"

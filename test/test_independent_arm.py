@@ -16,7 +16,7 @@ import pytest
 
 from _realtime import skip_unless_real_time
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.realtime]
 
 HERE = Path(__file__).resolve().parent
 SCRIPT = HERE / "independent_arm.py"

@@ -73,7 +73,7 @@ def test_composed_executable_runs_an_episode(spawn, ros_env, free_domain_id, dmp
         client.close()
 
 
-@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
+@pytest.mark.realtime
 def test_realtime_mode_tracks_and_the_watchdog_holds(spawn, ros_env, free_domain_id, dmp_file):
     from ballcup_ros.motion.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))

@@ -67,7 +67,7 @@ def colcon_env(tmp_path_factory) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def install(tmp_path_factory, colcon_env, figures) -> Install:
+def install(tmp_path_factory, colcon_env) -> Install:
     ws = tmp_path_factory.mktemp("colcon_ws")
     cmd = [sys.executable, "-m", "colcon", "--log-base", str(ws / "log"), "build",
            "--paths", str(REPO), "--build-base", str(ws / "build"),
@@ -76,7 +76,6 @@ def install(tmp_path_factory, colcon_env, figures) -> Install:
     proc = subprocess.run(cmd, cwd=ws, env=colcon_env, capture_output=True, text=True,
                           timeout=600)
     seconds = time.monotonic() - t0
-    figures["colcon build of ballcup_ros [s]"] = round(seconds, 1)
     assert proc.returncode == 0, f"colcon build failed:\n{proc.stdout}\n{proc.stderr}"
     assert "Failed to parse ROS package manifest" not in proc.stdout + proc.stderr, proc.stderr
     env = _sourced_env(ws / "install" / "setup.sh", colcon_env)
@@ -101,6 +100,7 @@ def ros2_run_lookup(package: str, executable: str, ament_prefix_path: str) -> Pa
 # --------------------------------------------------------------------------------------------
 # the colcon install
 # --------------------------------------------------------------------------------------------
+@pytest.mark.process
 def test_colcon_identifies_an_ament_python_package(colcon_env, spawn):
     """colcon takes a package.xml it cannot parse (e.g. a bad e-mail) for a plain Python one,
     with only a warning: ask colcon's own package identification what it sees."""
@@ -114,6 +114,7 @@ def test_colcon_identifies_an_ament_python_package(colcon_env, spawn):
     assert "Failed to parse ROS package manifest" not in child.stderr(), child.output()
 
 
+@pytest.mark.process
 @pytest.mark.slow
 @pytest.mark.parametrize("exe", sorted(EXECUTABLES))
 def test_executable_installed_to_lib_pkg(install, exe):
@@ -122,6 +123,7 @@ def test_executable_installed_to_lib_pkg(install, exe):
     assert os.access(path, os.X_OK)
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_installed_scripts_use_the_venv_interpreter(install):
     """colcon writes the interpreter that ran it into the shebang: it must be this venv's, or
@@ -136,8 +138,10 @@ def test_installed_scripts_use_the_venv_interpreter(install):
         assert os.access(interp, os.X_OK), first
 
 
+@pytest.mark.process
 @pytest.mark.slow
-def test_ament_index_and_share(install):
+def test_ament_index_and_share(install, figures):
+    figures["colcon build of ballcup_ros [s]"] = round(install.seconds, 1)
     share = install.prefix / "share"
     assert (share / "ament_index" / "resource_index" / "packages" / PKG).is_file()
     # the ament_python hook: only a package colcon took for ament_python gets it (a plain
@@ -151,6 +155,7 @@ def test_ament_index_and_share(install):
     assert (share / PKG / "config" / "fastdds_loopback.xml").is_file()
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_console_scripts_are_the_executables_table(install):
     """The installed entry points are ballcup_ros.ros.executables.EXECUTABLES, the table that
@@ -163,6 +168,7 @@ def test_console_scripts_are_the_executables_table(install):
     assert {k: v.replace(" ", "") for k, v in cp["console_scripts"].items()} == EXECUTABLES
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_setup_sh_puts_install_first_on_the_paths(install):
     env = install.env
@@ -172,6 +178,7 @@ def test_setup_sh_puts_install_first_on_the_paths(install):
     assert env["PYTHONPATH"].split(os.pathsep)[0] == str(site[0])
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_ros2_run_lookup_agrees_with_ament_index(install, spawn, tmp_path):
     """Our lookup and ament_index_python (what ros2 run uses) find the same prefix."""
@@ -184,6 +191,7 @@ def test_ros2_run_lookup_agrees_with_ament_index(install, spawn, tmp_path):
     assert child.stdout().strip() == str(install.prefix)
 
 
+@pytest.mark.process
 @pytest.mark.slow
 @pytest.mark.parametrize("exe", sorted(EXECUTABLES))
 def test_ros2_run_style_start_with_help(install, spawn, exe):
@@ -193,6 +201,7 @@ def test_ros2_run_style_start_with_help(install, spawn, exe):
     assert child.stdout().strip(), child.output()
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_installed_package_is_imported_with_its_data(install, spawn):
     """With the sourced install, Python imports the installed package (not the source tree or
@@ -211,6 +220,7 @@ def test_installed_package_is_imported_with_its_data(install, spawn):
         assert Path(line).resolve().is_relative_to(base), f"{line} is not in {base}"
 
 
+@pytest.mark.process
 @pytest.mark.slow
 @pytest.mark.skipif("demo" not in EXECUTABLES, reason="no demo executable")
 def test_installed_demo_runs(install, spawn):
@@ -223,12 +233,14 @@ def test_installed_demo_runs(install, spawn):
 # --------------------------------------------------------------------------------------------
 # python -m ballcup_ros
 # --------------------------------------------------------------------------------------------
+@pytest.mark.process
 def test_main_without_arguments_prints_usage_and_exits_2(spawn):
     child = spawn.run([sys.executable, "-m", PKG], timeout=60)
     assert child.returncode == 2, child.output()
     assert "usage" in (child.stdout() + child.stderr()).lower(), child.output()
 
 
+@pytest.mark.process
 def test_main_help_lists_the_executables(spawn):
     child = spawn.run([sys.executable, "-m", PKG, "--help"], timeout=60)
     assert child.returncode == 0, child.output()
@@ -236,6 +248,7 @@ def test_main_help_lists_the_executables(spawn):
         assert re.search(rf"^\s*{re.escape(exe)}\s+\S.{{10,}}$", child.stdout(), re.M), child.output()
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("exe", ["learner", "sim", "sarsa_learner", "replay", "teach_in"])
 def test_an_argument_before_ros_args_exits_2_showing_the_command_meant(spawn, exe):
     """`learner episodes:=5` would run 100 episodes: rcl ignores what is not a ROS argument."""
@@ -244,12 +257,14 @@ def test_an_argument_before_ros_args_exits_2_showing_the_command_meant(spawn, ex
     assert f"python -m ballcup_ros {exe} --ros-args -p seed:=1 -p episodes:=5" in child.stderr(), child.output()
 
 
+@pytest.mark.process
 def test_main_unknown_executable_exits_2_naming_it(spawn):
     child = spawn.run([sys.executable, "-m", PKG, "no_such_exe"], timeout=60)
     assert child.returncode == 2, child.output()
     assert "no_such_exe" in child.stderr(), child.output()
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("exe", sorted(EXECUTABLES))
 def test_main_executable_help_exits_0(spawn, exe):
     child = spawn.exe(exe, "--help")
@@ -257,6 +272,7 @@ def test_main_executable_help_exits_0(spawn, exe):
     assert child.stdout().strip(), child.output()
 
 
+@pytest.mark.process
 @pytest.mark.skipif("demo" not in EXECUTABLES, reason="no demo executable")
 def test_demo_runs_without_ament_prefix_path_outside_the_repo(spawn, ros_env, tmp_path):
     """Package data is found through importlib.resources: no AMENT_PREFIX_PATH, no repo cwd."""
@@ -313,6 +329,7 @@ def test_ament_index_marker_in_source():
     assert (REPO / "resource" / PKG).is_file()
 
 
+@pytest.mark.process
 def test_no_merge_conflict_markers_in_tracked_text_files():
     import subprocess
     root = Path(__file__).resolve().parents[1]
@@ -345,6 +362,7 @@ def test_generic_names_only_where_ros2_run_finds_them(argv, generic):
     assert sorted(names) == sorted(n if generic else f"ballcup_ros-{n}" for n in EXECUTABLES)
 
 
+@pytest.mark.process
 def test_the_colcon_recipe_runs_as_written(spawn, colcon_env, tmp_path):
     """docs/install.md's "colcon-without-ros recipe" block, run line for line by bash from the
     repository (only TMPDIR points into this test's folder)."""

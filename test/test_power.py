@@ -35,6 +35,7 @@ def test_toy_task_is_linear_and_its_optimum_is_one():
 
 # -- core, no ROS ------------------------------------------------------------------------------
 
+@pytest.mark.process
 def test_imports_without_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None\n"
             "import ballcup_ros.learning.power, ballcup_ros.task.reward, ballcup_ros.learning.policy_search\n"

@@ -22,7 +22,7 @@ import pytest
 from _realtime import skip_unless_real_time
 from ballcup_ros.robot.description import robot_description
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.realtime]
 
 REPO = Path(__file__).resolve().parents[1]
 STANDIN = REPO / "test" / "independent_arm.py"
@@ -86,9 +86,10 @@ def _learner(spawn, env, out, *params, remaps=()):
 
 def _operate(learner, confirmations: int, timeout: float, on_confirm=None) -> int:
     """Press Enter at each of the learner's prompts (``confirmations`` times at most); returns how
-    many prompts were answered. ``on_confirm(k)`` runs after the k-th (1-based) confirmation."""
+    many prompts were answered, once the learner has ended or all ``confirmations`` are given.
+    ``on_confirm(k)`` runs after the k-th (1-based) confirmation."""
     answered, deadline = 0, time.monotonic() + timeout
-    while learner.poll() is None and time.monotonic() < deadline:
+    while learner.poll() is None and answered < confirmations and time.monotonic() < deadline:
         prompts = learner.stderr().count(PROMPT)
         if prompts > answered and answered < confirmations:
             learner.popen.stdin.write(b"\n")

@@ -92,6 +92,7 @@ def test_playback_scales_recorded_timing_and_plays_episodes_back_to_back():
 
 
 # ---------------------------------------------------------------------------- 1. listing, play
+@pytest.mark.ros
 def test_list_episodes_agrees_with_the_learners_history(learned):
     run, bag = learned
     history = json.loads((run / "history.json").read_text())
@@ -191,6 +192,7 @@ def test_replay_republishes_an_episode_in_order_with_the_clock(learned, spawn):
 
 
 # ---------------------------------------------------------------------------- 2. re-simulation
+@pytest.mark.ros
 def test_resimulating_this_simulators_bag_departs_by_nothing(learned):
     _, bag = learned
     r = BagReader(bag)
@@ -234,6 +236,7 @@ def test_resimulating_another_worlds_bag_departs_by_centimetres(other_world):
 
 
 # ---------------------------------------------------------------------------- 3. reward, resume
+@pytest.mark.ros
 def test_rewards_recomputed_offline_from_the_recorded_poses(learned):
     _, bag = learned
     r = BagReader(bag)
@@ -258,6 +261,7 @@ LEARN_CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.process
 def test_learn_killed_and_resumed_gives_the_uninterrupted_history(spawn, tmp_path):
     from ballcup_ros.learning.loop import learn
     from ballcup_ros.learning.resume import load_resume_point
@@ -321,6 +325,7 @@ def _offscreen_probe() -> str | None:
     return "; ".join(reasons)
 
 
+@pytest.mark.ros
 def test_video_of_a_recorded_episode(learned, tmp_path):
     from PIL import Image
     why = _offscreen_probe()
@@ -363,6 +368,7 @@ def test_video_of_a_recorded_episode(learned, tmp_path):
 
 
 # ---------------------------------------------------------------------------- 5. bad input
+@pytest.mark.ros
 def test_truncated_and_corrupted_bags_give_their_complete_episodes(learned, tmp_path):
     from ballcup_ros.io.bag import bag_file
     _, bag = learned
@@ -402,6 +408,7 @@ def test_truncated_and_corrupted_bags_give_their_complete_episodes(learned, tmp_
 
 @pytest.mark.parametrize("names", [[f"joint_{i}" for i in range(7)],
                                    [f"wam_j{i}" for i in range(1, 7)]])
+@pytest.mark.process
 def test_a_bag_of_another_robot_is_a_clear_error(other_world, tmp_path, names):
     rec, _ = other_world["nominal"]
     dmp = other_world["dmp"]
@@ -415,6 +422,7 @@ def test_a_bag_of_another_robot_is_a_clear_error(other_world, tmp_path, names):
     assert child.returncode == 2 and "another robot" in child.stderr, child.stderr
 
 
+@pytest.mark.process
 def test_a_missing_topic_is_named(other_world, tmp_path):
     rec, _ = other_world["nominal"]
     dmp = other_world["dmp"]
@@ -431,6 +439,7 @@ def test_a_missing_topic_is_named(other_world, tmp_path):
     assert child.returncode == 2 and "no such file" in child.stderr
 
 
+@pytest.mark.process
 def test_learner_refuses_a_bag_it_cannot_resume_from(other_world, tmp_path):
     _, bag = other_world["nominal"]                      # episodes, but no optimizer state
     for path, why in ((bag, "no 'state' metadata records"),

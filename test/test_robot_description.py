@@ -67,6 +67,7 @@ def test_the_start_posture_must_have_one_angle_per_joint():
         load_sim_config({"start_posture": [0.0] * 6})
 
 
+@pytest.mark.process
 def test_the_public_api_is_exported_lazily(spawn):
     import sys
     code = ("import sys, ballcup_ros\n"

@@ -150,6 +150,7 @@ def local_ray(kept_children):
     kept_children.difference_update(ours)
 
 
+@pytest.mark.process
 def test_the_local_ray_listens_on_loopback_only(local_ray):
     new = local_ray["new_listeners"]
     assert new, "Ray's servers were not seen listening"
@@ -157,6 +158,7 @@ def test_the_local_ray_listens_on_loopback_only(local_ray):
     assert local_ray["ray"].cluster_resources().get("CPU") == 2
 
 
+@pytest.mark.process
 def test_learning_runs_on_ray_are_bit_for_bit_the_same_jobs_run_serially(local_ray, tmp_path):
     """eNAC's least squares sum differently on two BLAS threads (this process) than on one (a Ray
     worker) from its first update on (episode 11 here): the sweep runs every job on one thread."""
@@ -171,6 +173,7 @@ def test_learning_runs_on_ray_are_bit_for_bit_the_same_jobs_run_serially(local_r
     assert sorted(job_key(x["job"]) for x in lines) == sorted(job_key(j) for j in jobs)
 
 
+@pytest.mark.process
 def test_a_benchmark_module_not_installed_on_the_workers_runs_and_a_failure_names_its_job(local_ray, tmp_path):
     src = tmp_path / "bench_made_up.py"
     src.write_text("OFFSET = 100\n\n\ndef job(j):\n    if j['x'] < 0:\n        raise ValueError('negative x')\n"
@@ -186,6 +189,7 @@ def test_a_benchmark_module_not_installed_on_the_workers_runs_and_a_failure_name
     assert Journal(tmp_path / "f.jsonl", resume=True)[{"x": 3}] == {"y": 103}
 
 
+@pytest.mark.process
 def test_rays_processes_run_with_the_loopback_environment(local_ray, kept_children):
     """Ray's own processes (the dashboard process too, which asks cloud metadata servers) got the
     settings that keep them on loopback."""
@@ -220,6 +224,7 @@ def test_a_local_ray_is_never_a_cluster_found_by_chance(monkeypatch):
     assert os.environ["RAY_ADDRESS"] == "ray-head.invalid:6379"
 
 
+@pytest.mark.process
 def test_workers_beyond_rays_cpus_are_refused(local_ray):
     from ballcup_ros.learning.batch import RayRollouts
     from ballcup_ros.sim.config import load_sim_config
@@ -235,6 +240,7 @@ def test_a_journal_started_anew_keeps_the_earlier_one(tmp_path):
     assert Journal(again.kept, resume=True)[{"x": 1}] == {"v": 1}     # ... the old one kept
 
 
+@pytest.mark.process
 def test_the_loopback_environment_is_not_left_in_this_process(local_ray):
     from ballcup_ros.common.local_ray import LOOPBACK_ENV
     assert all(os.environ.get(k) == ENV_BEFORE.get(k) for k in LOOPBACK_ENV)
@@ -254,6 +260,7 @@ def _actor_pids(**kwargs):
     return history, pids
 
 
+@pytest.mark.process
 def test_a_batch_of_one_on_ray_actors_is_bit_for_bit_learn_without_batch(local_ray):
     from ballcup_ros.learning.loop import learn
     plain = learn(episodes=3, seed=5, evaluate_final=False)
@@ -262,6 +269,7 @@ def test_a_batch_of_one_on_ray_actors_is_bit_for_bit_learn_without_batch(local_r
     assert None not in pids and os.getpid() not in pids                 # the episodes ran on actors
 
 
+@pytest.mark.process
 def test_a_batch_on_two_ray_actors_equals_the_same_batch_run_in_this_process(local_ray):
     from ballcup_ros.learning.loop import learn
     serial, here = _actor_pids(episodes=5, seed=2, evaluate_final=False, batch=2)

@@ -142,6 +142,7 @@ def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+@pytest.mark.realtime
 @pytest.mark.ros
 def test_the_sim_node_in_hardware_mode(free_domain_id):
     from geometry_msgs.msg import PoseStamped

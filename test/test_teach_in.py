@@ -42,7 +42,7 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         g.close()
 
 
-@pytest.mark.flaky(reruns=2)   # real time on a shared 2-core machine: a stall can cost the run
+@pytest.mark.realtime
 def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_path):
     import subprocess
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
