@@ -4,7 +4,9 @@
 ``make test`` (the whole suite, what CI runs) is two pytest runs:
 
 1. every test not marked ``realtime``, on ``--workers`` pytest-xdist workers (default: one per
-   CPU), each worker with a ROS domain of its own (test/conftest.py claims one per session);
+   CPU), each worker with a ROS domain of its own (test/conftest.py claims one per session),
+   each test file on one worker in its order (its module fixtures - a graph, a learner run -
+   made once);
 2. the ``realtime`` tests, one at a time in one process, with nothing else running: their
    outcome depends on the host keeping a wall-clock rate.
 
@@ -52,7 +54,7 @@ def main(argv=None) -> int:
     opts, extra = parser.parse_known_args(argv)
     if opts.workers < 1:
         parser.error(f"--workers must be >= 1, got {opts.workers}")
-    parallel = ["-n", str(opts.workers), "--dist", "loadgroup"] if opts.workers > 1 else ["-p", "no:xdist"]
+    parallel = ["-n", str(opts.workers), "--dist", "loadfile"] if opts.workers > 1 else ["-p", "no:xdist"]
     if opts.fast:
         code, took = _pytest([*parallel, "-m", FAST_TIER, *extra])
         print(f"[run_suite] fast tier: {_minutes(took)} on {opts.workers} worker(s), exit {code}", flush=True)
