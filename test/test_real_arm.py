@@ -36,6 +36,20 @@ TRACKING_RMS = 0.05
 ARM_HZ = float(os.environ.get("BALLCUP_TEST_ARM_RATE", "250"))
 
 
+#: s of the short swing the tests run where the shipped 4 s movement is not what they check, and
+#: of the dmp node's settle time then (the catch's 0.5 s in the cup still fits)
+SHORT_SWING, SHORT_SETTLE = 2.0, 0.5
+
+
+@pytest.fixture(scope="module")
+def short_dmp(tmp_path_factory):
+    """A 2 s swing out and back (test/_graph.py's, faster): ``(dmp params, learner params)``."""
+    from _graph import swing_dmp
+    path = tmp_path_factory.mktemp("short_dmp") / "swing2.yaml"
+    swing_dmp(duration=SHORT_SWING).save(path)
+    return [f"dmp_file:={path}", f"settle_time:={SHORT_SETTLE}"], [f"dmp_file:={path}"]
+
+
 def _skip_unless_real_time(stats, what: str) -> None:
     """Skip (after the checks that do not need real time) when the stand-in ran late, or ran on
     stale effort commands (the controllers starved of the CPU leave the arm open-loop, which no
@@ -132,13 +146,13 @@ def _tracking_rms(bag_path):
 
 
 def test_two_learner_episodes_on_an_arm_the_project_did_not_write(spawn, ros_env, free_domain_id,
-                                                                   tmp_path, figures):
+                                                                   tmp_path, figures, short_dmp):
     from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     arm, stats = _arm(spawn, env, tmp_path)
-    controllers = _controllers(spawn, env)
+    controllers = _controllers(spawn, env, *short_dmp[0])
     out = tmp_path / "runs"
-    learner = _learner(spawn, env, out, "episodes:=2")
+    learner = _learner(spawn, env, out, "episodes:=2", *short_dmp[1])
     _operate(learner, 4, timeout=150)
     _finish(learner, 60)
     _skip_unless_real_time(stats, "episodes on the stand-in")
@@ -200,7 +214,7 @@ def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, f
 
 
 def test_a_coupled_dmp_closes_the_loop_over_the_stand_ins_motion_capture(spawn, ros_env, free_domain_id,
-                                                                        tmp_path):
+                                                                        tmp_path, short_dmp):
     """``learner coupling.enabled:=true`` on the stand-in: the expected perception from one
     episode of the initial DMP, then a coupled episode that the dmp node answers tick by tick
     from the newest best-effort mocap samples at or before each joint state
@@ -209,9 +223,9 @@ def test_a_coupled_dmp_closes_the_loop_over_the_stand_ins_motion_capture(spawn, 
     from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     arm, stats = _arm(spawn, env, tmp_path)
-    controllers = _controllers(spawn, env, "coupling.sync:=latest", "qos.poses:=best_effort")
+    controllers = _controllers(spawn, env, "coupling.sync:=latest", "qos.poses:=best_effort", *short_dmp[0])
     out = tmp_path / "runs"
-    learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "coupling.enabled:=true",
+    learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "coupling.enabled:=true", *short_dmp[1],
                        "coupling.sigma:=1.0")
     _operate(learner, 4, timeout=150)
     _finish(learner, 60)
@@ -228,24 +242,25 @@ def test_a_coupled_dmp_closes_the_loop_over_the_stand_ins_motion_capture(spawn, 
         assert child.stop() == 0 and not child.killed, child.output()
 
 
-def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_env, free_domain_id, tmp_path):
+def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_env, free_domain_id, tmp_path,
+                                                                    short_dmp):
     """A mocap stream that pauses for 1 s, joint-state stamps that run 0.5 s backwards and a
     clock that jumps 5 s ahead, each in the middle of a movement: the episode is aborted with
     the reason and retried with the same weights; nothing is lost from the bag."""
     from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     arm, stats = _arm(spawn, env, tmp_path, "--faults-on-signal", "mocap_pause,stamps_backwards,clock_jump")
-    _controllers(spawn, env)
+    _controllers(spawn, env, *short_dmp[0])
     out = tmp_path / "runs"
-    learner = _learner(spawn, env, out, "episodes:=3")
+    learner = _learner(spawn, env, out, "episodes:=1", *short_dmp[1])
 
     faults = []
 
     def fault(k):
-        """After a confirmation, unless the previous movement was faulted: a fault 1 s into the
-        movement (three in all). A movement aborted for another reason (a loaded machine's stall)
-        is simply retried, and the next fault waits for the movement after it."""
-        if len(faults) < 3 and (not faults or faults[-1] != k - 1):
+        """After each of the first three confirmations, a fault 1 s into the movement: one
+        episode, three tries aborted by faults, the fourth runs (the learner tries five times:
+        a loaded machine's stall may take one more)."""
+        if len(faults) < 3:
             time.sleep(1.0)
             os.kill(arm.pid, signal.SIGUSR1)
             faults.append(k)
@@ -257,7 +272,7 @@ def test_faults_of_a_real_setup_abort_the_episode_and_it_is_retried(spawn, ros_e
     bag = BagReader(_run_dir(out) / "episodes")
     aborted = _records(bag, "aborted")
     eps = _records(bag, "episode")
-    assert len(eps) == 3 and sum(e["attempts"] for e in eps) == 3 + len(aborted) == answered, (eps, aborted)
+    assert len(eps) == 1 and sum(e["attempts"] for e in eps) == 1 + len(aborted) == answered, (eps, aborted)
     # the k-th confirmation starts attempt k: the faulted ones were aborted, with the fault's reason
     reasons = [a["reason"] for a in aborted]
     attempt_reason = {}
@@ -286,15 +301,16 @@ def test_a_driver_missing_a_joint_is_refused_naming_it(spawn, ros_env, free_doma
     assert "wam_j3" in learner.stderr() and "missing" in learner.stderr(), learner.stderr()
 
 
-def test_a_closed_stdin_is_refused_unless_unattended(spawn, ros_env, free_domain_id, tmp_path):
+def test_a_closed_stdin_is_refused_unless_unattended(spawn, ros_env, free_domain_id, tmp_path, short_dmp):
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     _, stats = _arm(spawn, env, tmp_path)
-    _controllers(spawn, env)
-    refused = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
+    _controllers(spawn, env, *short_dmp[0])
+    dmp_file = ["-p", short_dmp[1][0]]
+    refused = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1", *dmp_file,
                                            "-p", f"output_dir:={tmp_path / 'a'}"], env=env, timeout=90)
     assert refused.returncode == 1, refused.output()
     assert "nobody can confirm" in refused.stderr() and "unattended:=true" in refused.stderr()
-    unattended = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1",
+    unattended = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1", *dmp_file,
                                               "-p", "evaluate_final:=false", "-p", "unattended:=true",
                                               "-p", "unattended_wait:=0.5",
                                               "-p", f"output_dir:={tmp_path / 'b'}"], env=env, timeout=120)
@@ -330,13 +346,13 @@ def test_auto_qos_takes_the_publishers_reliability(free_domain_id):
         rclpy.try_shutdown(context=ctx)
 
 
-def test_motion_capture_on_an_unsynchronised_clock_is_refused(spawn, ros_env, free_domain_id, tmp_path):
+def test_motion_capture_on_an_unsynchronised_clock_is_refused(spawn, ros_env, free_domain_id, tmp_path, short_dmp):
     """The mocap stamps 0.3 s off the driver's clock (another host, no chrony): the poses would
     be lined up with the wrong joint states, so the episode is aborted, naming the skew."""
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     _, stats = _arm(spawn, env, tmp_path, "--mocap-clock-offset", "0.3")
-    _controllers(spawn, env)
-    learner = _learner(spawn, env, tmp_path / "runs", "episodes:=1")
+    _controllers(spawn, env, *short_dmp[0])
+    learner = _learner(spawn, env, tmp_path / "runs", "episodes:=1", *short_dmp[1])
     assert _operate(learner, 1, timeout=90) == 1, learner.output()
     try:
         learner.wait_for("episode aborted", timeout=60, stream="stderr")
