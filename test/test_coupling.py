@@ -160,7 +160,7 @@ def test_a_coupled_run_resumes_bit_for_bit(tmp_path):
         learn(6, resume_from=tmp_path / "part.mcap")
     with pytest.raises(ValueError, match="n_basis"):
         learn(6, coupling={"n_basis": 5}, resume_from=tmp_path / "part.mcap")
-    learn(2, seed=2, evaluate_final=False, record=tmp_path / "plain.mcap")
+    learn(2, seed=2, evaluate_final=False, record=tmp_path / "plain.mcap", catch="none")
     with pytest.raises(ValueError, match="plain DMP's run"):
         learn(4, coupling=True, resume_from=tmp_path / "plain.mcap")
 

@@ -22,8 +22,8 @@ def test_the_old_bag_lists_and_its_episode_rescores_to_the_recorded_return():
 
 
 def test_resuming_the_old_run_continues_it_bit_for_bit():
-    uninterrupted = learn(2, 5, evaluate_final=False)
-    resumed = learn(2, 5, evaluate_final=False, resume_from=OLD)
+    uninterrupted = learn(2, 5, evaluate_final=False, catch="none")   # the DMP alone, as then
+    resumed = learn(2, 5, evaluate_final=False, resume_from=OLD)       # a bag without a catch: none
     np.testing.assert_array_equal(resumed.returns, uninterrupted.returns)
     np.testing.assert_array_equal(resumed.weights, uninterrupted.weights)
 

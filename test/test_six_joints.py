@@ -15,6 +15,9 @@ from ballcup_ros.task.episode import DirectRobot, default_dmp
 N = 6
 
 
+#: the catch's joint acceleration limits of the six-joint arm (the shipped arm's first six)
+SIX_ACCELERATIONS = load_defaults("catch")["catch.max_acceleration"][:N]
+
 @pytest.fixture(scope="module")
 def six(tmp_path_factory):
     """The 6-joint URDF, its robot file, a 6-row DMP and the node parameters."""
@@ -36,16 +39,23 @@ def six(tmp_path_factory):
     (d / "params.yaml").write_text(
         f"sim:\n  ros__parameters:\n    robot_config: {robot_file}\n    start_posture: {start}\n"
         f"torque:\n  ros__parameters:\n    robot_config: {robot_file}\n    kp: {kp}\n    kd: {kd}\n"
-        f"dmp:\n  ros__parameters:\n    robot_config: {robot_file}\n    dmp_file: {d / 'dmp6.yaml'}\n")
+        f"dmp:\n  ros__parameters:\n    robot_config: {robot_file}\n    dmp_file: {d / 'dmp6.yaml'}\n"
+        f"    catch:\n      max_acceleration: {SIX_ACCELERATIONS}\n")
     return {"dir": d, "robot_file": robot_file, "dmp": dmp, "start": start, "kp": kp, "kd": kd,
             "params": str(d / "params.yaml")}
 
 
-def direct_episode(six):
+def direct_episode(six, catch="none"):
+    """The six-joint episode on the direct path, with the catch the dmp node of ``six["params"]``
+    runs (its accelerations for six joints) or without one."""
     robot = robot_from_file(six["robot_file"])
     sim = BallCupSim({"start_posture": six["start"]}, robot=robot)
     ctrl = InverseDynamics(robot, kp=six["kp"], kd=six["kd"])
-    return DirectRobot(sim, ctrl).run(six["dmp"])
+    policy = six["dmp"]
+    if catch != "none":
+        from ballcup_ros.task.catch import CatchingPolicy, catch_settings
+        policy = CatchingPolicy(policy, catch_settings({"max_acceleration": SIX_ACCELERATIONS}))
+    return DirectRobot(sim, ctrl).run(policy)
 
 
 def test_the_description_has_six_joints(six):
@@ -83,7 +93,7 @@ def test_the_same_episode_over_topics(six, free_domain_id):
         robot = RosRobot(g.client, g.executor, names, six["dmp"].n_basis)
         robot.wait_for_robot(15)
         ros = robot.run(six["dmp"].weights)
-        direct = direct_episode(six)
+        direct = direct_episode(six, catch="model")
         assert ros.q.shape[1] == N and len(ros) == len(direct)
         np.testing.assert_array_equal(ros.q, direct.q)
         np.testing.assert_allclose(ros.ball_pos, direct.ball_pos, rtol=0, atol=1e-9)

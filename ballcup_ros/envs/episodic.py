@@ -18,8 +18,12 @@ Truncated       Always False.
 Info            ``t_c`` (s or None), ``miss_distance`` (m or None), ``success`` (bool: the ball in
                 the cup for the last 0.5 s), ``refused`` (None, or why the limits check refused the
                 movement), ``episode_params`` (the perturbations drawn), ``record`` (the
-                EpisodeRecord: every tick's joints, ball and cup; None when refused).
+                EpisodeRecord: every tick's joints, ball and cup; None when refused; with the
+                catch, ``record.info["catch"]``: its hand-off, plans and corrections).
 ==============  ==============================================================================
+
+With ``catch="model"`` (default) the model-based catch (:mod:`ballcup_ros.task.catch`) follows
+the DMP's swing-up, as in ``learn()``; ``catch="none"`` is the DMP alone.
 
 It runs the episode implementation of ``learn()`` and ``rollout()``:
 :class:`ballcup_ros.task.episode.DirectRobot` on :class:`ballcup_ros.sim.simulator.BallCupSim`,
@@ -38,6 +42,7 @@ from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import joint_limits
 from ballcup_ros.robot.safety import TrajectoryRejected
 from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.catch.policy import with_catch
 from ballcup_ros.task.episode import DirectRobot, default_dmp, evaluate
 
 __all__ = ["BallInCupEnv", "DEFAULT_WEIGHT_BOUND"]
@@ -64,6 +69,9 @@ class BallInCupEnv(gym.Env):
         The imitated policy (default the shipped one, ``data/initial_dmp.yaml``).
     crossing_offset : float, optional
         m, the reward's crossing plane above the rim plane (default the learner's, the ball radius).
+    catch : "model", "none" or mapping
+        The catch after the swing-up (as ``learn(catch=...)``): ``"model"`` (default) or ``"none"``
+        (the DMP alone); the action stays the DMP's weights.
     render_mode : str, optional
         ``"rgb_array"``: :meth:`render` returns the last episode's frame at its rim crossing (else
         its last tick), or the start state before any step, (480, 640, 3) uint8.
@@ -73,7 +81,7 @@ class BallInCupEnv(gym.Env):
 
     def __init__(self, *, relative: bool = True, weight_bound: float = DEFAULT_WEIGHT_BOUND,
                  perturbed: bool = False, sim_config: Optional[dict] = None, dmp: Optional[DMP] = None,
-                 crossing_offset: Optional[float] = None, render_mode: Optional[str] = None):
+                 crossing_offset: Optional[float] = None, catch="model", render_mode: Optional[str] = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         if not (np.isfinite(weight_bound) and weight_bound > 0):
@@ -82,6 +90,7 @@ class BallInCupEnv(gym.Env):
         self.relative, self.perturbed = bool(relative), bool(perturbed)
         self.crossing_offset = crossing_offset
         self.dmp = (default_dmp() if dmp is None else dmp).copy()
+        self.policy = with_catch(self.dmp, catch)      # the DMP itself without a catch
         self.imitated = self.dmp.weights_flat.copy()
         config = dict(sim_config or {})
         if perturbed:
@@ -178,7 +187,7 @@ class BallInCupEnv(gym.Env):
     def _run(self, weights: np.ndarray):
         """One episode of the imitated DMP with ``weights``: its EpisodeRecord."""
         self.dmp.weights = weights
-        return self.robot.run(self.dmp)
+        return self.robot.run(self.policy)
 
     def _cup(self):
         return self.robot.cup_geometry

@@ -42,6 +42,8 @@ from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.catch.policy import with_catch
+from ballcup_ros.task.catch.settings import CATCH_RECORD, settings_from_record
 from ballcup_ros.task.episode import DirectRobot, EpisodeRecord, EpisodeResult, default_dmp, evaluate
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, pose_rows
 
@@ -602,15 +604,20 @@ def resimulate(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
     Returns
     -------
     list of Departure
+
+    The episodes run with the catch their run learned with (the bag's ``catch`` record; a bag
+    without one: none, the DMP alone).
     """
     sim = BallCupSim(sim_config)
     robot = DirectRobot(sim)
     names = list(joint_names) if joint_names is not None else sim.joint_names
+    records = reader.metadata(CATCH_RECORD)
+    catch = settings_from_record(records[0][1] if records else None)
     out = []
     for info in episodes:
         dmp = episode_dmp(info, dmp_file)
         recorded = read_episode_record(reader, info, names)
-        again = robot.run(dmp)
+        again = robot.run(with_catch(dmp, catch))
         result = evaluate(again, robot.cup_geometry)
         mx, rms, n = departure(recorded.ball_pos, again.ball_pos)
         out.append(Departure(episode=info.label, max_m=mx, rms_m=rms, ticks=n,

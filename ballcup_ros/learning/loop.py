@@ -22,10 +22,12 @@ from ballcup_ros.learning.exploration import (
     DEFAULT_COUPLING_SIGMA, DEFAULT_SIGMA, DEFAULT_SIGMA_SCALING, default_options, exploration_sigma,
     optimizer_options)
 from ballcup_ros.learning.policy_search import EpisodicOptimizer, episodic_optimizers, optimizer_class
-from ballcup_ros.learning.resume import ResumeWriter, load_resume_point, resume_optimizer
+from ballcup_ros.learning.resume import ResumeWriter, check_resumed_catch, load_resume_point, resume_optimizer
 from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.safety import TrajectoryRejected
+from ballcup_ros.task.catch.policy import CatchingPolicy
+from ballcup_ros.task.catch.settings import catch_settings
 from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, expected_perception
 from ballcup_ros.task.episode import (
     DirectRobot, EpisodeResult, default_crossing_offset, default_dmp, evaluate)
@@ -64,6 +66,11 @@ def reward_credit(dmp: DMP, t_c: Optional[float]) -> np.ndarray:
     before = phi[t <= t_c].sum(axis=0)
     share = np.divide(before, total, out=np.zeros_like(total), where=total > 0)
     return np.tile(np.clip(share, 0.0, 1.0), dmp.n_joints)
+
+
+def _dmp_of(policy) -> DMP:
+    """The DMP of a policy (a DMP, or a CatchingPolicy's)."""
+    return policy.dmp if isinstance(policy, CatchingPolicy) else policy
 
 
 class EpisodeAborted(RuntimeError):
@@ -138,9 +145,10 @@ class History(CatchIndices):
     options : dict
     crossing_offset : float or None
         m, the reward's crossing plane above the rim plane (see :mod:`ballcup_ros.task.reward`).
-    policy : DMP or CoupledPolicy or None
-        The final mean policy, runnable (``rollout(history.policy, seed=k)``); None for an
-        optimizer that learns inside the episode.
+    policy : DMP, CatchingPolicy, CoupledPolicy or None
+        The final mean policy, runnable (``rollout(history.policy, seed=k)``) and savable
+        (a CatchingPolicy's ``save`` keeps its catch settings); None for an optimizer that learns
+        inside the episode.
     """
 
     returns: np.ndarray
@@ -299,7 +307,7 @@ class LearningLoop:
         logs = [self._episode(params) for _ in range(self.rollouts_per_sample)]
         if getattr(self.optimizer, "uses_credit", False):
             (log,) = logs
-            self.optimizer.tell(params, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
+            self.optimizer.tell(params, max(log.reward, 0.0), credit=reward_credit(_dmp_of(self.dmp), log.t_c))
         else:
             self.optimizer.tell(params, float(np.mean([max(log.reward, 0.0) for log in logs])))
         return logs[-1]
@@ -356,7 +364,7 @@ class LearningLoop:
             told.append(p)
         for p, log in zip(told, logs):
             if getattr(self.optimizer, "uses_credit", False):
-                self.optimizer.tell(p, max(log.reward, 0.0), credit=reward_credit(self.dmp, log.t_c))
+                self.optimizer.tell(p, max(log.reward, 0.0), credit=reward_credit(_dmp_of(self.dmp), log.t_c))
             else:
                 self.optimizer.tell(p, max(log.reward, 0.0))
             if on_told is not None:
@@ -425,7 +433,7 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
           dmp: DMP | None = None, sim=None, evaluate_final: bool = True,
           on_episode: Callable | None = None, crossing_offset: float | None = None,
           record=None, resume_from=None, coupling=None, rollouts_per_sample: int = 1,
-          reevaluate_every: int = 0, batch: int = 1, workers=None, **options) -> History:
+          reevaluate_every: int = 0, batch: int = 1, workers=None, catch=None, **options) -> History:
     """Learn ball-in-a-cup on the simulated arm through the direct path (no ROS).
 
     Runs the same episodes as the learner node: the same initial DMP, reward, settle time
@@ -491,6 +499,15 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
         ``sim``'s configuration (:class:`ballcup_ros.learning.batch.RayRollouts`; a local Ray on
         loopback unless Ray is initialised). On the deterministic simulator the results do not
         depend on ``workers``; on a perturbed one each actor draws its own perturbations.
+    catch : "model", "none", mapping or None
+        The catch after the DMP's swing-up (:mod:`ballcup_ros.task.catch`): ``"model"`` (the
+        shipped ``config/catch.yaml``), ``"none"`` (the DMP alone, open loop) or a mapping of
+        catch parameters over the shipped ones (``{"max_drop": 0.1}``). None (default): ``"model"``
+        for a new run, the recorded catch for ``resume_from`` (a bag without one: ``"none"``);
+        another one than recorded is refused. PoWER learns the DMP's weights with the catch in the
+        loop, the reward unchanged; ``history.policy`` carries both. Not with ``coupling`` (learned
+        coupling gains are refused with a catch; pass ``catch="none"``). SARSA (``"sarsa"``) has
+        its own catch (``config/sarsa.yaml``) and ignores this.
     **options
         Optimizer options, over the shipped ones (:func:`ballcup_ros.learning.exploration.default_options`,
         e.g. ``sigma=10.0``), and ``sigma_scaling`` ("phase", default, or "uniform"; see
@@ -531,6 +548,15 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     if point is not None and (point.coupling is not None) != coupled:
         raise ValueError(f"resume_from: {resume_from} is a {'coupled' if point.coupling else 'plain'} "
                          f"DMP's run; resume it {'with' if point.coupling else 'without'} coupling=")
+    if catch is None:
+        settings = point.catch if point is not None else catch_settings("none" if coupled else "model")
+    else:
+        settings = catch_settings(catch)
+        if point is not None:
+            check_resumed_catch(point, settings)
+    if coupled and settings.active:
+        raise ValueError("coupling and catch together: learned coupling gains and the model-based catch are "
+                         "two ways of closing the loop; pass catch='none' to learn coupling gains")
     if coupled:
         if options.get("credit") == "time":
             raise ValueError("coupling: not with credit='time' (the gains have no time credit)")
@@ -542,6 +568,8 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     robot = DirectRobot(sim)
     rng = np.random.default_rng(seed)
     optimizer, recorded = cls.for_learning(dmp=dmp, rng=rng, sim=robot.sim, **options)
+    if settings.active and not cls.in_episode:
+        dmp = CatchingPolicy(dmp, settings)
     if point is not None:
         resume_optimizer(optimizer, point)
         if point.n_episodes > episodes:
@@ -550,7 +578,8 @@ def learn(episodes: int = 100, seed: int | None = 0, algorithm: str = "power", *
     done = 0 if point is None else point.n_episodes
     writer = None if record is None else ResumeWriter(record, seed=seed, algorithm=algorithm,
                                                      options=recorded, parent=point,
-                                                     coupled_policy=dmp if coupled else None)
+                                                     coupled_policy=dmp if coupled else None,
+                                                     catch=settings if not cls.in_episode else None)
     rollouts = None
     try:
         loop = LearningLoop(robot, dmp, optimizer, robot.cup_geometry, on_episode=on_episode,

@@ -21,6 +21,11 @@ expected perception, (n_ticks, 6), exact floats): what the optimizer's parameter
 beyond the weights. A resumed run takes it from there (it is measured on the robot, not
 recomputed), and resumes coupled runs only as coupled runs.
 
+A run with the model-based catch (``learn(catch=...)``, the learner's ``catch.*``) writes a record
+``catch``: its settings (``catch.<name>``: JSON values). The policy is the DMP *and* its catch, so a
+run resumes only with the same catch; a bag without the record was learned without one
+(``catch: none``).
+
 A resumed run's bag starts with a record ``resumed`` (``parent``: the parent bag,
 ``n_episodes``: k, ``returns`` / ``successes``: JSON lists of the k episodes before), so a
 resumed run can itself be resumed and its history is whole.
@@ -45,9 +50,11 @@ import numpy as np
 
 from ballcup_ros.io.bag import BagError, BagReader, BagWriter
 from ballcup_ros.learning.policy_search import _plain
+from ballcup_ros.task.catch.settings import CATCH_RECORD, settings_from_record, settings_record
 
-__all__ = ["STATE_RECORD", "RESUMED_RECORD", "COUPLING_RECORD", "coupling_record", "ResumePoint", "ResumeError", "state_record",
-           "resumed_record", "load_resume_point", "resume_optimizer", "ResumeWriter"]
+__all__ = ["STATE_RECORD", "RESUMED_RECORD", "COUPLING_RECORD", "CATCH_RECORD", "coupling_record", "catch_record",
+           "ResumePoint", "ResumeError", "state_record", "resumed_record", "load_resume_point", "resume_optimizer",
+           "check_resumed_catch", "ResumeWriter"]
 
 STATE_RECORD = "state"
 RESUMED_RECORD = "resumed"
@@ -62,6 +69,10 @@ def state_record(log, optimizer) -> dict[str, str]:
     return {"index": str(log.index), "n_episodes": str(optimizer.n_episodes),
             "return": json.dumps(float(log.reward)), "success": json.dumps(bool(log.success)),
             "state": json.dumps(optimizer.state_dict())}
+
+
+#: the ``catch`` metadata record of a run's catch settings (a CatchSettings)
+catch_record = settings_record
 
 
 def coupling_record(policy) -> dict[str, str]:
@@ -92,6 +103,8 @@ class ResumePoint:
         The parent bag's damage report (a killed run's bag is damaged).
     coupling : dict or None
         A coupled run's ``{"n_basis": int, "expected": ndarray (n_ticks, 6)}``; None for a plain one.
+    catch : CatchSettings
+        The catch the run learned with (``catch: none`` for a bag without a ``catch`` record).
     """
 
     bag: Path
@@ -104,6 +117,7 @@ class ResumePoint:
     bag_metadata: dict
     damage: Optional[str]
     coupling: Optional[dict] = None
+    catch: Optional[object] = None
 
     def merged(self, history):
         """``history`` of the continued run with the k earlier episodes put in front."""
@@ -171,10 +185,22 @@ def load_resume_point(path: str | os.PathLike) -> ResumePoint:
     if reader.metadata(COUPLING_RECORD):
         v = reader.metadata(COUPLING_RECORD)[0][1]
         coupling = {"n_basis": int(v["n_basis"]), "expected": np.asarray(json.loads(v["expected"]), dtype=float)}
+    records = reader.metadata(CATCH_RECORD)
+    catch = settings_from_record(records[0][1] if records else None)
     return ResumePoint(bag=path, n_episodes=len(returns), state=state, returns=returns,
                        successes=successes, seed=int(seed) if seed not in (None, "", "None")
                        else None, algorithm=str(state.get("algorithm")),
-                       bag_metadata=bag_meta, damage=reader.damage, coupling=coupling)
+                       bag_metadata=bag_meta, damage=reader.damage, coupling=coupling, catch=catch)
+
+
+def check_resumed_catch(point: ResumePoint, settings) -> None:
+    """ResumeError unless ``settings`` are the catch ``point``'s run learned with."""
+    if settings.as_parameters() != point.catch.as_parameters():
+        mine, theirs = settings.as_parameters(), point.catch.as_parameters()
+        differ = sorted(k for k in mine if mine[k] != theirs[k])
+        raise ResumeError(f"cannot resume {point.bag} with another catch: it was learned with catch.mode "
+                          f"{point.catch.mode!r}" + (f" (differing: {', '.join(f'{k} {theirs[k]!r} -> {mine[k]!r}' for k in differ)})"
+                                                     if differ else "") + "; resume it with its own catch settings")
 
 
 def resume_optimizer(optimizer, point: ResumePoint) -> None:
@@ -197,7 +223,7 @@ class ResumeWriter:
     one, then one ``state`` record per episode, each flushed before the next episode."""
 
     def __init__(self, path: str | os.PathLike, *, seed, algorithm: str, options: dict,
-                 parent: ResumePoint | None = None, coupled_policy=None):
+                 parent: ResumePoint | None = None, coupled_policy=None, catch=None):
         meta = {"seed": str(seed), "algorithm": algorithm,
                 "options": json.dumps(_plain(options)), "transport": "direct"}
         if parent is not None:
@@ -205,6 +231,8 @@ class ResumeWriter:
         self.writer = BagWriter(path, metadata=meta)
         if coupled_policy is not None:
             self.writer.write_metadata(COUPLING_RECORD, coupling_record(coupled_policy))
+        if catch is not None and catch.active:
+            self.writer.write_metadata(CATCH_RECORD, catch_record(catch))
         if parent is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(parent))
 

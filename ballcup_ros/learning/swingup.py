@@ -42,6 +42,7 @@ from ballcup_ros.learning.sarsa import Discretiser, SarsaAgent
 from ballcup_ros.robot.kinematics import CupKinematics, CupReference
 from ballcup_ros.sim.simulator import BallCupSim
 from ballcup_ros.task import ballistic
+from ballcup_ros.task.catch.handoff import HandOff
 from ballcup_ros.task.metrics import CatchIndices
 from ballcup_ros.task.reward import score_episode
 from ballcup_ros.task.runner import Observation, observe, run_episode
@@ -204,6 +205,7 @@ class SwingUpCatch:
         self.decision_ticks = max(1, int(round(cfg["decision_period"] / self.dt)))
         self._ref_cls = CupReference
         self.ref = None
+        self.handoff = HandOff(cfg["catch.slack_margin"], cfg["catch.apex_margin"])
         self.learn, self.explore = True, True
         self.active = False
 
@@ -291,7 +293,7 @@ class SwingUpCatch:
         h["axis"].append(np.array(obs.cup_axis, dtype=float))
         if self.prev is None:
             self.cup0 = np.array(obs.cup_pos, dtype=float)
-            self.length = float(np.linalg.norm(obs.ball_pos - self._anchor(obs)))
+            self.length = self.handoff.measure(obs.ball_pos, self._anchor(obs))
             self.h_max = self._height(obs)
         try:
             if self.phase == "swing":
@@ -369,11 +371,9 @@ class SwingUpCatch:
         return ballistic.velocity_from_positions(self.prev.ball_pos, obs.ball_pos, self.dt)
 
     def _handoff(self, obs: Observation) -> bool:
-        cfg = self.cfg
-        if not ballistic.string_slack(obs.ball_pos, self._anchor(obs), self.length, cfg["catch.slack_margin"]):
+        if not self.handoff.slack(obs.ball_pos, self._anchor(obs)):
             return False
-        v = self._ball_velocity(obs)
-        return ballistic.apex_height(obs.ball_pos, v) > obs.cup_pos[2] + cfg["catch.apex_margin"]
+        return self.handoff.clears_rim(obs.ball_pos, self._ball_velocity(obs), float(obs.cup_pos[2]))
 
     # -- catch ----------------------------------------------------------------------------------
     def _catch(self, obs: Observation):

@@ -96,9 +96,10 @@ class BallCupSim:
         # measured ball and rim positions (6,): late, lost and noisy where perturbations say so
         self._pose_effects = self._pert["enabled"] and (
             self._pert["pose_noise_std"] > 0 or self._pert["pose_delay_max"] > 0 or self._pert["pose_loss"] > 0)
-        self._poses: deque = deque()
+        self._poses: deque = deque()          # (step, ball and rim (6,)) captured, oldest first
         self._pose_delay = 0
         self._measured_pose: np.ndarray | None = None
+        self._measured_step = 0
         self.steps = 0                  # control steps since reset
         self._step1_done = False        # mj_step1 has run on the current state
         self.episode_params: dict[str, float] = {}
@@ -284,6 +285,13 @@ class BallCupSim:
         return self.ball_pos if not self._pose_effects else self._measured_pose[:3].copy()
 
     @property
+    def measured_pose_step(self) -> int:
+        """The control step (since the reset) at which :attr:`measured_ball_pos` and
+        :attr:`measured_cup_pos` were captured: :attr:`steps`, or earlier for a late sample or
+        one held over a lost one (as motion capture stamps a sample with its capture time)."""
+        return self.steps if not self._pose_effects else self._measured_step
+
+    @property
     def measured_cup_pos(self) -> np.ndarray:
         """Rim centre (3,) m, world, as motion capture measures it (see :attr:`measured_ball_pos`)."""
         return self.cup_pos if not self._pose_effects else self._measured_pose[3:].copy()
@@ -359,15 +367,17 @@ class BallCupSim:
         p = self._pert
         self._update_kinematics()
         qa = self._ball_qadr
-        self._poses.append(np.concatenate([self.data.qpos[qa:qa + 3], self.data.site_xpos[self._rim_site]]))
+        self._poses.append((self.steps, np.concatenate([self.data.qpos[qa:qa + 3],
+                                                        self.data.site_xpos[self._rim_site]])))
         while len(self._poses) > self._pose_delay + 1:
             self._poses.popleft()
         if p["pose_loss"] > 0 and self._measured_pose is not None and self.rng.random() < p["pose_loss"]:
             return
-        sample = self._poses[0].copy()
+        step, sample = self._poses[0]
+        sample = sample.copy()
         if p["pose_noise_std"] > 0:
             sample += self.rng.normal(0.0, p["pose_noise_std"], 6)
-        self._measured_pose = sample
+        self._measured_pose, self._measured_step = sample, step
 
     def _draw_sensor_noise(self) -> None:
         p = self._pert

@@ -28,6 +28,8 @@ from ballcup_ros.robot.cup import CupGeometry
 from ballcup_ros.robot.dynamics import InverseDynamics
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.sim.simulator import BallCupSim
+from ballcup_ros.task.catch.policy import CatchingPolicy
+from ballcup_ros.task.catch.source import CatchingDMPSource
 from ballcup_ros.task.coupled import CoupledDMPSource, CoupledPolicy
 from ballcup_ros.task.episode_record import EpisodeRecord
 from ballcup_ros.task.reward import EpisodeScore, score_episode
@@ -140,6 +142,16 @@ class DirectRobot:
         self.limits = limits
         if self.settle_time < 0:
             raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
+        self._kinematics = None
+
+    @property
+    def kinematics(self):
+        """The rim kinematics of the controller's model (CupKinematics), built when a catch
+        first needs it."""
+        if self._kinematics is None:
+            from ballcup_ros.robot.kinematics import CupKinematics
+            self._kinematics = CupKinematics(self.controller)
+        return self._kinematics
 
     @property
     def cup_geometry(self) -> CupGeometry:
@@ -147,9 +159,10 @@ class DirectRobot:
 
     def run(self, policy) -> EpisodeRecord:
         """Reset, run ``policy`` and return the recording: a DMP (its rollout, then the settle
-        time), a CoupledPolicy (the DMP closed over the ball, :mod:`ballcup_ros.task.coupled`) or
-        any reference source (:mod:`ballcup_ros.task.runner`; at most
-        ``MAX_TICKS`` ticks unless it says how many).
+        time), a CatchingPolicy (the DMP's swing-up and the model-based catch,
+        :mod:`ballcup_ros.task.catch`), a CoupledPolicy (the DMP closed over the ball,
+        :mod:`ballcup_ros.task.coupled`) or any reference source (:mod:`ballcup_ros.task.runner`;
+        at most ``MAX_TICKS`` ticks unless it says how many).
 
         Raises
         ------
@@ -159,8 +172,11 @@ class DirectRobot:
         """
         sim, ctrl = self.sim, self.controller
         coupled = policy if isinstance(policy, CoupledPolicy) else None
+        catching = policy if isinstance(policy, CatchingPolicy) else None
         if coupled is not None:
             policy = coupled.dmp
+        if catching is not None:
+            policy = catching.dmp
         if not isinstance(policy, DMP):
             return run_episode(sim, ctrl, policy, max_ticks=getattr(policy, "n_ticks", self.MAX_TICKS))
         dmp = policy
@@ -171,6 +187,10 @@ class DirectRobot:
         if violations:
             raise TrajectoryRejected(violations)
         settle = int(round(self.settle_time / sim.dt))
+        if catching is not None and catching.catch.active:
+            source = CatchingDMPSource(q_ref, qd_ref, qdd_ref, settle, catching.catch, self.kinematics,
+                                       self.limits, sim.dt)
+            return run_episode(sim, ctrl, source)
         if coupled is not None:
             source = CoupledDMPSource(coupled, settle, limits=self.limits)
         else:
@@ -178,8 +198,9 @@ class DirectRobot:
         return run_episode(sim, ctrl, source)
 
 
+
 def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
-            crossing_offset: float | None = None) -> EpisodeResult:
+            crossing_offset: float | None = None, catch=None) -> EpisodeResult:
     """Run one episode of ``dmp`` on the simulated arm, directly (no ROS), and score it.
 
     Parameters
@@ -195,6 +216,9 @@ def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
         Height (m) of the reward's crossing plane above the rim plane: None = the learner's
         default (the ball radius, :func:`default_crossing_offset`); 0.0 = the rim plane itself
         (the seed's r(t_c) with the ball centre, as the demonstration's miss is quoted).
+    catch : "model", "none" or mapping, optional
+        The catch to run the policy with (:func:`ballcup_ros.task.catch.with_catch`); None: the
+        policy's own (a CatchingPolicy's, e.g. ``history.policy``; none for a bare DMP).
 
     Returns
     -------
@@ -205,5 +229,8 @@ def rollout(dmp: DMP | None = None, sim=None, seed: int | None = None,
         sim = (BallCupSim() if seed is None else
                BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(seed)))
     robot = DirectRobot(sim)
-    return evaluate(robot.run(dmp if dmp is not None else default_dmp()), robot.cup_geometry,
-                    crossing_offset)
+    policy = dmp if dmp is not None else default_dmp()
+    if catch is not None:
+        from ballcup_ros.task.catch.policy import with_catch
+        policy = with_catch(policy, catch)
+    return evaluate(robot.run(policy), robot.cup_geometry, crossing_offset)

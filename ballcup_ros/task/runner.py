@@ -11,7 +11,9 @@ episode clients, fed from topics.
 A source has ``begin(q0)`` (the measured start posture, rad) and ``tick(observation)``, which
 returns ``(q, qd, qdd)`` (each (n_joints,), rad, rad/s, rad/s^2) or None when the episode is
 over; optionally ``final_reference()``, the posture recorded as the last row's reference (else
-the last one answered), ``info()``, facts for the record, and ``n_ticks``, the most ticks. A source whose ``wants_observation`` is False is ticked with
+the last one answered), ``info()``, facts for the record (``{name: {...}}``; with
+``reports_saturations`` True the loop adds the ticks whose torques passed an effort limit to
+them as ``torque_saturations``), and ``n_ticks``, the most ticks. A source whose ``wants_observation`` is False is ticked with
 None (it plays a fixed trajectory), which keeps that loop lean.
 """
 from __future__ import annotations
@@ -35,33 +37,49 @@ class Observation:
     q, qd : ndarray, (n_joints,)
         Measured joint positions (rad) and velocities (rad/s).
     ball_pos, cup_pos : ndarray, (3,)
-        Ball centre and rim centre (m, world).
+        Ball centre and rim centre (m, world); ``cup_pos`` None (and no orientation) for a
+        source that takes the cup from the joints (the catch).
     cup_axis : ndarray, (3,)
         Unit vector out of the cup's opening, from the cup's orientation quaternion (as
         ``/cup/pose`` carries it), so both transports see the same bits. Given, or computed
-        from ``cup_quaternion`` (w, x, y, z) when first read: most sources never read it, and
-        at every tick it cost as much as the rest of the observation.
+        from ``cup_quaternion`` (w, x, y, z, or a callable giving it) when first read: most
+        sources never read it, and at every tick it cost as much as the rest of the observation.
+    ball_time, cup_time : float or None
+        s since the movement's start at which the ball and cup samples were *captured* (motion
+        capture's stamps: a late or held-over sample keeps its own), on the joint states' time
+        line; None: at this tick. Both transports compute them as ``ns * 1e-9`` of integer ns.
     """
 
-    __slots__ = ("q", "qd", "ball_pos", "cup_pos", "_cup_axis", "_cup_quaternion")
+    __slots__ = ("q", "qd", "ball_pos", "cup_pos", "_cup_axis", "_cup_quaternion", "ball_time", "cup_time")
 
     def __init__(self, q: np.ndarray, qd: np.ndarray, ball_pos: np.ndarray, cup_pos: np.ndarray,
-                 cup_axis: Optional[np.ndarray] = None, *, cup_quaternion: Optional[np.ndarray] = None):
-        if (cup_axis is None) == (cup_quaternion is None):
+                 cup_axis: Optional[np.ndarray] = None, *, cup_quaternion: Optional[np.ndarray] = None,
+                 ball_time: Optional[float] = None, cup_time: Optional[float] = None):
+        if (cup_axis is None) == (cup_quaternion is None) and cup_pos is not None:
             raise ValueError("Observation: give exactly one of cup_axis and cup_quaternion")
         self.q, self.qd, self.ball_pos, self.cup_pos = q, qd, ball_pos, cup_pos
         self._cup_axis = cup_axis
         self._cup_quaternion = cup_quaternion
+        self.ball_time, self.cup_time = ball_time, cup_time
 
     @property
     def cup_axis(self) -> np.ndarray:
         if self._cup_axis is None:
-            self._cup_axis = axis_of_quaternion(self._cup_quaternion)
+            self._cup_axis = axis_of_quaternion(self.cup_quaternion)
         return self._cup_axis
+
+    @property
+    def cup_quaternion(self) -> Optional[np.ndarray]:
+        """The cup's orientation (w, x, y, z) as given (or from the callable given, at first
+        read: the direct loop's, valid until the simulator steps), None when only its axis was."""
+        if callable(self._cup_quaternion):
+            self._cup_quaternion = self._cup_quaternion()
+        return self._cup_quaternion
 
     def __repr__(self) -> str:
         return (f"Observation(q={self.q!r}, qd={self.qd!r}, ball_pos={self.ball_pos!r}, "
-                f"cup_pos={self.cup_pos!r}, cup_axis={self.cup_axis!r})")
+                f"cup_pos={self.cup_pos!r}, cup_axis={self.cup_axis!r}, ball_time={self.ball_time!r}, "
+                f"cup_time={self.cup_time!r})")
 
 
 def axis_of_quaternion(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -140,6 +158,8 @@ class EpisodeStepper:
             raise ValueError(f"max_ticks must be >= 0, got {max_ticks!r}")
         self.sim, self.controller, self.max_ticks = sim, controller, int(max_ticks)
         self.on_torque = on_torque
+        self._dt_ns = int(round(sim.dt * 1e9))
+        self.saturated_ticks = 0        # ticks whose computed torques passed an effort limit
         self.n = 0
         self.rec: dict[str, np.ndarray] = {}
 
@@ -147,6 +167,7 @@ class EpisodeStepper:
         """Reset the sim to ``q0`` (default its start posture) and record row 0; returns the
         measured start posture (n_joints,) rad."""
         self.sim.reset(q0)
+        self.saturated_ticks = 0
         self.rec = _alloc(self.max_ticks + 1, self.sim.n_joints)
         self.sim.write_observation(self.rec, 0)
         self.n = 0
@@ -158,10 +179,17 @@ class EpisodeStepper:
         return self.n >= self.max_ticks
 
     def observation(self) -> Observation:
-        """The latest row as a reference source reads it (views into the record: copy to keep)."""
+        """The latest row as a reference source reads it (views into the record: copy to keep),
+        with the poses' capture times (s since the reset)."""
         rec, n = self.rec, self.n
+        captured = self.sim.measured_pose_step * self._dt_ns * 1e-9
+        # the quaternion when a source first reads it (this tick, before the step)
         return Observation(q=rec["q"][n], qd=rec["qd"][n], ball_pos=rec["ball_pos"][n],
-                           cup_pos=rec["cup_pos"][n], cup_quaternion=self.sim.cup_quaternion)
+                           cup_pos=rec["cup_pos"][n], cup_quaternion=self._cup_quaternion,
+                           ball_time=captured, cup_time=captured)
+
+    def _cup_quaternion(self) -> np.ndarray:
+        return self.sim.cup_quaternion
 
     def step(self, q, qd, qdd) -> None:
         """One control tick towards the reference ``(q, qd, qdd)`` (each (n_joints,), rad,
@@ -171,13 +199,12 @@ class EpisodeStepper:
             raise RuntimeError(f"the episode has run its {self.max_ticks} ticks")
         rec["q_ref"][n] = q
         # the state just stored is sim.q, sim.qd: reuse it rather than read it again
-        if self.on_torque is None:
-            tau = self.controller.computed_torque(rec["q"][n], rec["qd"][n], q, qd, qdd, check=False)
-        else:
-            tau = self.controller.computed_torque(rec["q"][n], rec["qd"][n], q, qd, qdd, saturate=False,
-                                                  check=False)
+        tau = self.controller.computed_torque(rec["q"][n], rec["qd"][n], q, qd, qdd, saturate=False, check=False)
+        if self.on_torque is not None:
             self.on_torque(tau)
-            tau = self.controller.saturate(tau)[0]
+        tau, clipped = self.controller.saturate(tau)
+        if clipped:
+            self.saturated_ticks += 1
         self.sim.step(tau)
         self.n = n + 1
         self.sim.write_observation(rec, n + 1)
@@ -240,7 +267,10 @@ def run_episode(sim, controller, source, *, q0=None, max_ticks: Optional[int] = 
         stepper.step(*ref)
     final = getattr(source, "final_reference", None)
     info = getattr(source, "info", None)
-    return stepper.record(final() if final is not None else None, info() if info is not None else None)
+    info = info() if info is not None else None
+    if getattr(source, "reports_saturations", False):     # in the source's own facts (the catch's)
+        next(iter(info.values()))["torque_saturations"] = stepper.saturated_ticks
+    return stepper.record(final() if final is not None else None, info)
 
 
 def _alloc(n: int, n_joints: int) -> dict[str, np.ndarray]:

@@ -68,6 +68,13 @@ def sarsa_options() -> dict:
     return flat
 
 
+#: the options that keep a run what the golden figures were recorded with: the DMP alone, as
+#: before the model-based catch existed (its default)
+NO_CATCH = {"catch": "none"}
+#: the node run's parameters added after the recording: the recorded ones are checked without them
+NODE_LATER = {"catch.mode": "none"}
+
+
 def node_run() -> dict:
     """The learner node over topics, embedded sim, every parameter given."""
     out = Path(tempfile.mkdtemp())
@@ -75,14 +82,14 @@ def node_run() -> dict:
               "dmp_file": "\"\"", "algorithm": "power", "sigma": 30.0, "sigma_scaling": "phase",
               "power.n_best": 3, "power.exploration": "decay", "power.credit": "episode",
               "power.decay": 0.97, "options": "'{}'", "crossing_offset": CROSSING_OFFSET,
-              "evaluate_final": "true", "record": "false"}
+              "evaluate_final": "true", "record": "false", **NODE_LATER}
     argv = [sys.executable, "-m", "ballcup_ros", "learner", "--ros-args"]
     for key, value in params.items():
         argv += ["-p", f"{key}:={value}"]
     subprocess.run(argv, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
     (history,) = out.glob("*/history.json")
     data = json.loads(history.read_text())
-    return {"params": params | {"output_dir": "<tmp>"},
+    return {"params": {k: v for k, v in params.items() if k not in NODE_LATER} | {"output_dir": "<tmp>"},
             "returns": data["returns"], "successes": data["successes"],
             "weights_sha256": digest(data["final_weights"]), "weights": data["final_weights"],
             "evaluation_reward": data["evaluation"]["return"]}
@@ -97,9 +104,9 @@ def main(path: str) -> None:
     golden = {"recorded_at_commit": commit, "dirty": dirty, "crossing_offset": CROSSING_OFFSET,
               "power_options": POWER_OPTIONS, "baseline_options": BASELINE_OPTIONS}
     golden["learn_power_30_seed3"] = summary(learn(30, 3, "power", crossing_offset=CROSSING_OFFSET,
-                                                   **POWER_OPTIONS))
+                                                   **POWER_OPTIONS, **NO_CATCH))
     golden["optimizers_10_seed3"] = {
-        name: summary(learn(10, 3, name, crossing_offset=CROSSING_OFFSET,
+        name: summary(learn(10, 3, name, crossing_offset=CROSSING_OFFSET, **NO_CATCH,
                             **(POWER_OPTIONS if name == "power" else BASELINE_OPTIONS)))
         for name in OPTIMIZERS}
     sarsa = sarsa_options()
