@@ -13,11 +13,15 @@ dmp:
     max_stamp_step: 0.05         # s: a /joint_states stamp this far after the previous aborts the motion (a clock jump, lost states)
     qos:
       joint_states: reliable     # reliable | best_effort (a driver publishing best effort)
-      poses: reliable            # /ball/pose and /cup/pose: reliable | best_effort (motion capture publishing best effort)
-    coupling:                    # a perceptually coupled DMP (weights with gains on /dmp/weights)
+      poses: auto                # /ball/pose and /cup/pose: reliable | best_effort | auto (the publishers' at start-up,
+                                 # best_effort - which takes either - when none is found)
+    coupling:                    # the poses a catch (config/catch.yaml) or a perceptually coupled DMP runs on
       perception: true           # take /ball/pose and /cup/pose; false: plain DMPs only (a coupled start is refused),
                                  # no pose takes in the control loop (the learner's embedded sim, when not coupled)
-      sync: same_stamp           # same_stamp (lockstep sim: the poses of the state's stamp) | latest (mocap at its own rate)
+      sync: auto                 # same_stamp (lockstep sim: the poses of the state's stamp) | latest (mocap at its own rate)
+                                 # | auto (same_stamp when the poses carry the starting state's stamp, else latest)
       wait: 1.0                  # s a state waits for its poses (same_stamp) before the movement is aborted
       max_age: 0.1               # s: latest poses stamped this long before the state abort the movement (a few
                                  # mocap frames lost to an occlusion or a loaded host are held over)
+    cup_source: mocap            # mocap (/cup/pose) | kinematics (the cup from the answered state's joints): for a catch
+                                 # or a coupled movement on a robot without cup mocap

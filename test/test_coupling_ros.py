@@ -28,7 +28,7 @@ def coupled():
 
 @pytest.fixture(scope="module")
 def shipped_graph():
-    g = ComposedGraph()
+    g = ComposedGraph(["-p", "dmp:catch.mode:=none"])           # coupled DMPs run without the catch
     g.robot.wait_for_robot(15)
     yield g
     g.close()
@@ -165,7 +165,7 @@ def test_the_learner_node_learns_a_coupled_dmp_as_learn_does_and_resumes(spawn, 
     assert bag.metadata("coupling")[0][1]["n_basis"] == "3"
     assert "/dmp/expected_perception" in bag.topics()
     child = spawn.exe("learner", "--ros-args", "-p", "episodes:=5", "-p", f"output_dir:={out2}",
-                      "-p", f"resume_from:={run / 'episodes'}")
+                      "-p", "evaluate_final:=false", "-p", f"resume_from:={run / 'episodes'}")
     assert child.wait(timeout=300) == 0, child.output()
     assert "expected perception" not in child.stdout()               # read from the bag
     (run2,) = [p for p in out2.iterdir() if p.is_dir()]
@@ -187,7 +187,7 @@ def test_a_dmp_node_without_perception_takes_no_poses_and_refuses_a_coupled_star
     from ballcup_ros.ros.clients.dmp_episode_client import RobotError, StartRefused
     from ballcup_ros.ros.interfaces import BALL_POSE, CUP_POSE
     assert not issubclass(StartRefused, RobotError)         # a configuration: not retried as a fault
-    g = ComposedGraph(["-p", "dmp:coupling.perception:=false"])
+    g = ComposedGraph(["-p", "dmp:coupling.perception:=false", "-p", "dmp:catch.mode:=none"])
     try:
         g.robot.wait_for_robot(15)
         dmp = g.node("dmp")

@@ -7,7 +7,7 @@ import pytest
 from ballcup_ros.task.episode import DirectRobot
 from ballcup_ros.sim.simulator import BallCupSim
 
-from _graph import ComposedGraph, dmp_file, graph  # noqa: F401 (fixtures)
+from _graph import SWING_S, ComposedGraph, dmp_file, graph  # noqa: F401 (fixtures)
 
 pytestmark = pytest.mark.ros
 
@@ -86,7 +86,7 @@ def test_start_reply_names_the_weights(graph, dmp_file):
     w = DMP.load(dmp_file).weights * 0.5
     rec = graph.robot.run(w)
     assert rec.info["start"]["weights_hash"] == weights_hash(w)
-    assert rec.info["start"]["duration"] == 3.0
+    assert rec.info["start"]["duration"] == SWING_S
     assert len(rec.info["start"]["start"]) == 7
 
 

@@ -69,7 +69,7 @@ def test_reset_seed_draws_what_rollout_seed_draws():
     for k in (3, 4):
         obs, info = env.reset(seed=k)
         _, reward, *_, step_info = env.step(zero)
-        expected = rollout(default_dmp(), seed=k)
+        expected = rollout(default_dmp(), seed=k, catch="model")   # the env's default
         assert reward == expected.reward
         assert step_info["episode_params"] == expected.record.info["episode_params"] == info["episode_params"]
         assert np.array_equal(obs[7:], expected.record.ball_pos[0])
@@ -105,8 +105,8 @@ def test_powers_run_through_the_episodic_env_reproduces_learn():
 def test_the_step_env_with_zero_residual_replays_the_episodic_episode():
     """The same runner: zero residual accelerations give the episodic env's reward for the
     imitated weights, bit for bit, at the step of its rim crossing, and the same record up to
-    the end of the episode."""
-    episodic = BallInCupEnv()
+    the end of the episode (the step env has no catch: the episodic env without it)."""
+    episodic = BallInCupEnv(catch="none")
     episodic.reset()
     _, expected, *_, info = episodic.step(np.zeros(episodic.action_space.shape))
     env = BallInCupStepEnv(residual=True)
@@ -255,10 +255,12 @@ def _child_result(spawn, code: str, timeout: float):
 def test_the_ros_env_returns_what_the_direct_env_returns(spawn):
     """BallInCupRos-v0 on the lockstep sim composed in a child process: the same observations
     and rewards as the direct environment for the same actions, bit for bit; a refused action
-    returns 0 with the reason and does not move the robot."""
+    returns 0 with the reason and does not move the robot. Without the catch: the cup's axis
+    travels as a quaternion, a bit off the simulator's own matrix, and a catch's rim crossing
+    makes the reward that sensitive (the trajectories with it are bit for bit: test_catch_ros.py)."""
     code = (
         "import json, numpy as np, gymnasium, ballcup_ros.envs\n"
-        "env = gymnasium.make('ballcup_ros/BallInCupRos-v0')\n"
+        "env = gymnasium.make('ballcup_ros/BallInCupRos-v0', catch='none')\n"
         "rng = np.random.default_rng(7)\n"
         "actions = [np.zeros(217), rng.normal(0.0, 30.0, 217)]\n"
         "bad = np.zeros(217); bad[93:124] = 30000.0\n"
@@ -270,7 +272,7 @@ def test_the_ros_env_returns_what_the_direct_env_returns(spawn):
         "env.close()\n"
         "print('RESULT ' + json.dumps(out))\n")
     got = _child_result(spawn, code, timeout=240)
-    direct = BallInCupEnv()
+    direct = BallInCupEnv(catch="none")
     rng = np.random.default_rng(7)
     actions = [np.zeros(217), rng.normal(0.0, 30.0, 217)]
     for a, g in zip(actions, got):

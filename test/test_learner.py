@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from _graph import dmp_file  # noqa: F401 (fixture)
+from _graph import SWING_TICKS, dmp_file  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.ros
 
@@ -100,7 +100,7 @@ def test_learner_bag_holds_every_episode_twice_and_decodes_independently(spawn, 
         for conn, _, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-    assert counts["/joint_states"] == counts["/ball/pose"] == counts["/cup/pose"] >= 3 * 2000
+    assert counts["/joint_states"] == counts["/ball/pose"] == counts["/cup/pose"] >= 3 * (SWING_TICKS - 1)
     assert counts["/learner/episode"] == 3
 
 

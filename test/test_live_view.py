@@ -201,11 +201,12 @@ def test_the_shipped_foxglove_layout_is_the_live_views():
 @pytest.mark.ros
 def test_the_learner_serves_its_episodes(spawn, tmp_path):
     """One episode of seed 3 with the live view on: a client receives it, and the return is the
-    golden direct-path figure bit for bit (the view is off the control path)."""
+    golden direct-path figure bit for bit (the view is off the control path; the golden run has
+    no catch)."""
     golden = json.loads((__import__("pathlib").Path(__file__).parent / "golden" / "golden.json").read_text())
     out = tmp_path / "runs"
     child = spawn.exe("learner", "--ros-args", "-p", "episodes:=1", "-p", "evaluate_final:=false",
-                      "-p", "seed:=3", "-p", "record:=false", "-p", "live_view:=true",
+                      "-p", "seed:=3", "-p", "record:=false", "-p", "live_view:=true", "-p", "catch.mode:=none",
                       "-p", "live_view.port:=0", "-p", f"output_dir:={out}")
     port = int(child.wait_for(r"live view \(Foxglove WebSocket\) on ws://127\.0\.0\.1:(\d+)", 40).group(1))
 

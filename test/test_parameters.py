@@ -12,10 +12,11 @@ from ballcup_ros.robot.description import ROBOT_SCHEMA
 from ballcup_ros.robot.dynamics import TORQUE_SCHEMA
 from ballcup_ros.ros.nodes import dmp_node, learner, relay, replay
 from ballcup_ros.sim.config import SIM_SCHEMA
+from ballcup_ros.task.catch.settings import CATCH_SCHEMA
 
 SCHEMAS = {"sim": SIM_SCHEMA, "torque": TORQUE_SCHEMA, "dmp": dmp_node.SCHEMA, "robot": ROBOT_SCHEMA,
            "learner": learner.SCHEMA, "relay": relay.SCHEMA, "replay": replay.SCHEMA,
-           "sarsa_learner": SARSA_SCHEMA}
+           "sarsa_learner": SARSA_SCHEMA, "catch": CATCH_SCHEMA}
 FILES = {"sarsa_learner": "sarsa.yaml"}
 #: parameters the user must give (their shipped default "" is refused on purpose)
 REQUIRED = {"replay": {"bag": "runs/x/episodes.mcap"}}

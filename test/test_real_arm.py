@@ -79,8 +79,8 @@ def _arm(spawn, env, tmp_path, *extra, name="arm"):
     return child, stats
 
 
-def _controllers(spawn, env, *dmp_params):
-    dmp_args = [a for p in dmp_params for a in ("-p", p)]
+def _controllers(spawn, env, *dmp_params, dmp_remaps=()):
+    dmp_args = [a for p in dmp_params for a in ("-p", p)] + [a for r in dmp_remaps for a in ("-r", r)]
     children = [spawn.exe("torque", "--ros-args", "-p", "timing:=realtime", env=env),
                 spawn.exe("dmp", *(["--ros-args", *dmp_args] if dmp_args else []), env=env)]
     for child in children:
@@ -188,10 +188,12 @@ def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, f
     """Model mismatch: every link 10 % heavier than the URDF says (and no cup or ball on the
     stand-in, its own motor inertia and friction): the shipped DMP (explored with a negligible
     sigma) runs to the end with no safety stop, and still tracks. The motion capture tracks
-    only the ball, on vrpn_mocap's topic, remapped for the learner."""
+    only the ball, on vrpn_mocap's topic, remapped for the learner and the dmp node, whose catch
+    takes the cup from the kinematics of each joint state (this stand-in's ball hangs at a fixed
+    drop below the cup and never flies: the catch measures it and never takes over)."""
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     arm, stats = _arm(spawn, env, tmp_path, "--mass-scale", "1.1", "--no-cup", "--ball-topic", "/vrpn_mocap/ball/pose")
-    controllers = _controllers(spawn, env)
+    controllers = _controllers(spawn, env, "cup_source:=kinematics", dmp_remaps=["/ball/pose:=/vrpn_mocap/ball/pose"])
     out = tmp_path / "runs"
     learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "cup_source:=auto",
                        remaps=["/ball/pose:=/vrpn_mocap/ball/pose"])
@@ -204,6 +206,9 @@ def test_ten_percent_heavier_links_track_without_a_safety_stop(spawn, ros_env, f
     from ballcup_ros.io.bag import BagReader
     bag = BagReader(_run_dir(out) / "episodes")
     assert bag.message_count("/ball/pose") > 300                # recorded under the graph's name
+    (episode,) = _records(bag, "episode")
+    catch = episode["catch"]
+    assert catch["mode"] == "model" and not catch["handed_off"] and 0.3 < catch["string_length"] < 0.5, catch
     torque = controllers[0].stderr()
     assert "safety stop" not in torque, torque
     rms = _tracking_rms(_run_dir(out) / "episodes")
@@ -223,7 +228,9 @@ def test_a_coupled_dmp_closes_the_loop_over_the_stand_ins_motion_capture(spawn, 
     from ballcup_ros.io.bag import BagReader
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     arm, stats = _arm(spawn, env, tmp_path)
-    controllers = _controllers(spawn, env, "coupling.sync:=latest", "qos.poses:=best_effort", *short_dmp[0])
+    # a coupled DMP closes the loop by its gains: the dmp node runs it without the catch
+    controllers = _controllers(spawn, env, "coupling.sync:=latest", "qos.poses:=best_effort", "catch.mode:=none",
+                               *short_dmp[0])
     out = tmp_path / "runs"
     learner = _learner(spawn, env, out, "episodes:=1", "sigma:=1e-9", "coupling.enabled:=true", *short_dmp[1],
                        "coupling.sigma:=1.0")

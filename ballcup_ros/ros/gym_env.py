@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
 
 from ballcup_ros.envs.episodic import DEFAULT_WEIGHT_BOUND, BallInCupEnv
 from ballcup_ros.envs.step import DEFAULT_FLOOR_HEIGHT, BallInCupStepEnv
@@ -44,6 +45,7 @@ from ballcup_ros.ros.clients.step_client import RosStepper
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.learner_support import operator_confirmation
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
+from ballcup_ros.task.catch.settings import catch_settings
 
 __all__ = ["BallInCupRosEnv", "BallInCupStepRosEnv", "RosGraph"]
 
@@ -58,11 +60,13 @@ class RosGraph:
     use_sim : bool
         Compose the simulated arm (lockstep) on a private DDS domain, or join the running graph
         on the environment's ``ROS_DOMAIN_ID``.
+    catch : CatchSettings, optional
+        The composed dmp node's catch (default its shipped one).
     """
 
     _composed: Optional["RosGraph"] = None
 
-    def __init__(self, use_sim: bool):
+    def __init__(self, use_sim: bool, catch=None):
         if use_sim and RosGraph._composed is not None:
             raise RuntimeError("an environment with use_sim=True is already open in this process (its "
                                "simulated graph would share the DDS domain): close it first, or use a "
@@ -79,7 +83,9 @@ class RosGraph:
             self.nodes.append(self.node)
             if self.use_sim:
                 own = {"use_global_arguments": False, "context": self.context}
-                self.nodes += [sim_node.make_node(**own), torque_node.make_node(**own), dmp_node.make_node(**own)]
+                catch_params = [] if catch is None else [Parameter(k, value=v) for k, v in catch.as_parameters().items()]
+                self.nodes += [sim_node.make_node(**own), torque_node.make_node(**own),
+                               dmp_node.make_node(**own, parameter_overrides=catch_params)]
             self.executor = EventsExecutor(context=self.context)
             for n in self.nodes:
                 self.executor.add_node(n)
@@ -114,9 +120,10 @@ class BallInCupRosEnv(BallInCupEnv):
         Compose the simulated arm (sim, torque, dmp nodes, lockstep) in this process on a
         private DDS domain (True), or use the running graph on the environment's
         ``ROS_DOMAIN_ID`` (False).
-    relative, weight_bound, dmp, crossing_offset, render_mode :
+    relative, weight_bound, dmp, crossing_offset, catch, render_mode :
         As :class:`~ballcup_ros.envs.episodic.BallInCupEnv`. ``dmp`` must be the one the dmp
-        node runs (its start, goal and duration; the shipped one by default).
+        node runs (its start, goal and duration; the shipped one by default); so must ``catch``
+        (with ``use_sim=False`` the running dmp node's catch is checked at every movement).
     robot_timeout : float
         s to wait for the robot's first joint states.
     episode_timeout : float
@@ -130,18 +137,20 @@ class BallInCupRosEnv(BallInCupEnv):
                  weight_bound: float = DEFAULT_WEIGHT_BOUND, dmp: Optional[DMP] = None,
                  crossing_offset: Optional[float] = None, render_mode: Optional[str] = None,
                  robot_timeout: float = 30.0, episode_timeout: float = 60.0,
-                 unattended: bool = False, unattended_wait: float = 10.0):
+                 unattended: bool = False, unattended_wait: float = 10.0, catch="model"):
         super().__init__(relative=relative, weight_bound=weight_bound, dmp=dmp,
-                         crossing_offset=crossing_offset, render_mode=render_mode)
+                         crossing_offset=crossing_offset, render_mode=render_mode, catch=catch)
         self.episode_timeout = float(episode_timeout)
         self.robot_model = robot_description()
         self.check = LimitCheck(self.dmp, self.robot_model)
-        self.graph = RosGraph(use_sim)
+        self.catch = catch_settings(catch)
+        self.graph = RosGraph(use_sim, self.catch)
         try:
             self.client = RosRobot(self.graph.node, self.graph.executor, self.robot_model.joint_names,
                                    self.dmp.n_basis, self.dmp.dt,
                                    confirm_reset=operator_confirmation(unattended, unattended_wait),
                                    cup_from_q=CupKinematics(robot=self.robot_model).rim_path)
+            self.client.expected_catch = self.catch
             self.client.wait_for_robot(robot_timeout)
         except BaseException:
             self.close()

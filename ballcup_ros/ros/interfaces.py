@@ -7,6 +7,7 @@ graph and the protocol of one episode are drawn in docs/architecture.md.
 from __future__ import annotations
 
 import hashlib
+import json
 import importlib
 import importlib.util
 
@@ -14,7 +15,7 @@ import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
            "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
-           "DMP_GOTO_START", "DMP_STOP", "NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
+           "DMP_GOTO_START", "DMP_STOP", "NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "START_NO_CATCH", "catch_hash", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash", "policy_hash"]
 
@@ -50,6 +51,9 @@ NO_STATE_YET = "no /joint_states received yet"
 START_NO_EXPECTED_YET = "coupled weights need a /dmp/expected_perception"
 #: how the dmp node refuses coupled weights when it takes no poses (a configuration, not a fault)
 START_NO_PERCEPTION = "coupled weights on a dmp node that takes no poses"
+#: how the dmp node refuses a movement its catch cannot run (coupled weights, a robot whose IK
+#: cannot keep the cup upright): a configuration, not a fault
+START_NO_CATCH = "the catch cannot run this movement"
 
 TOPIC_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -114,3 +118,10 @@ def policy_hash(rows: np.ndarray, expected=None) -> str:
     both = np.concatenate([np.ascontiguousarray(rows, dtype=np.float64).ravel(),
                            np.ascontiguousarray(expected, dtype=np.float64).ravel()])
     return weights_hash(both)
+
+
+def catch_hash(settings) -> str:
+    """Short content hash (12 hex digits) of catch settings (a CatchSettings): the ``dmp`` node
+    names the catch it runs by it in its ``/dmp/start`` answer, the learner checks it."""
+    text = json.dumps(settings.as_parameters(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]

@@ -45,6 +45,9 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
         "episode_params": info.get("reset", {}).get("episode_params"),
     }
     out.update({k: v for k, v in log.details.items() if k != "summary"})
+    catch = info.get("done", {}).get("catch") or info.get("catch")
+    if catch is not None:                    # the catch's facts: hand-off, plans, scaling, clips
+        out["catch"] = catch
     if "sarsa" in info:
         out["sarsa"] = info["sarsa"]
     if "robot" in info:                      # which robot of a batch ran it

@@ -48,8 +48,10 @@ from ballcup_ros.common.gc_pause import collection_paused
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import TrajectoryRejected, Violation
+from ballcup_ros.task.catch.settings import catch_settings
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET,
+    BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_CATCH,
+    START_NO_EXPECTED_YET, catch_hash,
     START_NO_PERCEPTION,
     policy_hash, weights_hash)
 from ballcup_ros.ros.clients.stream_decoding import KEYS, JointSample, decode_chunk
@@ -147,6 +149,8 @@ class RosRobot:
         self._watching = False                  # an episode's motion is active: watch silence
         self._sim_robot = False                 # /sim/reset has answered once: it is a sim
         self.no_state_wait = NO_STATE_WAIT      # s of asking /dmp/start again while the dmp node has no state
+        #: CatchSettings the dmp node must run (its /dmp/start names them); None: not checked
+        self.expected_catch = None
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
                            bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stateless_starts=0, stale_events=0,
                            foreign_movements=0)
@@ -638,6 +642,7 @@ class RosRobot:
                     self._wait_done(start_info["motion_id"], 2.0)
                 except RobotTimeout:
                     pass
+        self._check_catch(start_info)
         self.js_silence.arm()
         self._watching = True
         try:
@@ -659,6 +664,19 @@ class RosRobot:
             return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
         except StreamFault as exc:
             raise RobotError(f"episode data unusable: {exc}") from None
+
+    def _check_catch(self, start_info: dict) -> None:
+        """StartRefused (the movement stopped at once) when the dmp node runs another catch than
+        :attr:`expected_catch`: the policy learned is the DMP *and* its catch."""
+        if self.expected_catch is None:
+            return
+        want = catch_hash(self.expected_catch)
+        got = start_info.get("catch", catch_hash(catch_settings("none")))   # a dmp node without catch.*
+        if got != want:
+            self.stop_motion()
+            raise StartRefused(f"the dmp node runs another catch ({got}) than this learner ({want}: catch.mode "
+                               f"{self.expected_catch.mode}); start the dmp node with the learner's catch.* "
+                               "parameters")
 
     def stop_motion(self, timeout: float = 1.0) -> bool:
         """Abort the dmp node's active motion (/dmp/stop), best effort; True when one was stopped."""
@@ -693,6 +711,8 @@ class RosRobot:
                 if refused is None and reply.message.startswith(START_NO_EXPECTED_YET) and time.monotonic() < deadline:
                     self.executor.spin_once(timeout_sec=0.05)   # the latched perception is on its way
                     continue
+                if refused is None and reply.message.startswith(START_NO_CATCH):
+                    raise StartRefused(f"/dmp/start refused: {reply.message}")
                 if refused is None and reply.message.startswith(START_NO_PERCEPTION):
                     raise StartRefused(f"/dmp/start refused: {reply.message}; run the dmp node with "
                                        "coupling.perception:=true to learn a coupled DMP")

@@ -70,30 +70,36 @@ class PerceptionJoin:
         s: in "latest", a pose stamped this long before the state is too old.
     keep : int
         Samples kept per stream.
+    with_cup : bool
+        Pair the cup's samples too (False: the cup comes from the arm's kinematics, only the
+        ball is looked up; the lookup's cup entries are None).
     """
 
-    def __init__(self, sync: str = "same_stamp", max_age: float = 0.1, keep: int = 200):
+    def __init__(self, sync: str = "same_stamp", max_age: float = 0.1, keep: int = 200, with_cup: bool = True):
         if sync not in SYNC_MODES:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {sync!r}")
         self.sync = sync
         self.max_age_ns = int(round(float(max_age) * 1e9))
         self.ball, self.cup = PoseBuffer(keep), PoseBuffer(keep)
+        self.with_cup = bool(with_cup)
 
     def lookup(self, stamp_ns: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]]:
         """``(ball_pos (3,), cup_pos (3,), cup_quaternion (4,) w x y z, (ball stamp, cup stamp))``
-        for the state of ``stamp_ns``, or None when its samples are not here (yet)."""
+        for the state of ``stamp_ns``, or None when its samples are not here (yet); without
+        ``with_cup`` the cup's entries are None."""
+        buffers = (self.ball, self.cup) if self.with_cup else (self.ball,)
         if self.sync == "same_stamp":
-            b, c = self.ball.at(stamp_ns), self.cup.at(stamp_ns)
-            stamps = (stamp_ns, stamp_ns)
+            found = [(stamp_ns, buf.at(stamp_ns)) for buf in buffers]
         else:
-            found_b, found_c = self.ball.until(stamp_ns), self.cup.until(stamp_ns)
-            if found_b is None or found_c is None:
+            found = [buf.until(stamp_ns) for buf in buffers]
+            if any(f is None for f in found):
                 return None
-            (sb, b), (sc, c) = found_b, found_c
-            stamps = (sb, sc)
-        if b is None or c is None:
+        if any(pose is None for _, pose in found):
             return None
-        return np.array(b[:3]), np.array(c[:3]), np.array(c[3:]), stamps
+        (sb, b), (sc, c) = found if self.with_cup else (found[0], (None, None))
+        if c is None:
+            return np.array(b[:3]), None, None, (sb, None)
+        return np.array(b[:3]), np.array(c[:3]), np.array(c[3:]), (sb, sc)
 
     def too_old(self, stamp_ns: int, poses=None) -> Optional[str]:
         """In "latest": why the poses for ``stamp_ns`` are unusable (older than ``max_age``,
@@ -101,7 +107,7 @@ class PerceptionJoin:
         (the control tick then scans the buffers once)."""
         if poses is None:
             poses = self.lookup(stamp_ns)
-        names = ("/ball/pose", "/cup/pose")
+        names = ("/ball/pose", "/cup/pose") if self.with_cup else ("/ball/pose",)
         if poses is None:
             missing = [n for n, buf in zip(names, (self.ball, self.cup)) if buf.until(stamp_ns) is None]
             return f"no {missing[0] if missing else names[0]} sample stamped before the joint state's {stamp_ns} ns"

@@ -49,8 +49,18 @@ Parameters (config/dmp.yaml)
   the torque node's safety stop), state_timeout (s without /joint_states during a motion ->
   the motion is aborted, never resumed), max_stamp_step (s: a stamp step that long aborts the
   motion), qos.joint_states (reliable | best_effort: a driver publishing best effort),
-  qos.poses (likewise for /ball/pose and /cup/pose), coupling.perception (false: no pose
-  subscriptions, plain DMPs only), coupling.sync, coupling.wait, coupling.max_age
+  qos.poses (likewise for /ball/pose and /cup/pose, or auto), coupling.perception (false: no pose
+  subscriptions, plain DMPs only), coupling.sync, coupling.wait, coupling.max_age, cup_source;
+  catch.* (config/catch.yaml: the model-based catch, ballcup_ros.task.catch)
+
+The catch (``catch.mode:=model``, the default): a movement of plain weights runs the direct path's
+CatchingDMPSource on the poses paired with each state: the DMP's swing-up, then, once the string
+is slack and the ball's flight known, a smooth rim offset that brings the cup under the ball,
+planned within the limits (docs/catch.md). Its facts (hand-off, plans, scaling, clips) are in
+the movement's /dmp/done record under "catch"; /dmp/start names the catch's settings by a hash
+("catch"), which the learner checks. With stale poses during the flight the correction decays
+to the DMP's path and the movement goes on. ``catch.dry_run:=true`` computes and records the
+correction but streams the DMP's reference unchanged.
 
 Protocol: while a movement, a goto_start or the settle time after either is active, each
 /joint_states is answered by exactly one /dmp/reference with the same stamp; at start the
@@ -64,10 +74,12 @@ in realtime skip samples instead of stretching the movement. A motion whose stat
 state_timeout (wall clock) or whose stamps run backwards (the robot restarted) is aborted:
 /dmp/done carries "aborted": reason.
 
-Coupled movements (gains not all 0): each state is answered from the ball and cup poses
-that go with it (``coupling.sync``: ``same_stamp``, the lockstep sim's, the state waits up to
-``coupling.wait`` s for them; ``latest``, a real arm's motion capture, the newest samples at or
-before the state's stamp, at most ``coupling.max_age`` s older): the direct path's
+Coupled movements (gains not all 0) and the catch: each state is answered from the ball and cup
+poses that go with it (``coupling.sync``: ``same_stamp``, the lockstep sim's, the state waits up
+to ``coupling.wait`` s for them; ``latest``, a real arm's motion capture, the newest samples at or
+before the state's stamp, at most ``coupling.max_age`` s older; ``auto``, the default, picks
+same_stamp when the poses carry the stamp of the state a movement starts on), the cup from
+/cup/pose or the forward kinematics of the state (``cup_source``). For a coupled movement: the direct path's
 CoupledDMPSource computes the reference, guarded by the limits (positions less position_margin,
 velocities within velocity_margin of the limits). Poses missing longer, or too old, abort the motion. /dmp/start of a coupled
 policy without an expected perception of the movement's length is refused.
@@ -94,7 +106,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ballcup_ros.common import resources
-from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, one_of, positive
+from ballcup_ros.common.params import Param, ParameterError, in_range, load_defaults, non_negative, one_of, positive
 from ballcup_ros.io.monitor import SilenceDetector
 from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.motion.dmp import DMP
@@ -105,13 +117,19 @@ from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import SafetyLimits, TrajectoryRejected, check_trajectory
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START,
-    DMP_STOP, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_EXPECTED_YET, START_NO_PERCEPTION, policy_hash, weights_hash)
+    DMP_STOP, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_CATCH, START_NO_EXPECTED_YET, START_NO_PERCEPTION,
+    catch_hash, policy_hash, weights_hash)
 from ballcup_ros.ros.logic.motion_player import MotionPlayer
 from ballcup_ros.ros.logic.perception_join import SYNC_MODES, PerceptionJoin
 from ballcup_ros.ros.logic.policy_message import parse_expected, parse_policy
+from ballcup_ros.robot.kinematics import CupKinematics
+from ballcup_ros.task.catch.settings import CATCH_SCHEMA, catch_defaults, catch_settings
+from ballcup_ros.task.catch.source import CatchingDMPSource
 from ballcup_ros.task.coupled import N_FEATURES, CoupledDMPSource, CoupledPolicy, policy_rows
 from ballcup_ros.task.runner import Observation
-from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, qos, run, stamp_to_ns
+from ballcup_ros.ros.nodes._ros import (
+    Throttle, declare_and_validate, float64_field, qos, resolve_sensor_qos, run, stamp_to_ns)
+from rclpy.qos import ReliabilityPolicy
 
 SCHEMA = [
     Param("dmp_file", str, "path of a DMP file, or '' for the shipped initial DMP"),
@@ -128,17 +146,24 @@ SCHEMA = [
           "active motion (the reference, sampled by stamp, would skip ahead at once)", in_range(0.004, 10.0)),
     Param("qos.joint_states", str, "subscription reliability of /joint_states: reliable or best_effort",
           one_of("reliable", "best_effort")),
-    Param("qos.poses", str, "subscription reliability of /ball/pose and /cup/pose: reliable or best_effort",
-          one_of("reliable", "best_effort")),
+    Param("qos.poses", str, "subscription reliability of /ball/pose and /cup/pose: reliable, best_effort or "
+          "auto (the publishers' found at start-up; best_effort, which takes either, when none is)",
+          one_of("reliable", "best_effort", "auto")),
     Param("coupling.perception", bool, "take /ball/pose and /cup/pose (coupled movements need them; false: "
           "plain DMPs only, a coupled /dmp/start is refused, and no pose costs the control loop a take)"),
-    Param("coupling.sync", str, "how a coupled movement pairs poses with a state: same_stamp (lockstep "
-          "sim) or latest (motion capture at its own rate)", one_of(*SYNC_MODES)),
+    Param("coupling.sync", str, "how a catch or a coupled movement pairs poses with a state: same_stamp "
+          "(lockstep sim), latest (motion capture at its own rate) or auto (same_stamp when the poses "
+          "carry the stamp of the state the movement starts on, else latest)", one_of(*SYNC_MODES, "auto")),
     Param("coupling.wait", float, "s (wall clock) a state of a coupled movement waits for its poses "
           "(same_stamp) before the motion is aborted", in_range(0.01, 10.0)),
     Param("coupling.max_age", float, "s: in latest, poses stamped this long before the state abort "
           "the motion", in_range(0.001, 1.0)),
+    Param("cup_source", str, "where a catch or a coupled movement takes the cup from: mocap (/cup/pose) or "
+          "kinematics (forward kinematics of the joint state it answers)", one_of("mocap", "kinematics")),
 ]
+
+#: the catch's parameters (config/catch.yaml) are the dmp node's too
+NODE_SCHEMA = SCHEMA + CATCH_SCHEMA
 
 
 def load_dmp_file(path: str, n_joints: int = 7) -> tuple[DMP, str]:
@@ -161,7 +186,7 @@ class DmpNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__("dmp", **node_kwargs)
-        p = declare_and_validate(self, SCHEMA, "dmp")
+        p = declare_and_validate(self, NODE_SCHEMA, "dmp", defaults={**load_defaults("dmp"), **catch_defaults()})
         robot = robot_from_file(p["robot_config"])
         self.joint_names = robot.joint_names
         limits = robot.limits
@@ -183,17 +208,21 @@ class DmpNode(Node):
         self.silence = SilenceDetector(p["state_timeout"])
         self.weights = self.dmp.weights.copy()
         self.gains = None                   # (n_joints, 6, n_gain_basis) of a coupled policy
-        self._coupled = False               # coupled_weights, read per pose sample
+        #: which pose streams the loaded policy reads (decoded per sample): coupled weights both
+        #: (the cup unless it comes from the kinematics), the catch the ball
+        self._decoded = {"ball": False, "cup": False}
         self._recent_poses = []             # (bytes of the last samples, PoseBuffer) per stream
         self.expected = None                # (n_ticks, 6): its expected perception
         self.weights_seq, self.weights_digest = 0, weights_hash(self.weights)
-        self.perception = PerceptionJoin(p["coupling.sync"], p["coupling.max_age"])
+        self.sync = p["coupling.sync"]
+        self.perception = PerceptionJoin("same_stamp" if self.sync == "auto" else self.sync, p["coupling.max_age"],
+                                         with_cup=p["cup_source"] == "mocap")
         self.coupling_wait = p["coupling.wait"]
         self._pending = None                # (stamp ns, wall time) of a state waiting for its poses
         self._pose_stamps = None            # (ball, cup) stamps of the perception last answered
         self.latest = None          # (stamp_ns, header stamp msg, q)
         self.stats = dict(references=0, rejected_weights=0, rejected_states=0, motions=0,
-                          rejected_movements=0, aborted_motions=0, rejected_poses=0)
+                          rejected_movements=0, aborted_motions=0, rejected_poses=0, stale_pose_ticks=0)
         self._warn = Throttle(1.0)
         self._warn_weights = Throttle(1.0)
         self._warn_start = Throttle(1.0)
@@ -202,13 +231,25 @@ class DmpNode(Node):
         self.done_pub = self.create_publisher(String, DMP_DONE, qos("state"))
         self.create_subscription(Float64MultiArray, DMP_WEIGHTS, self._on_weights, qos("latched"))
         self.create_subscription(Float64MultiArray, DMP_EXPECTED_PERCEPTION, self._on_expected, qos("latched"))
-        pose_qos = qos("state") if p["qos.poses"] == "reliable" else qos("sensor")
+        pose_qos = qos("state") if self._pose_reliability(p["qos.poses"]) == "reliable" else qos("sensor")
         self.takes_poses = p["coupling.perception"]
+        self.catch = catch_settings({k: v for k, v in p.items() if k.startswith("catch.")})
+        if self.catch.active and not self.takes_poses:
+            raise ParameterError("catch.mode", self.catch.mode, "none with coupling.perception:=false (the "
+                                 "catch follows the ball on /ball/pose)")
+        if self.catch.active and len(self.catch.max_acceleration) != robot.n_joints:
+            raise ParameterError("catch.max_acceleration", list(self.catch.max_acceleration),
+                                 f"{robot.n_joints} values, one per joint of the robot")
+        self.cup_from_kinematics = p["cup_source"] == "kinematics"
+        self.kinematics = CupKinematics(self.dynamics) if (self.catch.active or self.cup_from_kinematics) else None
+        self._decoded = self._streams_needed()
         if self.takes_poses:
             # raw: a plain DMP's motions never look at the poses, so they cost only the take
             # (~3 us, not ~27 us for a typed one); decoded while coupled weights are loaded
-            self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper(self.perception.ball), pose_qos, raw=True)
-            self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper(self.perception.cup), pose_qos, raw=True)
+            self.create_subscription(PoseStamped, BALL_POSE, self._pose_keeper("ball", self.perception.ball),
+                                     pose_qos, raw=True)
+            self.create_subscription(PoseStamped, CUP_POSE, self._pose_keeper("cup", self.perception.cup),
+                                     pose_qos, raw=True)
         self.create_subscription(JointState, JOINT_STATES, self._on_state,
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_service(Trigger, DMP_START, self._on_start)
@@ -226,6 +267,26 @@ class DmpNode(Node):
             f"DMP ready: {self.dmp.n_joints} joints x {self.dmp.n_basis} basis, "
             f"{self.dmp.duration:.2f} s, from {self.dmp_file}")
 
+    def _pose_reliability(self, choice: str) -> str:
+        """``qos.poses`` resolved: ``auto`` takes the publishers' (0.5 s to find them), best effort
+        when there are none yet (a best-effort subscription matches publishers of either kind)."""
+        if choice != "auto":
+            return choice
+        found = resolve_sensor_qos(self, {BALL_POSE: "auto"}, wait=0.5)[BALL_POSE]
+        if "no publisher" in found[1]:
+            return "best_effort"
+        return "reliable" if found[0].reliability == ReliabilityPolicy.RELIABLE else "best_effort"
+
+    def _movement_sync(self) -> None:
+        """The poses of the movement starting now: the cup's only where its policy reads them;
+        ``coupling.sync`` with ``auto``: same_stamp when a ball pose carries the stamp of the
+        state it starts on (the lockstep sim), else latest."""
+        self.perception.with_cup = self._decoded["cup"]
+        if self.sync == "auto":
+            stamp = self.latest[0] if self.latest is not None else None
+            self.perception.sync = ("same_stamp" if stamp is not None and self.perception.ball.at(stamp) is not None
+                                    else "latest")
+
     @property
     def motion(self):
         """The active motion (:class:`~ballcup_ros.ros.logic.motion_player.Motion`) or None."""
@@ -239,12 +300,13 @@ class DmpNode(Node):
             self._reject_weights("/dmp/weights", exc)
             return
         self.weights, self.gains = w, gains
-        if self.coupled_weights and not self._coupled:
-            for recent, buffer in self._recent_poses:      # e.g. the reset state's poses
-                for data in recent:
+        needed = self._streams_needed()
+        for stream, recent, buffer in self._recent_poses:
+            if needed[stream] and not self._decoded[stream]:
+                for data in recent:                          # e.g. the reset state's poses
                     self._keep_pose(buffer, data)
                 recent.clear()
-        self._coupled = self.coupled_weights
+        self._decoded = needed
         self.weights_seq += 1
         self.weights_digest = weights_hash(policy_rows(w, gains))
 
@@ -264,12 +326,18 @@ class DmpNode(Node):
         """The loaded weights have coupling gains that are not all 0."""
         return self.gains is not None and bool(np.any(self.gains))
 
-    def _pose_keeper(self, buffer):
-        recent = deque(maxlen=16)           # the last samples' bytes, for weights turning coupled
-        self._recent_poses.append((recent, buffer))
+    def _streams_needed(self) -> dict:
+        """``{stream: decoded?}`` for the loaded weights (coupled or plain) and the catch."""
+        if self.coupled_weights:
+            return {"ball": True, "cup": not self.cup_from_kinematics}
+        return {"ball": self.catch.active, "cup": False}
+
+    def _pose_keeper(self, stream: str, buffer):
+        recent = deque(maxlen=16)           # the last samples' bytes, for a policy turning to read them
+        self._recent_poses.append((stream, recent, buffer))
 
         def keep(data: bytes):
-            if not self._coupled:
+            if not self._decoded[stream]:
                 recent.append(data)
                 return
             self._keep_pose(buffer, data)
@@ -324,9 +392,17 @@ class DmpNode(Node):
         poses = self.perception.lookup(stamp_ns)
         if self.perception.sync == "latest":
             fault = self.perception.too_old(stamp_ns, poses)
-            if fault is not None:
+            if fault is not None and not isinstance(self.player.motion.source, CatchingDMPSource):
                 self._abort(f"coupled movement without usable poses: {fault}")
                 return
+            if fault is not None:
+                # the catch sees its samples' age itself: the correction decays to the DMP's path,
+                # the movement goes on (the learner judges the episode's data by its own rules)
+                self.stats["stale_pose_ticks"] += 1
+                self._pending = None
+                if poses is None:
+                    self._answer(None)
+                    return
         if poses is None:
             return
         self._pending = None
@@ -337,7 +413,23 @@ class DmpNode(Node):
             self._answer(None)
             return
         self._pose_stamps = stamps
-        self._answer(Observation(self.latest[2], None, ball, cup, cup_quaternion=quaternion))
+        self._answer(self._observation(ball, cup, quaternion, stamps))
+
+    def _observation(self, ball, cup, quaternion, stamps) -> Observation:
+        """The state being answered with its poses and their capture times (s since the
+        movement's first state), the cup from the kinematics of the state where so set."""
+        q = self.latest[2]
+        motion = self.player.motion
+        first = motion.first if motion is not None and motion.first is not None else self.latest[0]
+        ball_time = (stamps[0] - first) * 1e-9
+        if isinstance(motion.source, CatchingDMPSource):
+            return Observation(q, None, ball, None, ball_time=ball_time)   # it takes the cup from q
+        if cup is None:
+            cup_pos, rot = self.kinematics.pose(q)
+            return Observation(q, None, ball, cup_pos, rot[:, 2].copy(), ball_time=ball_time,
+                               cup_time=(self.latest[0] - first) * 1e-9)
+        return Observation(q, None, ball, cup, cup_quaternion=quaternion, ball_time=ball_time,
+                           cup_time=(stamps[1] - first) * 1e-9)
 
     def _check_silence(self):
         if self._pending is not None and time.monotonic() - self._pending[1] > self.coupling_wait:
@@ -397,19 +489,21 @@ class DmpNode(Node):
             response.success, response.message = False, NO_STATE_YET
             return response
         self.dmp.weights = self.weights
-        source, refusal = self._coupled_source()
+        # a coupled movement is named by its weights, gains and expected perception together
+        digest = (policy_hash(policy_rows(self.weights, self.gains), self.expected) if self.coupled_weights
+                  else self.weights_digest)
+        traj = self.dmp.rollout()
+        violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
+                                      dynamics=self.dynamics)
+        # a coupled policy's refusals come first; a catch (its rim path: tens of ms) is built
+        # only for a movement within the limits
+        source, refusal = self._coupled_source() if (self.coupled_weights or not violations) else (None, None)
         if refusal is not None:
             self.stats["rejected_movements"] += 1
             if self._warn_start(refusal):
                 self.get_logger().error(f"/dmp/start refused: {refusal}")
             response.success, response.message = False, refusal
             return response
-        # a coupled movement is named by its weights, gains and expected perception together
-        digest = self.weights_digest if source is None else policy_hash(policy_rows(self.weights, self.gains),
-                                                                          self.expected)
-        traj = self.dmp.rollout()
-        violations = check_trajectory(traj[0], traj[1], traj[2], self.limits, qdd=traj[3],
-                                      dynamics=self.dynamics)
         if violations:
             self.stats["rejected_movements"] += 1
             reply = TrajectoryRejected(violations).as_dict()
@@ -423,22 +517,38 @@ class DmpNode(Node):
                 "n_basis": self.dmp.n_basis, "dt": self.dmp.dt,
                 "settle_time": self.player.settle_ticks * self.dmp.dt, "dmp_file": self.dmp_file,
                 "first_stamp_ns": None if self.latest is None else self.latest[0],
-                "coupled": source is not None}
+                "coupled": isinstance(source, CoupledDMPSource), "catch": catch_hash(self.catch)}
         self._begin("movement", traj, source, digest)
         response.success, response.message = True, json.dumps(info)
         return response
 
     def _coupled_source(self):
-        """(CoupledDMPSource begun, None) for coupled weights, (None, None) for plain ones (or
-        gains all 0: the same reference), (None, why) when the expected perception is missing."""
+        """(CoupledDMPSource begun, None) for coupled weights, (CatchingDMPSource begun, None) for
+        plain ones with the catch on, (None, None) for plain ones without it (or gains all 0: the
+        same reference), (None, why) when the expected perception is missing or coupled weights
+        meet a catch."""
         if not self.coupled_weights:
-            return None, None
+            if not self.catch.active:
+                return None, None
+            self._movement_sync()
+            _, q, qd, qdd = self.dmp.rollout()
+            try:
+                source = CatchingDMPSource(q, qd, qdd, self.player.settle_ticks, self.catch, self.kinematics,
+                                           self.limits, self.dmp.dt)
+            except ValueError as exc:          # a robot whose IK cannot hold the cup upright
+                return None, f"{START_NO_CATCH}: {exc}"
+            source.begin(self.latest[2])
+            return source, None
+        if self.catch.active:
+            return None, (f"{START_NO_CATCH}: coupled weights (learned coupling gains) and the catch together; "
+                          "run the dmp node with catch.mode:=none to run a coupled DMP")
         if not self.takes_poses:
             return None, f"{START_NO_PERCEPTION} (coupling.perception:=false): it runs plain DMPs only"
         n_move = self.dmp.n_steps + 1
         if self.expected is None or len(self.expected) != n_move:
             have = "none" if self.expected is None else f"{len(self.expected)} ticks"
             return None, f"{START_NO_EXPECTED_YET} of the movement's {n_move} ticks (have {have})"
+        self._movement_sync()
         gains = CouplingGains(*self.gains.shape, gains=self.gains)
         source = CoupledDMPSource(CoupledPolicy(self.dmp.copy(), gains, self.expected),
                                   self.player.settle_ticks, limits=self.limits)

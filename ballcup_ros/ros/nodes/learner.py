@@ -45,7 +45,16 @@ Parameters (config/learner.yaml)
   the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
   and unattended_wait (a real arm without an operator), batch (see below), record, resume_from (a bag of an
   earlier run: continue it; see below), live_view, live_view.port, live_view.host (a Foxglove
-  WebSocket server of the run: ballcup_ros.ros.live_view)
+  WebSocket server of the run: ballcup_ros.ros.live_view); catch.* (config/catch.yaml, below)
+
+Catch (``catch.mode``: model, the default, or none): the policy learned is the DMP's swing-up
+followed by the dmp node's model-based catch of the ball in flight (ballcup_ros.task.catch,
+docs/catch.md); PoWER learns the weights with the catch in the loop, the reward unchanged. The
+embedded dmp node runs the learner's catch.* parameters; a running graph's dmp node must run the
+same (its /dmp/start names them by a hash: another catch ends the run, saying so). The bag holds
+a ``catch`` record of the settings and each episode record the catch's facts. A resumed run keeps
+the catch it was learned with (a bag without one: none); a different one given is refused. With
+coupling.enabled the catch is none unless given (then refused: the two are not combined).
 
 Time: an episode is assembled by stamps (ballcup_ros.task.timeline): the joint
 states' stamps are its time line, whatever clock the driver uses; ball and cup poses, at
@@ -122,8 +131,8 @@ from ballcup_ros.io.reporting import Progress, plot_episode_paths, plot_learning
 from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
 from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_class
 from ballcup_ros.learning.resume import (
-    COUPLING_RECORD, RESUMED_RECORD, ResumeError, coupling_record, load_resume_point, resume_optimizer,
-    resumed_record, state_record)
+    CATCH_RECORD, COUPLING_RECORD, RESUMED_RECORD, ResumeError, catch_record, coupling_record,
+    load_resume_point, resume_optimizer, resumed_record, state_record)
 from ballcup_ros.motion.coupling import CouplingGains
 from ballcup_ros.robot.description import ROBOT_CONFIG, robot_from_file
 from ballcup_ros.robot.kinematics import CupKinematics
@@ -140,6 +149,8 @@ from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.logic.operator import OperatorAbsent
 from ballcup_ros.ros.namespacing import frame_prefix, remap_arguments, robot_namespace
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
+from ballcup_ros.task.catch.policy import CatchingPolicy
+from ballcup_ros.task.catch.settings import CATCH_SCHEMA, catch_defaults, catch_settings
 from ballcup_ros.task.coupled import N_FEATURES, CoupledPolicy, expected_perception
 from ballcup_ros.ros.nodes._ros import (
     QOS_CHOICES, SignalWatch, _wants_help, declare_and_validate, init_rclpy, qos, stray_arguments, teardown)
@@ -191,6 +202,10 @@ SCHEMA = [
     Param("resume_from", str, "bag of an earlier run to continue, '' = a new run"),
     *live_view_parameters,
 ]
+
+#: the catch's parameters (config/catch.yaml) are the learner's too: its embedded dmp node runs them,
+#: a real arm's dmp node must run the same (checked at every /dmp/start)
+NODE_SCHEMA = SCHEMA + CATCH_SCHEMA
 
 def optimizer_options(params: dict) -> dict:
     """The optimizer's options from the flat validated parameters: ``sigma``,
@@ -299,8 +314,23 @@ def validate_parameters(node):
     :func:`_resume_point`); ParameterError for a bad value, an unusable ``dmp_file`` (missing,
     unreadable, not one row per joint of the robot, beyond the joint limits), an unusable
     ``resume_from`` or an ``output_dir`` that cannot be written."""
-    params = declare_and_validate(node, SCHEMA, "learner")
+    params = declare_and_validate(node, NODE_SCHEMA, "learner", defaults={**load_defaults("learner"), **catch_defaults()})
     point = _resume_point(params)
+    if point is not None:
+        # a resumed run keeps its catch (a bag without one: catch none); one set on the command line must agree
+        given = {k for k in (getattr(node, "_parameter_overrides", None) or {}) if k.startswith("catch.")}
+        recorded = point.catch.as_parameters()
+        differ = [k for k in sorted(given) if params[k] != recorded[k]]
+        if differ:
+            raise ParameterError(differ[0], params[differ[0]], f"{recorded[differ[0]]!r}, the catch of the run "
+                                 f"resumed from {params['resume_from']} (a run resumes with its own catch)")
+        params.update(recorded)
+    elif params["coupling.enabled"] and "catch.mode" not in (getattr(node, "_parameter_overrides", None) or {}):
+        params["catch.mode"] = "none"        # learned coupling gains close the loop their own way
+    catch = catch_settings({k: v for k, v in params.items() if k.startswith("catch.")})
+    if catch.active and params["coupling.enabled"]:
+        raise ParameterError("catch.mode", catch.mode, "none with coupling.enabled:=true (learned coupling gains "
+                             "and the model-based catch are refused together)")
     credit = params.get("power.credit", json.loads(params["options"]).get("credit"))   # resumed: in options
     if params["coupling.enabled"] and params["algorithm"] == "power" and credit == "time":
         raise ParameterError("coupling.enabled", True, "false with power.credit time (the gains have no "
@@ -353,13 +383,16 @@ def embedded_robot(params: dict, dmp_path: str, namespace: str = "") -> list:
         return []
     own = {"use_global_arguments": False, "cli_args": remap_arguments(namespace)}
     robot_config = [Parameter("robot_config", value=params["robot_config"])]
-    # a plain run's dmp node takes no poses: two takes per control tick fewer (~10 % of an episode)
-    perception = Parameter("coupling.perception", value=bool(params["coupling.enabled"]))
+    catch = [Parameter(k, value=v) for k, v in params.items() if k.startswith("catch.")]
+    # a run without coupling or catch: the dmp node takes no poses, two takes per control tick
+    # fewer (~10 % of an episode)
+    needs_poses = bool(params["coupling.enabled"]) or params["catch.mode"] != "none"
+    perception = Parameter("coupling.perception", value=needs_poses)
     frames = [Parameter("scene.frame_prefix", value=frame_prefix(namespace))] if namespace else []
     return [sim_node.make_node(**own, parameter_overrides=[*robot_config, *frames]),
             torque_node.make_node(**own, parameter_overrides=robot_config),
             dmp_node.make_node(**own, parameter_overrides=[*robot_config, Parameter("dmp_file", value=dmp_path),
-                                                          perception])]
+                                                          perception, *catch])]
 
 
 class RobotSlot(NamedTuple):
@@ -409,6 +442,7 @@ class LearnerRun:
         self.log = node.get_logger()
         self.seed, self.algorithm = params["seed"], params["algorithm"]
         self.options = optimizer_options(params)
+        self.catch = catch_settings({k: v for k, v in params.items() if k.startswith("catch.")})
         self.done = 0 if point is None else point.n_episodes
         self.robot_model = robot_from_file(params["robot_config"])
         self.confirm = operator_confirmation(params["unattended"], params["unattended_wait"],
@@ -427,6 +461,7 @@ class LearnerRun:
             for n, ex in ([(s.node, s.executor) for s in self.slots] or [(node, executor)])]
         for client in self.clients:
             client.should_stop = lambda: stop["flag"]
+            client.expected_catch = self.catch
         #: {namespace: (executor, episode client)} of every robot (None: the one robot of batch 1)
         self.robots = ({s.namespace: (s.executor, c) for s, c in zip(self.slots, self.clients)}
                        or {None: (executor, self.clients[0])})
@@ -458,6 +493,8 @@ class LearnerRun:
                 return 1
         optimizer, _ = optimizer_class(self.algorithm).for_learning(
             dmp=self.dmp, rng=np.random.default_rng(self.seed), **self.options)
+        if self.catch.active:               # the policy: the DMP's swing-up and the dmp node's catch
+            self.dmp = CatchingPolicy(self.dmp, self.catch)
         if self.point is not None:
             try:
                 resume_optimizer(optimizer, self.point)
@@ -564,6 +601,8 @@ class LearnerRun:
         self.writer = BagWriter(self.run_dir / "episodes", metadata=meta)   # a rosbag2 bag folder
         if isinstance(self.dmp, CoupledPolicy):
             self.writer.write_metadata(COUPLING_RECORD, coupling_record(self.dmp))
+        if self.catch.active:
+            self.writer.write_metadata(CATCH_RECORD, catch_record(self.catch))
         if point is not None:
             self.writer.write_metadata(RESUMED_RECORD, resumed_record(point))
         wait_for = [t for t in STREAMED if not (t == CUP_POSE and self.client.cup_source == "kinematics")]

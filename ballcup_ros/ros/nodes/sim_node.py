@@ -49,7 +49,10 @@ Parameters (config/sim.yaml; ``--ros-args -p name:=value`` or ``--params-file``)
                               ``robot_0/`` for robot 0 of several sharing /tf)
 
 Time: every message of one step carries the same stamp (/tf and /scene/markers too: in hardware
-mode the stamp of that tick's /joint_states, published or lost). Stamps and /clock never run
+mode the stamp of that tick's /joint_states, published or lost), but for a ball or cup sample
+captured earlier (the ``perturbation.pose_delay_max`` / ``pose_loss`` of sim.yaml: late, or held
+over a lost one), which keeps the stamp of its capture as motion capture stamps it (a dmp node
+pairing poses by equal stamps then waits: use ``coupling.sync:=latest`` with those). Stamps and /clock never run
 backwards: the clock goes on across resets (the episode's start time is in the reset reply).
 Hardware mode (``mode:=hardware``, the realtime timer and hold, both timers on the steady clock)
 times its messages as a real arm driver and motion capture would, with ``hardware.*``:
@@ -282,7 +285,10 @@ class SimNode(Node):
         stamp = ns_to_stamp(stamp_ns, out=js.header.stamp)
         self._js_q[:], self._js_qd[:], self._js_effort[:] = sim.q, sim.qd, sim.effort
         ball, cup = self._ball, self._cup
-        ball.header.stamp = cup.header.stamp = stamp
+        captured = sim.measured_pose_step
+        # motion capture stamps a sample when it is taken: a late or held-over one keeps its stamp
+        ball.header.stamp = cup.header.stamp = (stamp if captured == sim.steps
+                                                else ns_to_stamp(self.clock.now_ns(captured)))
         b = sim.measured_ball_pos
         ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = b[0], b[1], b[2]
         c = sim.measured_cup_pos
