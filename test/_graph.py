@@ -19,11 +19,18 @@ def swing_dmp(amplitude=None, duration=3.0, n_basis=31) -> DMP:
     return DMP(7, n_basis, duration, 0.002).fit(t, q)
 
 
+#: s of the swing the graph tests run (``dmp_file``): what they check does not need the shipped
+#: 4 s movement, and each episode over topics is a quarter shorter
+SWING_S = 2.0
+#: ticks of one episode of it: the movement, the dmp node's 1 s settle time, the state it ends on
+SWING_TICKS = int(round((SWING_S + 1.0) / 0.002)) + 1
+
+
 @pytest.fixture(scope="module")
 def dmp_file(tmp_path_factory):
-    """The swing DMP saved to a file (for ``-p dmp_file:=...``), once per test module."""
+    """The swing DMP (``SWING_S``) saved to a file (for ``-p dmp_file:=...``), once per test module."""
     path = tmp_path_factory.mktemp("dmp") / "swing.yaml"
-    swing_dmp().save(path)
+    swing_dmp(duration=SWING_S).save(path)
     return path
 
 

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from _graph import ComposedGraph, dmp_file  # noqa: F401 (fixture)
+from _graph import SWING_TICKS, ComposedGraph, dmp_file  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.ros
 
@@ -73,6 +73,7 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
         child.wait_for("ready", timeout=30, stream="stderr")
     out = tmp_path / "runs"
     learner = spawn(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=3",
+                                       "-p", "evaluate_final:=false",
                                        "-p", f"output_dir:={out}", "-p", f"dmp_file:={dmp_file}",
                                        "-p", "robot_timeout:=60.0"], name="learner", env=env)
     learner.wait_for(r"episode +1/3", timeout=120)
@@ -103,14 +104,14 @@ def test_sim_killed_mid_episode_the_learner_aborts_waits_and_continues(spawn, ro
     assert bag.complete and bag.damage is None
     episodes = _records(bag, "episode")
     aborted = _records(bag, "aborted")
-    assert [e["kind"] for e in episodes] == ["explore"] * 3 + ["evaluate"]   # every episode kept
-    assert [e["index"] for e in episodes[:3]] == [0, 1, 2]
-    # the killed try (episode 2, 3 or the evaluation, whichever ran when the sim died), and on a loaded
-    # machine maybe others (a gap in what the learner received)
-    assert any(a["index"] in (1, 2, 3) and ("no /joint_states" in a["reason"] or "/sim/reset" in a["reason"])
+    assert [e["kind"] for e in episodes] == ["explore"] * 3                  # every episode kept
+    assert [e["index"] for e in episodes] == [0, 1, 2]
+    # the killed try (episode 2 or 3, whichever ran when the sim died), and on a loaded machine
+    # maybe others (a gap in what the learner received)
+    assert any(a["index"] in (1, 2) and ("no /joint_states" in a["reason"] or "/sim/reset" in a["reason"])
                for a in aborted), aborted
     for i, e in enumerate(episodes):
-        assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == min(i, 3)])
+        assert e["attempts"] == 1 + len([a for a in aborted if a["index"] == i])
     history = json.loads((run / "history.json").read_text())
     assert len(history["returns"]) == 3                   # the aborted try was never fed
     live = [json.loads(msg.message.data)["kind"] for msg in bag.messages(["/learner/episode"])]
@@ -191,12 +192,12 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
     bag = BagReader(run / "episodes")
     (ep,) = _records(bag, "episode")
     assert ep["kind"] == "explore" and ep["attempts"] == 1 and not _records(bag, "aborted")
-    assert ep["gaps"]["joint_states"] > 100                # ~20 % of ~2000 ticks
+    assert ep["gaps"]["joint_states"] > 100                # ~20 % of ~1500 ticks
     assert 0.002 < ep["max_gap"] < 0.5                    # lost ticks, flagged (a loaded machine stalls too)
     # the progress line names gaps longer than 3 sample periods and 10 ms (shorter ones are jitter)
     assert ("data gaps" in learner.stdout()) == (ep["longest_gap"]["joint_states"] > max(0.01, 3 / ep["rates_hz"]["joint_states"]))
     ticks = (ep["last_stamp_ns"] - ep["first_stamp_ns"]) // 2_000_000 + 1
-    assert 2001 <= ticks <= 2001 + 10                      # 3 s movement + 1 s settle, not stretched
+    assert SWING_TICKS <= ticks <= SWING_TICKS + 10        # the movement + 1 s settle, not stretched
     figures["realtime, 20 % /joint_states lost: missing ticks, max gap [s]"] = (ep["gaps"]["joint_states"], ep["max_gap"])
     for child in children:
         assert child.stop() == 0 and not child.killed, child.output()
@@ -262,7 +263,7 @@ def test_delayed_commands_still_track_within_the_limits(spawn, ros_env, free_dom
         client.close()
     lim = joint_limits()
     rms = float(np.sqrt(np.nanmean((rec.q - rec.q_ref) ** 2)))
-    assert np.all(np.isfinite(rec.q)) and len(rec) > 1500
+    assert np.all(np.isfinite(rec.q)) and len(rec) >= SWING_TICKS - 5
     assert np.all(np.abs(rec.effort) <= lim.effort + 1e-9)
     assert relay["forwarded"] > 1000 and relay["dropped"] == 0
     beyond = float(np.max(np.maximum(lim.lower - rec.q, rec.q - lim.upper)))

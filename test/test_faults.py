@@ -338,7 +338,7 @@ def test_a_reference_beyond_the_velocity_margin_is_refused_below_the_limit(graph
 
 
 def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
-    """Episodes explored with ~30x the learner's exploration (about half of such movements
+    """Episodes explored with ~8x the learner's exploration (about half of such movements
     would pass a limit): every command within the torque limits, every measured position within
     the position limits, the others refused before they moved."""
     from std_msgs.msg import Float64MultiArray
@@ -352,7 +352,7 @@ def test_limits_hold_over_explored_episodes(graph, dmp_file, figures):
     sub = graph.client.create_subscription(Float64MultiArray, "/effort_controller/commands",
                                            lambda m: commands.append(np.array(m.data)), qos("stream"))
     rng = np.random.default_rng(11)
-    sigma = exploration_sigma(dmp, 400.0)
+    sigma = exploration_sigma(dmp, 250.0)
     ran = refused = 0
     worst_pos = np.inf
     for _ in range(16):

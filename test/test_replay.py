@@ -23,7 +23,7 @@ from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
 from _bags import write_episode_bag as _write_bag
-from _graph import dmp_file  # noqa: F401 (fixture)
+from _graph import SWING_TICKS, dmp_file  # noqa: F401 (fixture)
 from ballcup_ros.io import replay
 from ballcup_ros.io.bag import BagReader
 
@@ -198,7 +198,7 @@ def test_resimulating_this_simulators_bag_departs_by_nothing(learned):
     r = BagReader(bag)
     deps = replay.resimulate(r, replay.list_episodes(r)[:2])
     for d in deps:
-        assert d.ticks > 2000 and d.max_m < 1e-9 and d.rms_m < 1e-9, str(d)
+        assert d.ticks >= SWING_TICKS - 1 and d.max_m < 1e-9 and d.rms_m < 1e-9, str(d)
         assert d.resimulated_return == d.recorded_return
     child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "episode:=1",
                                 "-p", "resimulate:=true"), capture_output=True, text=True,

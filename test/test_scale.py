@@ -162,7 +162,7 @@ def test_the_local_ray_listens_on_loopback_only(local_ray):
 def test_learning_runs_on_ray_are_bit_for_bit_the_same_jobs_run_serially(local_ray, tmp_path):
     """eNAC's least squares sum differently on two BLAS threads (this process) than on one (a Ray
     worker) from its first update on (episode 11 here): the sweep runs every job on one thread."""
-    jobs = [learning_job(a, s, 12) for a in ("power", "enac") for s in (0, 1)]
+    jobs = [learning_job(a, s, 12, catch="none") for a in ("power", "enac") for s in (0, 1)]   # the DMP alone: quicker
     serial = run_sweep(learning_run, jobs, serial=True, stream=_quiet())
     on_ray = run_sweep(learning_run, jobs, journal=tmp_path / "j.jsonl", stream=_quiet())
     drop = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]  # noqa: E731
@@ -347,12 +347,13 @@ def test_learner_runs_side_by_side_in_ray_workers_each_on_a_ros_domain_of_its_ow
     from ballcup_ros.learning.loop import learn
     from ballcup_ros.ros.sweep_jobs import learner_job, learner_run
     seeds = (4, 5)
-    results = run_sweep(learner_run, [learner_job(s, 2, evaluate_final=False, record=False) for s in seeds],
-                        stream=_quiet())
+    # the DMP alone: what is tested is the domains, not the catch (quicker episodes)
+    results = run_sweep(learner_run, [learner_job(s, 2, evaluate_final=False, record=False, **{"catch.mode": "none"})
+                                      for s in seeds], stream=_quiet())
     domains = [r["domain"] for r in results]
     assert len(set(domains)) == 2 and str(domains[0]) != os.environ.get("ROS_DOMAIN_ID"), domains
     for seed, r in zip(seeds, results):
-        assert r["returns"] == learn(2, seed=seed, evaluate_final=False).returns.tolist()
+        assert r["returns"] == learn(2, seed=seed, evaluate_final=False, catch="none").returns.tolist()
 
 
 @pytest.mark.parametrize("address, loopback", [
