@@ -42,6 +42,22 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         g.close()
 
 
+def test_a_stalled_lockstep_sim_is_kicked_while_recording(tmp_path):
+    """A lockstep sim with nobody answering its states stalls after each one (as it does when
+    one command is lost to discovery): teach_in resets it whenever the states stay away for
+    0.5 s, during the recording too, so the recording is not empty."""
+    from ballcup_ros.ros.nodes import sim_node, teach_in
+    g = ComposedGraph(factories=[sim_node.make_node])
+    try:
+        params = dict(teach_in.DEFAULTS, output=str(tmp_path / "kicked.mcap"), duration=2.6,
+                      timeout=10.0, torque_node="")
+        path = teach_in.record(g.client, g.executor, params, lambda: False, out=sys.stderr)
+        r = BagReader(path)
+        assert int(r.metadata("teach_in")[0][1]["messages/joint_states"]) >= 1
+    finally:
+        g.close()
+
+
 @pytest.mark.realtime
 def test_teach_in_executable_on_the_console(spawn, ros_env, free_domain_id, tmp_path):
     import subprocess

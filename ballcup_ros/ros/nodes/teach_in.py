@@ -8,9 +8,10 @@ Subscribes (recorded as they arrive, CDR bytes as received; QoS stream)
 Services used
   /<torque_node>/set_parameters  rcl_interfaces/srv/SetParameters  ``mode`` := gravity_comp at the
                               start, := restore_mode at the end (also after Ctrl-C or an error)
-  /sim/reset                  std_srvs/Trigger              optional: called when no /joint_states arrive
-                              for 0.5 s (then every 2 s until they do): a lockstep sim waits for a
-                              command before it publishes
+  /sim/reset                  std_srvs/Trigger              optional: called whenever no /joint_states
+                              have come for 0.5 s, before or during the recording (then every 2 s
+                              until they do): a lockstep sim waits for a command before it publishes,
+                              and stalls if a command is lost while discovery is still under way
 Parameters (``--ros-args -p name:=value``)
   output        str    the bag to write (default ``demonstration.mcap``); written as
                        ``<output>.partial`` and renamed when complete
@@ -187,26 +188,33 @@ def set_mode(node, executor, torque_node: str, mode: str, timeout: float) -> Non
 
 
 class LockstepKick:
-    """A lockstep sim publishes only after a reset or a step. While no /joint_states come,
-    call /sim/reset (where it exists) once the state has been missing for 0.5 s, and again
-    every 2 s: it publishes the state, and in gravity_comp the torque node then answers
-    every state, so the sim runs."""
+    """A lockstep sim publishes only after a reset or a step, and stalls if one command is
+    lost (its subscription not yet matched to the torque node's publisher). Whenever no
+    /joint_states have come for ``quiet`` s, call /sim/reset (where it exists), and again
+    every ``every`` s while they stay away: it publishes the state, and in gravity_comp the
+    torque node answers every state, so the sim runs. Without /sim/reset (a real arm) it
+    does nothing."""
 
-    def __init__(self, node):
-        self._trigger = Trigger
+    def __init__(self, node, quiet: float = 0.5, every: float = 2.0):
         self.client = node.create_client(Trigger, "/sim/reset")
         self.node = node
-        self._start = time.monotonic()
-        self._last = None
+        self.quiet, self.every = quiet, every
+        self._last_state = time.monotonic()
+        self._last_call = None
         self.calls = 0
+
+    def saw_state(self) -> None:
+        self._last_state = time.monotonic()
 
     def __call__(self) -> None:
         now = time.monotonic()
-        if now - self._start < 0.5 or (self._last is not None and now - self._last < 2.0):
+        if now - self._last_state < self.quiet:
+            return
+        if self._last_call is not None and now - self._last_call < self.every:
             return
         if self.client.service_is_ready():
-            self.client.call_async(self._trigger.Request())
-            self._last = now
+            self.client.call_async(Trigger.Request())
+            self._last_call = now
             self.calls += 1
 
     def close(self) -> None:
@@ -245,24 +253,20 @@ class _Console:
         self.closed = True
 
 
-def _wait_for_states(node, executor, got: dict, timeout: float, stop) -> None:
+def _wait_for_states(executor, got: dict, timeout: float, stop, kick) -> None:
     """Spin until the first /joint_states (kicking a lockstep sim); TeachInError after timeout."""
-    kick = LockstepKick(node)
     deadline = time.monotonic() + timeout
-    try:
-        while got["js"] == 0:
-            if time.monotonic() > deadline:
-                raise TeachInError(f"no /joint_states within {timeout:.1f} s: is the robot (or the "
-                                   "sim node) running on this ROS domain?")
-            if stop():
-                raise KeyboardInterrupt
-            kick()
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        kick.close()
+    while got["js"] == 0:
+        if time.monotonic() > deadline:
+            raise TeachInError(f"no /joint_states within {timeout:.1f} s: is the robot (or the "
+                               "sim node) running on this ROS domain?")
+        if stop():
+            raise KeyboardInterrupt
+        kick()
+        executor.spin_once(timeout_sec=0.05)
 
 
-def _wait_for_start(executor, stop, out):
+def _wait_for_start(executor, stop, out, kick):
     """With a console: wait for the first Enter and return the console; None without one."""
     console = _Console()
     print("[teach_in] press Enter to START recording (Ctrl-C to abort)", file=out, flush=True)
@@ -272,16 +276,18 @@ def _wait_for_start(executor, stop, out):
                                "for unattended recording)")
         if stop():
             raise KeyboardInterrupt
+        kick()
         executor.spin_once(timeout_sec=0.05)
     return console
 
 
-def _record_until_done(node, executor, console, duration: float, stop) -> None:
+def _record_until_done(node, executor, console, duration: float, stop, kick) -> None:
     """Spin while recording: until the second Enter (console) or for ``duration`` s."""
     t0 = node.get_clock().now().nanoseconds
     while True:
         if stop():
             raise KeyboardInterrupt
+        kick()
         executor.spin_once(timeout_sec=0.02)
         if console is not None:
             if console.presses >= 2 or console.closed:
@@ -301,8 +307,11 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
     if JOINT_STATES not in recorder.types:
         raise ParameterError("topics", params["topics"], "a list that includes /joint_states")
 
+    kick = LockstepKick(node)
+
     def count_js(_data):
         got["js"] += 1
+        kick.saw_state()
     node.create_subscription(message_class(KNOWN_TYPES[JOINT_STATES]), JOINT_STATES, count_js,
                              qos("stream"), raw=True)
     torque, timeout = params["torque_node"], params["timeout"]
@@ -312,8 +321,8 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
             set_mode(node, executor, torque, "gravity_comp", timeout)
             switched = True
             print(f"[teach_in] {torque}: mode = gravity_comp - the arm can be moved by hand", file=out)
-        _wait_for_states(node, executor, got, timeout, stop)
-        console = _wait_for_start(executor, stop, out) if params["duration"] <= 0 else None
+        _wait_for_states(executor, got, timeout, stop, kick)
+        console = _wait_for_start(executor, stop, out, kick) if params["duration"] <= 0 else None
         meta = {"tool": "teach_in", "output": str(params["output"]),
                 "topics": ",".join(params["topics"]), "duration": repr(params["duration"]),
                 "torque_node": torque, "joint_names": ",".join(robot_description().joint_names),
@@ -322,7 +331,7 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
         t0 = node.get_clock().now().nanoseconds
         print("[teach_in] RECORDING - move the arm; press Enter to STOP" if console is not None else
               f"[teach_in] RECORDING for {params['duration']:.2f} s", file=out, flush=True)
-        _record_until_done(node, executor, console, params["duration"], stop)
+        _record_until_done(node, executor, console, params["duration"], stop, kick)
         t1 = node.get_clock().now().nanoseconds
         counts = dict(recorder.counts)
         if counts.get(JOINT_STATES, 0) == 0:
@@ -334,6 +343,7 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
               + (f" (not present: {', '.join(missing)})" if missing else ""), file=out, flush=True)
         return path
     finally:
+        kick.close()
         if path is None:
             recorder.stop(keep=False)
         if switched:
