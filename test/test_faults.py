@@ -534,3 +534,47 @@ def test_short_soak_has_no_failures(free_domain_id, figures):
         assert r["rss_end_mb"] - r["rss_start_mb"] < 300
     figures["short soak (direct, topics): RSS growth [MB]"] = (
         round(direct["rss_end_mb"] - direct["rss_start_mb"], 1), round(topics["rss_end_mb"] - topics["rss_start_mb"], 1))
+
+
+def test_a_jump_of_the_measured_posture_is_held_where_it_is_not_dragged_back():
+    """The realtime torque node holding a posture (the watchdog, no fresh reference) gets a state
+    0.3 rad away, as after a simulator's reset: it holds the posture measured now (the torque
+    that holds a posture at rest there), never the computed torque that drags the arm back;
+    a reference answering a state from before the jump is dropped, a newer one is tracked."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from ballcup_ros.ros.nodes import torque_node
+    ctx = Context()
+    rclpy.init(args=[], context=ctx)
+    try:
+        node = torque_node.make_node(context=ctx, parameter_overrides=[Parameter("timing", value="realtime")])
+        sent = []
+        node._publish = lambda tau: sent.append(node.ctrl.saturate(np.asarray(tau, dtype=float))[0])
+        zero = np.zeros(7)
+        a = np.array([0.0, 0.5, 0.0, 1.2, 0.0, 0.3, 0.0])
+        b = a.copy()
+        b[3] -= 0.3
+        node._on_reference(_ref(pos=a, stamp_ns=1_000_000))
+        for k in range(1, 200):                           # the reference goes stale: the watchdog holds a
+            node._on_state(_js(pos=a, stamp_ns=k * 2_000_000))
+        hold_a = node.ctrl.saturate(node.ctrl.computed_torque(a, zero, a, zero, zero, saturate=False))[0]
+        np.testing.assert_allclose(sent[-1], hold_a)
+        node._on_state(_js(pos=b, stamp_ns=400_000_000))   # teleported
+        hold_b = node.ctrl.saturate(node.ctrl.computed_torque(b, zero, b, zero, zero, saturate=False))[0]
+        drag = node.ctrl.saturate(node.ctrl.computed_torque(b, zero, a, zero, zero, saturate=False))[0]
+        np.testing.assert_allclose(sent[-1], hold_b)
+        assert np.abs(drag - hold_b).max() > 10.0            # what holding the old posture would send
+        assert node.stats["posture_jumps"] == 1
+        node._on_reference(_ref(pos=a, stamp_ns=398_000_000))          # answers a state before the jump
+        node._on_state(_js(pos=b, stamp_ns=402_000_000))
+        np.testing.assert_allclose(sent[-1], hold_b)
+        c = b + 0.01
+        node._on_reference(_ref(pos=c, stamp_ns=402_000_000))          # the next movement's
+        node._on_state(_js(pos=b, stamp_ns=404_000_000))
+        track = node.ctrl.saturate(node.ctrl.computed_torque(b, zero, c, zero, zero, saturate=False))[0]
+        np.testing.assert_allclose(sent[-1], track)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

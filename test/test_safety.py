@@ -12,7 +12,7 @@ from ballcup_ros.task.episode import DirectRobot, default_dmp
 from ballcup_ros.learning.loop import LearningLoop
 from ballcup_ros.io.monitor import SilenceDetector, gap_summary, may_hold_nonfinite, may_hold_nonfinite_each
 from ballcup_ros.robot.description import joint_limits
-from ballcup_ros.robot.safety import (ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
+from ballcup_ros.robot.safety import (PostureJump, ReferenceGuard, SafetyLimits, StateGuard, TrajectoryRejected,
                                 check_dmp, check_trajectory)
 
 
@@ -427,3 +427,21 @@ def test_state_guard_trips_beyond_a_limit_and_resumes_at_rest_inside(limits):
     assert "wam_j4 position" in guard(out, slow)
     assert guard(out, slow) is not None and guard.trips == 2   # at rest, but outside
     assert guard(q, slow) is None
+
+
+def test_posture_jump_tells_a_teleport_from_the_fastest_motion_within_the_limits(limits):
+    """A state that moved each joint at twice its velocity limit over the time since the last
+    one is still motion; 0.1 rad in 2 ms on the slowest joint (25 x its limit) is a jump;
+    a lost state (10 ms) allows ten times the displacement."""
+    jump = PostureJump(limits)
+    q = np.zeros(7)
+    assert not jump(0, q)                                   # the first state: nothing to compare
+    fast = q + 1.9 * limits.velocity * 0.002                # just under 2 x the limit for 2 ms
+    assert not jump(2_000_000, fast)
+    moved = fast.copy()
+    moved[1] += 0.1
+    assert jump(4_000_000, moved)
+    assert not jump(14_000_000, moved + 1.9 * limits.velocity * 0.010)
+    assert not jump(16_000_000, moved + 1.9 * limits.velocity * 0.010 + 0.015)   # noise, within tolerance
+    with pytest.raises(ValueError, match="tolerance"):
+        PostureJump(limits, tolerance=0.0)

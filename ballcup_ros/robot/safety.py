@@ -280,6 +280,39 @@ class StateGuard:
         return self.tripped
 
 
+class PostureJump:
+    """Tells a measured posture that no motion within the velocity limits reaches from the
+    previous one: the arm was moved by something else (a simulator's reset, a re-homed
+    encoder), and a controller holding or tracking the posture from before must not drag it
+    back at full gain.
+
+    A state jumped when a joint moved more than ``2 * velocity limit * dt + tolerance`` since the
+    previous state, ``dt`` the time between their stamps.
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+        ``velocity`` (n,) rad/s.
+    tolerance : float
+        rad, above sensor noise.
+    """
+
+    def __init__(self, limits: SafetyLimits, tolerance: float = 0.02):
+        if not tolerance > 0:
+            raise ValueError(f"tolerance must be > 0 rad, got {tolerance!r}")
+        self._v2 = 2.0 * np.asarray(limits.velocity, dtype=float)
+        self.tolerance = float(tolerance)
+        self._last = None               # (stamp ns, q)
+
+    def __call__(self, stamp_ns: int, q: np.ndarray) -> bool:
+        """Update with a state's stamp (ns) and measured ``q`` (n,) rad; True when it jumped."""
+        last, self._last = self._last, (int(stamp_ns), np.array(q, dtype=float))
+        if last is None:
+            return False
+        dt = max(int(stamp_ns) - last[0], 0) * 1e-9
+        return bool(np.any(np.abs(self._last[1] - last[1]) > self._v2 * dt + self.tolerance))
+
+
 class LimitCheck:
     """The robot's limits applied to explored weights before they are sent: the DMP's rollout
     against the position limits less ``position_margin``, ``velocity_margin`` of the velocity

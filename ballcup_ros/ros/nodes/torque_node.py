@@ -33,7 +33,11 @@ velocity limits (counted as "guarded", throttled warning); torques are saturated
 URDF effort limits. In realtime, a measured speed beyond a velocity limit or a position beyond a
 position limit (ballcup_ros.robot.safety.StateGuard) makes the node brake - gravity compensation and
 damping, tau = g(q) - kd qd - until every joint is below 10 % of its velocity limit and inside
-its limits (counted as "safety_stops", error logged).
+its limits (counted as "safety_stops", error logged). A measured posture that no motion within
+the velocity limits reaches from the previous state (ballcup_ros.robot.safety.PostureJump: a
+simulator's reset, a re-homed encoder) is held where it is now, and references answering
+states from before it are dropped: the arm is never dragged back to where it was (counted as
+"posture_jumps", warning logged).
 
 usage: ros2 run ballcup_ros torque [--ros-args ...]   |   python -m ballcup_ros torque
 """
@@ -54,7 +58,7 @@ from ballcup_ros.common.params import ParameterError
 from ballcup_ros.robot.description import robot_from_file
 from ballcup_ros.robot.dynamics import TORQUE_SCHEMA, InverseDynamics, load_torque_config
 from ballcup_ros.robot.joint_map import JointStateMapper
-from ballcup_ros.robot.safety import ReferenceGuard, SafetyLimits, StateGuard
+from ballcup_ros.robot.safety import PostureJump, ReferenceGuard, SafetyLimits, StateGuard
 from ballcup_ros.ros.interfaces import DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES
 from ballcup_ros.ros.logic.stamp_join import StampJoin
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, qos, run, stamp_to_ns
@@ -78,13 +82,16 @@ class TorqueNode(Node):
         limits = SafetyLimits.from_urdf(robot.urdf_path, margin=p["position_margin"])
         self.guard = ReferenceGuard(limits)
         self.state_guard = StateGuard(limits)
+        self.jump = PostureJump(limits)
+        self._jump_ns = -1          # stamp of the last state that jumped (realtime)
         self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
                           clipped=0, no_state_for_reference=0, watchdog_holds=0,
-                          guarded=0, safety_stops=0)
+                          guarded=0, safety_stops=0, posture_jumps=0)
         self.join = StampJoin(depth=50)     # stamp -> (q, qd) and stamp -> reference
         self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
         self._hold = None           # posture held by the watchdog
-        self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard", "stop")}
+        self._warn = {k: Throttle(1.0) for k in ("state", "reference", "clip", "watchdog", "guard", "stop",
+                                                 "jump")}
         self.pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
                                          qos("state"))
         self._cmd = Float64MultiArray()
@@ -142,7 +149,7 @@ class TorqueNode(Node):
 
     def _on_reference(self, msg):
         ref = self._parse_reference(msg)
-        if ref is None:
+        if ref is None or ref[0] < self._jump_ns:       # none, or it answers a state from before a jump
             return
         self._ref = ref
         if self.mode != "computed" or self.timing != "lockstep":
@@ -194,6 +201,11 @@ class TorqueNode(Node):
 
     # -- realtime: zero-order hold + watchdog --------------------------------------
     def _realtime(self, stamp, q, qd):
+        if self.jump(stamp, q):
+            self.stats["posture_jumps"] += 1
+            self._jump_ns, self._ref, self._hold = stamp, None, None
+            if self._warn["jump"]():
+                self.get_logger().warn("the measured posture jumped (a reset?): holding it where it is now")
         tripped = self.state_guard.tripped
         reason = self.state_guard(q, qd)
         if reason is not None:
