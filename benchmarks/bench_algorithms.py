@@ -47,7 +47,7 @@ EVAL_SEED0 = 10_000
 TUNING_FILE = DOCS / "figures" / "algorithms_tuning.json"
 
 
-def perturbed_success_rate(policy, n_eval: int, perturbation=None) -> float:
+def perturbed_success_rate(policy, n_eval: int, perturbation=None, seed0: int = EVAL_SEED0) -> float:
     """Share of ``n_eval`` perturbed episodes (perturbation seeds EVAL_SEED0 + j) a policy
     catches: the shipped DMP with weights ``policy`` (n_joints, n_basis), or a policy itself
     (a DMP or a CoupledPolicy, e.g. ``History.policy``). ``perturbation``: a sim configuration
@@ -63,7 +63,7 @@ def perturbed_success_rate(policy, n_eval: int, perturbation=None) -> float:
     caught = 0
     for j in range(n_eval):
         sim = BallCupSim(perturbation or {"perturbation": {"enabled": True}},
-                         rng=np.random.default_rng(EVAL_SEED0 + j))
+                         rng=np.random.default_rng(seed0 + j))
         robot = DirectRobot(sim)
         try:
             caught += evaluate(robot.run(dmp), robot.cup_geometry).success
@@ -78,7 +78,8 @@ def one_run(job):
     algorithm, seed, episodes, options, n_eval = job
     from ballcup_ros.learning.loop import learn
     t0 = time.perf_counter()
-    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, **options)
+    # the algorithms compared on the DMP alone (open loop), as docs/algorithms.md was measured
+    h = learn(episodes=episodes, seed=seed, algorithm=algorithm, evaluate_final=False, catch="none", **options)
     rate = perturbed_success_rate(h.weights, n_eval)
     return {"algorithm": algorithm, "seed": seed, "options": options,
             "returns": h.returns.tolist(), "successes": h.successes.astype(int).tolist(),

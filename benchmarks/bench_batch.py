@@ -33,7 +33,8 @@ MARKER = "<!-- bench_batch:end -->"
 def one_run(seed, episodes, k, workers):
     from ballcup_ros.learning.loop import learn
     t0 = time.perf_counter()
-    h = learn(episodes=episodes, seed=seed, batch=k, workers=workers, evaluate_final=False)
+    # the DMP alone (open loop), as docs/scale.md was measured
+    h = learn(episodes=episodes, seed=seed, batch=k, workers=workers, evaluate_final=False, catch="none")
     wall = time.perf_counter() - t0
     digest = hashlib.sha256(np.asarray(h.returns, dtype=np.float64).tobytes()).hexdigest()[:16]
     return {"seed": seed, "batch": k, "workers": workers, "wall_time": wall, "episodes_per_s": episodes / wall,

@@ -1,11 +1,13 @@
 """The learner against the sim's hardware-like mode, side by side with the lockstep simulator.
 
-    .venv/bin/python benchmarks/bench_hardware.py [--episodes 40] [--seed 0]
+    .venv/bin/python benchmarks/bench_hardware.py [--episodes 40] [--seed 0] [--catch model|none]
 
-Brings up ``control_graph`` with ``sim:mode:=hardware`` (joint-state stamps from the node's
+Brings up ``sim`` with ``mode:=hardware``, ``torque`` and ``dmp`` each in its own process (``--graph
+composed``: ``control_graph``, the three in one) (joint-state stamps from the node's
 clock with jitter, ball and cup poses at 200 Hz on their own timer, 3 ms late, best effort,
-1 % lost) and ``torque:timing:=realtime``, and runs ``learner --ros-args -p use_sim:=false``
-on it from the shipped demonstration's DMP, in real time, on a private ROS domain. In the same
+1 % lost), the torque node with ``timing:=realtime``, and runs ``learner --ros-args -p use_sim:=false``
+on it from the shipped demonstration's DMP, in real time, on a private ROS domain, the dmp node's
+and the learner's ``catch.mode`` as ``--catch`` says (the default: the model-based catch). In the same
 run it learns the same seed on the lockstep simulator (the direct path, which is bit-identical
 to lockstep over topics) for the side-by-side curve. Then for 10 of the hardware run's
 explored weight sets (evenly spread over the run) it replays the weights on the lockstep sim
@@ -47,33 +49,47 @@ def _wait_for(path: Path, text: str, count: int, timeout: float, proc) -> None:
     raise RuntimeError(f"timed out waiting for {count} x {text!r} in {path}")
 
 
-def hardware_run(episodes: int, seed: int, out: Path) -> Path:
-    """The learner over the hardware-like sim; returns the run's bag."""
+def hardware_run(episodes: int, seed: int, out: Path, catch: str, graph: str) -> tuple[Path, int]:
+    """The learner over the hardware-like sim; returns the run's bag and the torque node's safety
+    stops. ``graph``: ``separate`` (sim, torque and dmp each in its own process, as a real arm's
+    driver is) or ``composed`` (``control_graph``: the three in one process and one executor)."""
     from ballcup_ros.ros.dds import apply_dds_defaults
     apply_dds_defaults(private_domain=True)
     env = dict(os.environ)
     py = [sys.executable, "-m", "ballcup_ros"]
     out.mkdir(parents=True, exist_ok=True)
-    graph_log = out / "control_graph.log"
-    with open(graph_log, "w") as log:
-        graph = _spawn([*py, "control_graph", "--ros-args", "-p", "sim:mode:=hardware",
-                        "-p", "torque:timing:=realtime"], env, log)
+    if graph == "composed":
+        commands = {"control_graph": ["control_graph", "--ros-args", "-p", "sim:mode:=hardware",
+                                      "-p", "torque:timing:=realtime", "-p", f"dmp:catch.mode:={catch}"]}
+    else:
+        commands = {"sim": ["sim", "--ros-args", "-p", "mode:=hardware"],
+                    "torque": ["torque", "--ros-args", "-p", "timing:=realtime"],
+                    "dmp": ["dmp", "--ros-args", "-p", f"catch.mode:={catch}"]}
+    nodes = {}
     try:
-        _wait_for(graph_log, "ready", 3, 60, graph)
+        for name, argv in commands.items():
+            with open(out / f"{name}.log", "w") as log:
+                nodes[name] = _spawn([*py, *argv], env, log)
+        for name, proc in nodes.items():
+            _wait_for(out / f"{name}.log", "ready", 3 if name == "control_graph" else 1, 60, proc)
         learner = subprocess.run([*py, "learner", "--ros-args", "-p", "use_sim:=false",
                                   "-p", f"episodes:={episodes}", "-p", f"seed:={seed}",
-                                  "-p", "evaluate_final:=false", "-p", f"output_dir:={out / 'runs'}"],
+                                  "-p", "evaluate_final:=false", "-p", f"catch.mode:={catch}",
+                                  "-p", f"output_dir:={out / 'runs'}"],
                                  env=env, stdin=subprocess.DEVNULL, timeout=60 * episodes + 300)
         if learner.returncode != 0:
             raise RuntimeError(f"the learner exited {learner.returncode}")
     finally:
-        graph.terminate()
-        try:
-            graph.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            graph.kill()
+        for proc in nodes.values():
+            proc.terminate()
+        for proc in nodes.values():
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    stops = sum((out / f"{name}.log").read_text(errors="replace").count("safety stop") for name in commands)
     (run,) = sorted((out / "runs").iterdir())[-1:]
-    return run / "episodes"
+    return run / "episodes", stops
 
 
 def episode_records(bag: Path) -> list[dict]:
@@ -82,12 +98,13 @@ def episode_records(bag: Path) -> list[dict]:
     return [{k: json.loads(v) for k, v in values.items()} for _, values in reader.metadata("episode")]
 
 
-def lockstep_replay(weights, crossing_offset: float):
+def lockstep_replay(weights, crossing_offset: float, catch: str):
     """(miss distance or None, success) of weights on the lockstep simulator (direct path)."""
+    from ballcup_ros.task.catch.policy import with_catch
     from ballcup_ros.task.episode import default_dmp, rollout
     dmp = default_dmp()
     dmp.weights = np.asarray(weights, dtype=float).reshape(dmp.n_joints, dmp.n_basis)
-    result = rollout(dmp, crossing_offset=crossing_offset)
+    result = rollout(with_catch(dmp, catch), crossing_offset=crossing_offset)
     return result.miss_distance, bool(result.success)
 
 
@@ -101,6 +118,9 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pairs", type=int, default=10, help="weight sets compared with the lockstep sim")
+    ap.add_argument("--catch", default="model", choices=("model", "none"), help="catch.mode on both robots")
+    ap.add_argument("--graph", default="separate", choices=("separate", "composed"),
+                    help="sim, torque and dmp in their own processes, or composed in control_graph")
     args = ap.parse_args(argv)
     from ballcup_ros.common.params import load_defaults
     from ballcup_ros.learning.loop import learn
@@ -108,11 +128,11 @@ def main(argv=None) -> int:
     offset = float(load_defaults("learner")["crossing_offset"])
     work = ROOT / "runs" / f"bench_hardware-{dt.datetime.now():%Y%m%d-%H%M%S}"
     t0 = time.monotonic()
-    bag = hardware_run(args.episodes, args.seed, work)
+    bag, stops = hardware_run(args.episodes, args.seed, work, args.catch, args.graph)
     hw_wall = time.monotonic() - t0
     eps = [e for e in episode_records(bag) if e.get("kind") == "explore"]
     t1 = time.monotonic()
-    direct = learn(args.episodes, seed=args.seed, evaluate_final=False)
+    direct = learn(args.episodes, seed=args.seed, evaluate_final=False, catch=args.catch)
     direct_wall = time.monotonic() - t1
     hw_returns = np.array([e["return"] for e in eps])
     hw_success = np.array([bool(e["success"]) for e in eps])
@@ -120,7 +140,7 @@ def main(argv=None) -> int:
     pairs = []
     for i in picks:
         e = eps[i]
-        miss_lock, success_lock = lockstep_replay(e["weights"], offset)
+        miss_lock, success_lock = lockstep_replay(e["weights"], offset, args.catch)
         pairs.append({"episode": int(e["index"]) + 1, "miss_hardware": e["miss_distance"],
                       "miss_lockstep": miss_lock, "success_hardware": bool(e["success"]),
                       "success_lockstep": success_lock})
@@ -129,7 +149,8 @@ def main(argv=None) -> int:
     agree = sum(p["success_hardware"] == p["success_lockstep"] for p in pairs)
     stream = {k: [e[k] for e in eps if e.get(k)] for k in ("rates_hz", "longest_gap", "stale_samples")}
     result = {
-        "episodes": len(eps), "seed": args.seed,
+        "episodes": len(eps), "seed": args.seed, "catch": args.catch, "graph": args.graph,
+        "safety_stops": stops,
         "first_catch_hardware": first_catch(hw_success),
         "first_catch_lockstep": first_catch(direct.successes),
         "catches_hardware": int(hw_success.sum()), "catches_lockstep": int(np.sum(direct.successes)),
@@ -147,7 +168,8 @@ def main(argv=None) -> int:
     }
     out_json = ROOT / "docs" / "hardware_mode.json"
     earlier = json.loads(out_json.read_text()).get("runs", []) if out_json.exists() else []
-    keys = ("measured", "first_catch_hardware", "first_catch_lockstep", "catches_hardware",
+    earlier = [x for x in earlier if "catch" in x]      # runs before the torque node held a reset's posture
+    keys = ("measured", "catch", "graph", "safety_stops", "first_catch_hardware", "first_catch_lockstep", "catches_hardware",
             "median_miss_difference_m", "outcome_agrees", "aborted_tries")
     result["runs"] = [*earlier, {k: result[k] for k in keys}]     # run-to-run spread, real time
     out_json.write_text(json.dumps(result, indent=1))
@@ -184,7 +206,7 @@ def _write_md(r: dict) -> None:
         f"| {p['episode']} | {_cm(p['miss_hardware'])} | {_cm(p['miss_lockstep'])} | "
         f"{'catch' if p['success_hardware'] else 'miss'} | {'catch' if p['success_lockstep'] else 'miss'} |"
         for p in r["pairs"])
-    runs = "\n".join(f"| {x['measured']} | {x['first_catch_hardware']} | {x['first_catch_lockstep']} | "
+    runs = "\n".join(f"| {x['measured']} | {x['catch']} | {x['graph']} | {x['safety_stops']} | {x['first_catch_hardware']} | {x['first_catch_lockstep']} | "
                      f"{x['catches_hardware']} | {_cm(x['median_miss_difference_m'])} | {x['outcome_agrees']} of "
                      f"{len(r['pairs'])} | {x['aborted_tries']} |" for x in r.get("runs", []))
     text = f"""# The learner on a hardware-like robot
@@ -192,11 +214,12 @@ def _write_md(r: dict) -> None:
 Measured {r['measured']} with `{r['command'].strip()}` (2 cores; real time, so it takes
 minutes). One seed, one run: the curves part after a few episodes because different outcomes
 steer the optimizer differently, so the first catch of one run says little more than "it learns".
+Both robots run with `catch.mode: {r['catch']}` (`docs/catch.md`; `--catch none` for the DMP alone).
 
 The sim's `mode:=hardware` (`config/sim.yaml`, `hardware.*`) behaves like a real arm's driver
 and motion capture: `/joint_states` stamped by the node's clock with 0.2 ms jitter, `/ball/pose`
 and `/cup/pose` at 200 Hz on their own timer, 3 ms late, best effort, 1 % of them lost; the
-torque node runs `timing:=realtime` (zero-order hold, watchdog). The learner (`use_sim:=false`,
+torque node runs `timing:=realtime` (zero-order hold, watchdog). This run: {'sim, torque and dmp each in its own process' if r['graph'] == 'separate' else 'sim, torque and dmp composed in one process (`control_graph`)'}, {r['safety_stops']} safety stops of the torque node. The learner (`use_sim:=false`,
 `qos.*:=auto`) assembles each episode by time (`ballcup_ros.task.timeline`): the joint states'
 stamps are the time line and the poses are interpolated onto it.
 
@@ -224,9 +247,15 @@ a crossing on both), and the catch outcome agrees on {r['outcome_agrees']} of {l
 
 **Every run of this benchmark** (real time, so each differs):
 
-| measured | first catch, hardware-like | first catch, lockstep | catches (hardware-like) | median miss difference | outcome agrees | aborted tries |
-|---|---|---|---|---|---|---|
+| measured | catch | nodes | torque node safety stops | first catch, hardware-like | first catch, lockstep | catches (hardware-like) | median miss difference | outcome agrees | aborted tries |
+|---|---|---|---|---|---|---|---|---|---|
 {runs}
+
+With the three nodes composed in one process (`--graph composed`) the sim's 500 Hz timer
+shares one executor with the dmp node, whose ticks that commit a catch plan take up to ~2 ms: the
+sim then steps late while its stamps follow the wall clock, the reference runs ahead of the arm,
+and the torque node brakes when the arm races to catch up. Run a hardware-like sim as its own
+process, as a real arm's driver is.
 
 The differences come from real-time control: the torque node holds the latest reference
 (zero-order hold) instead of answering each state with the reference of its own stamp, and the

@@ -42,7 +42,14 @@ LEARN_SIM_SEED0 = 20_000
 #: variant name -> (coupled, rollouts per sample)
 VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3),
             "plain+gains": (True, 1), "plain+gains/s30": (True, 1), "plain/re2": (False, 1),
-            "plain/re3": (False, 1)}
+            "plain/re3": (False, 1), "plain+catch": (False, 1), "catch": (False, 1)}
+#: variants with the model-based catch (ballcup_ros.task.catch): (catch while learning, catch when
+#: evaluated); the rest learn and run without one (catch "none", the DMP alone)
+CATCH = {"plain+catch": ("none", "model"), "catch": ("model", "model")}
+#: the perturbation draws the catch's parameters were tuned on (config/catch.yaml), with the final
+#: policy of ``learn(100, seed=10, catch="none")``: 10000..10019 of the shipped and the harder set,
+#: the string lengths 0.38..0.43 m, test/test_catch.py's 30000..30019; held-out draws start here
+HELD_OUT_SEED0 = 40_000
 #: the variants of ``--quick``: one of each kind of mechanism
 QUICK_VARIANTS = ("plain", "coupled/k3", "plain/re2")
 #: variants that re-run PoWER's best stored rollout every m-th episode (``reevaluate_every=m``)
@@ -60,7 +67,9 @@ def one_run(job):
     from ballcup_ros.sim.config import HARDER_PERTURBATION
     from ballcup_ros.sim.simulator import BallCupSim
     from ballcup_ros.task.episode import DirectRobot, evaluate
+    from ballcup_ros.task.catch.policy import with_catch
     coupled, k = VARIANTS[variant]
+    learn_catch, eval_catch = CATCH.get(variant, ("none", "none"))
     t0 = time.perf_counter()
     sim = (BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(LEARN_SIM_SEED0 + seed))
            if perturbed else BallCupSim())
@@ -71,16 +80,59 @@ def one_run(job):
         h.successes = np.concatenate([first.successes, h.successes])     # both stages, in order
     else:
         h = learn(episodes=episodes, seed=seed, sim=sim, evaluate_final=False, coupling=coupled or None,
-                  rollouts_per_sample=k, reevaluate_every=REEVALUATE.get(variant, 0))
+                  rollouts_per_sample=k, reevaluate_every=REEVALUATE.get(variant, 0),
+                  catch=None if coupled else learn_catch)
+    policy = h.policy if coupled else with_catch(h.policy, eval_catch)
     robot = DirectRobot(BallCupSim())
-    nominal = bool(evaluate(robot.run(h.policy), robot.cup_geometry).success)
-    return {"seed": seed, "perturbed": perturbed, "variant": variant, "episodes": episodes, "eval": n_eval,
-            "successes": h.successes.astype(int).tolist(),
-            "first_catch": h.first_catch, "regular_success": h.regular_success,
-            "nominal_success": nominal, "eval_success_rate": perturbed_success_rate(h.policy, n_eval),
-            "eval_hard_success_rate": perturbed_success_rate(h.policy, n_eval, HARDER_PERTURBATION),
-            "policy_params": h.policy.params_flat.tolist(),
-            "wall_time": time.perf_counter() - t0}
+    nominal = bool(evaluate(robot.run(policy), robot.cup_geometry).success)
+    out = {"seed": seed, "perturbed": perturbed, "variant": variant, "episodes": episodes, "eval": n_eval,
+           "successes": h.successes.astype(int).tolist(),
+           "first_catch": h.first_catch, "regular_success": h.regular_success,
+           "nominal_success": nominal, "eval_success_rate": perturbed_success_rate(policy, n_eval),
+           "eval_hard_success_rate": perturbed_success_rate(policy, n_eval, HARDER_PERTURBATION),
+           "policy_params": h.policy.params_flat.tolist(),
+           "wall_time": time.perf_counter() - t0}
+    out.update(held_out_rates(policy, n_eval))
+    return out
+
+
+def held_out_rates(policy, n_eval: int) -> dict:
+    """Catch rates of ``policy`` on draws the catch was not tuned on (HELD_OUT_SEED0..) of the
+    shipped and the harder set; with a catch, its facts over those episodes too: the episodes
+    handed off, those whose correction was scaled back into the limits, the reference guard's
+    clips and the torque saturations (both should be 0)."""
+    from ballcup_ros.robot.safety import TrajectoryRejected
+    from ballcup_ros.sim.config import HARDER_PERTURBATION
+    from ballcup_ros.sim.simulator import BallCupSim
+    from ballcup_ros.task.episode import DirectRobot, evaluate
+    out, facts = {}, {"catch_episodes": 0, "catch_handed_off": 0, "catch_scaled_back": 0,
+                      "catch_clipped_ticks": 0, "catch_torque_saturations": 0}
+    for key, config in (("held_out_success_rate", {"perturbation": {"enabled": True}}),
+                        ("held_out_hard_success_rate", HARDER_PERTURBATION)):
+        caught = 0
+        for j in range(n_eval):
+            robot = DirectRobot(BallCupSim(config, rng=np.random.default_rng(HELD_OUT_SEED0 + j)))
+            try:
+                record = robot.run(policy)
+            except TrajectoryRejected:
+                continue
+            caught += evaluate(record, robot.cup_geometry).success
+            info = record.info.get("catch")
+            if info is not None:
+                facts["catch_episodes"] += 1
+                facts["catch_handed_off"] += info["handed_off"]
+                facts["catch_scaled_back"] += info["scaled_back"] > 0
+                facts["catch_clipped_ticks"] += info["clipped_ticks"]
+                facts["catch_torque_saturations"] += info["torque_saturations"]
+        out[key] = caught / n_eval if n_eval else float("nan")
+    if facts["catch_episodes"]:
+        out.update(facts)
+    return out
+
+
+def held_out_job(job) -> dict:
+    run, n_eval = job
+    return held_out_rates(final_policy(run), n_eval)
 
 
 def final_policy(run):
@@ -96,6 +148,9 @@ def final_policy(run):
     elif VARIANTS[variant][0]:
         policy = initial_coupled_policy(policy)
     policy.params_flat = np.asarray(run["policy_params"])
+    if variant in CATCH:
+        from ballcup_ros.task.catch.policy import with_catch
+        policy = with_catch(policy, CATCH[variant][1])
     return policy
 
 
@@ -169,6 +224,8 @@ def _jobs(args) -> list[tuple]:
         for perturbed in (False, True):
             if not perturbed and (VARIANTS[variant][1] > 1 or variant in TWO_STAGE or variant in REEVALUATE):
                 continue
+            if perturbed and variant in CATCH:      # the catch is its own answer to the perturbations
+                continue
             jobs += [(s, args.episodes, perturbed, variant, args.eval)
                      for s in range(args.first_seed, args.first_seed + args.seeds)]
     return jobs
@@ -203,15 +260,18 @@ def report(results, args, wall) -> str:
             rg = censored_quartiles([r["regular_success"] for r in rs], args.episodes)
             ev = np.array([r["eval_success_rate"] for r in rs])
             hard = np.array([r.get("eval_hard_success_rate", np.nan) for r in rs])
+            held = np.array([r.get("held_out_success_rate", np.nan) for r in rs])
+            held_hard = np.array([r.get("held_out_hard_success_rate", np.nan) for r in rs])
             rows.append((variant, "perturbed" if perturbed else "deterministic",
                          f"{sum(r['first_catch'] is not None for r in rs)}/{len(rs)}",
                          f"{fc[1]} [{fc[0]}-{fc[2]}]", f"{rg[1]} [{rg[0]}-{rg[2]}]",
                          f"{np.median([sum(r['successes']) for r in rs]):.0f}",
                          f"{sum(r['nominal_success'] for r in rs)}/{len(rs)}",
-                         _rates(ev), _rates(hard)))
+                         _rates(ev), _rates(hard), _rates(held), _rates(held_hard)))
             per_seed += [(r["seed"], _label(variant, perturbed), r["first_catch"] or "-", r["regular_success"] or "-",
                           sum(r["successes"]), "yes" if r["nominal_success"] else "no",
                           f"{100 * r['eval_success_rate']:.0f} %", _percent(r.get("eval_hard_success_rate")),
+                          _percent(r.get("held_out_success_rate")), _percent(r.get("held_out_hard_success_rate")),
                           f"{r['wall_time']:.0f}") for r in rs]
     cmd = (f"python benchmarks/bench_robust.py --seeds {args.seeds} --first-seed {args.first_seed} "
            f"--episodes {args.episodes} --eval {args.eval} --variants {','.join(args.variants)}"
@@ -238,18 +298,44 @@ def report(results, args, wall) -> str:
         table(["variant", "learned on", "seeds that caught", "first catch", "regular success (8 of 10)",
                "catches per run", "final mean policy catches (nominal sim)",
                f"final mean policy, {args.eval} episodes of the shipped perturbation set caught",
-               f"final mean policy, {args.eval} episodes of the harder set caught"], rows),
+               f"final mean policy, {args.eval} episodes of the harder set caught",
+               f"held-out draws: shipped set", "held-out draws: harder set"], rows),
         "",
         "Catch rates: median over seeds [IQR] (mean). The harder set is `ballcup_ros.sim.config.HARDER_PERTURBATION`: "
         "uniform draws, string length +-5 %, ball mass +-20 %, ball start up to 2 cm per axis, command delay "
         "0-2 ticks, ball and rim positions with 1 mm noise, 0-10 ms late, 5 % of the samples lost (the same "
         f"{args.eval} seeds).",
         "",
+        *_catch_section(results, args),
         *_size_section(results, args),
         table(["seed", "learned", "first catch", "regular success", "catches", "nominal", "shipped set",
-               "harder set", "wall time [s]"], per_seed),
+               "harder set", "held-out shipped", "held-out harder", "wall time [s]"], per_seed),
         "",
     ])
+
+
+def _catch_section(results, args) -> list[str]:
+    """The catch variants: what was tuned on what, and the catch's facts on the held-out draws."""
+    rows = []
+    for variant in [v for v in args.variants if v in CATCH]:
+        rs = [r for r in results if r.get("variant") == variant and "catch_episodes" in r]
+        if rs:
+            n = sum(r["catch_episodes"] for r in rs)
+            rows.append((_label(variant, rs[0]["perturbed"]), n, f"{100 * sum(r['catch_handed_off'] for r in rs) / n:.0f} %",
+                         f"{100 * sum(r['catch_scaled_back'] for r in rs) / n:.0f} %",
+                         sum(r["catch_clipped_ticks"] for r in rs), sum(r["catch_torque_saturations"] for r in rs)))
+    if not rows:
+        return []
+    return ["## The model-based catch", "",
+            "`plain+catch`: the plain DMP learned without a catch, run with the model-based catch "
+            "(`ballcup_ros.task.catch`, `config/catch.yaml`); `catch`: PoWER learns the swing-up with the catch in "
+            "the loop (`learn(catch=\"model\")`, the default), the reward unchanged. The catch's parameters were tuned "
+            "with the final policy of `learn(100, seed=10, catch=\"none\")` on perturbation draws 10000..10019 of "
+            "both sets (the columns `shipped` and `harder` above), string lengths 0.38..0.43 m and the draws "
+            f"30000..30019 of test/test_catch.py; the `held-out` columns use draws {HELD_OUT_SEED0}.. of the same sets, "
+            "which nothing was tuned on. On those held-out episodes of both sets:", "",
+            table(["variant, learned on", "episodes", "handed off", "correction scaled back (a limit)",
+                   "reference-guard clips [ticks]", "torque saturations [ticks]"], rows), ""]
 
 
 def _size_section(results, args) -> list[str]:
@@ -280,6 +366,9 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS),
                     help=f"comma-separated, of {', '.join(VARIANTS)}")
     ap.add_argument("--reuse", action="store_true", help="keep the matching runs of the previous json")
+    ap.add_argument("--held-out", default="plain",
+                    help="comma-separated variants whose reused runs get the held-out evaluation too (runs made "
+                    "now always do)")
     ap.add_argument("--figure", action="store_true",
                     help="catch rate against perturbation size (docs/figures/robustness_vs_size.png)")
     ap.add_argument("--figure-eval", type=int, default=10, help="episodes per perturbation size and policy")
@@ -315,6 +404,13 @@ def main(argv=None) -> int:
     results = reused + sweep(one_run, [list(j) for j in todo], args, "bench_robust", describe=lambda j, r: (
         f"seed {r['seed']} {_label(r['variant'], r['perturbed'])}: {sum(r['successes'])} catches, "
         f"{100 * r['eval_success_rate']:.0f} % perturbed, {r['wall_time']:.0f} s"))
+    wanted = {v.strip() for v in args.held_out.split(",") if v.strip()}
+    todo = [r for r in results if r.get("variant", "plain") in wanted and "held_out_success_rate" not in r]
+    if todo:
+        print(f"held-out draws for {len(todo)} reused runs", flush=True)
+        for r, rates in zip(todo, sweep(held_out_job, [[r, args.eval] for r in todo], args, "bench_robust",
+                                        journal_suffix="_held_out")):
+            r.update(rates)
     if args.figure:
         todo = [r for r in results if "size_curve" not in r or r.get("size_eval") != args.figure_eval]
         print(f"perturbation sizes: {len(todo)} policies x {len(SIZE_SCALES)} sizes x {args.figure_eval} episodes",
