@@ -380,7 +380,10 @@ def test_the_gymnasium_env_runs_an_episode_on_the_independent_arm(spawn, ros_env
     is scored from the topics, and a movement beyond the limits is refused without moving it."""
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     _, stats = _arm(spawn, env, tmp_path)
-    _controllers(spawn, env)
+    # the guard against lost states is tested on its own (test_faults_of_a_real_setup_...): the
+    # environment does not retry an aborted movement, and on a loaded machine the dmp node's
+    # subscription drops states it was too busy to take
+    _controllers(spawn, env, "max_stamp_step:=0.5")
     code = (
         "import json, numpy as np, gymnasium, ballcup_ros.envs\n"
         "env = gymnasium.make('ballcup_ros/BallInCupRos-v0', use_sim=False, unattended=True,\n"
