@@ -14,7 +14,8 @@
 loop (test/_tiers.py holds tests to it), on the same workers.
 
 Both phases run even when the first fails; the exit status is the worse of the two. Each prints
-pytest's 25 slowest durations; the last lines give each phase's wall time.
+pytest's 25 slowest durations; the last lines give each phase's wall time. The first line gives the
+host's load and its speed (a fixed Python loop's time): durations compare only at the same speed.
 
 usage: scripts/run_suite.py [--fast] [--workers N] [pytest arguments ...]
 """
@@ -45,6 +46,16 @@ def _minutes(seconds: float) -> str:
     return f"{int(seconds // 60)}:{seconds % 60:04.1f}"
 
 
+def _reference_loop() -> float:
+    """Seconds this host takes for a fixed pure-Python loop (10 million additions, under a second): the
+    suite's durations of two runs or machines compare only at the same speed."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,6 +66,8 @@ def main(argv=None) -> int:
     if opts.workers < 1:
         parser.error(f"--workers must be >= 1, got {opts.workers}")
     parallel = ["-n", str(opts.workers), "--dist", "loadfile"] if opts.workers > 1 else ["-p", "no:xdist"]
+    print(f"[run_suite] host: load average {os.getloadavg()[0]:.2f}, reference loop {_reference_loop():.2f} s",
+          flush=True)
     if opts.fast:
         code, took = _pytest([*parallel, "-m", FAST_TIER, *extra])
         print(f"[run_suite] fast tier: {_minutes(took)} on {opts.workers} worker(s), exit {code}", flush=True)
