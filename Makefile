@@ -1,6 +1,6 @@
 # make run       - set everything up (.venv) and run the main job (ARGS="-p episodes:=20" passes parameters)
 # make test      - set everything up and run the whole test suite (what CI runs)
-# make test-fast - the fast tier: no ROS, no other process, no real-time loop (while working)
+# make test-fast - the fast tier without its slow tests: no ROS, no other process, no real-time loop (while working)
 # make bench     - the benchmarks (figures to docs/)
 VENV ?= .venv
 PY := $(VENV)/bin/python

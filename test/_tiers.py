@@ -8,7 +8,10 @@ A test is in the **fast tier** unless it carries one of the markers in :data:`TI
 ``realtime``  runs a loop on the wall clock whose outcome depends on the host keeping up
               (the suite runs these last, one at a time, with nothing else running)
 
-``make test-fast`` runs the fast tier (``-m "not ros and not process and not realtime"``).
+``make test-fast`` runs the fast tier without its ``slow`` tests (``-m "not ros and not process
+and not realtime and not slow"``): ``slow`` marks the longest direct-path runs (the golden runs,
+the catch on 20 perturbed draws, resumes), which ``make test`` runs with the rest. They stay under
+the fast tier's check.
 While a fast-tier test runs - its set-up, call and tear-down, so a module fixture that starts
 a graph counts too - starting a process (``subprocess``, ``os.fork``, ``os.posix_spawn``,
 ``os.system``) or initialising rclpy raises :class:`FastTierViolation`: the test fails, naming
@@ -27,8 +30,11 @@ import pytest
 #: markers that take a test out of the fast tier
 TIER_MARKERS = ("ros", "process", "realtime")
 
-#: the marker expression of the fast tier
-FAST_TIER = " and ".join(f"not {m}" for m in TIER_MARKERS)
+#: the marker of the fast tier's longest tests, left out of ``make test-fast``
+SLOW = "slow"
+
+#: the marker expression of ``make test-fast``: the fast tier without its slow tests
+FAST_TIER = " and ".join(f"not {m}" for m in (*TIER_MARKERS, SLOW))
 
 
 class FastTierViolation(RuntimeError):
@@ -132,7 +138,7 @@ def pytest_configure(config):
             ("ros", "starts ROS 2 nodes or calls rclpy.init (loopback DDS, a domain of the session's)"),
             ("process", "starts another process (colcon, a benchmark, Ray, a Python child)"),
             ("realtime", "a wall-clock loop whose outcome needs the host to keep up: run last, alone"),
-            ("slow", "takes more than ~20 s")):
+            (SLOW, "a direct run of several seconds or a build: make test runs it, make test-fast does not")):
         config.addinivalue_line("markers", f"{name}: {text}")
     _GUARD.install()
 

@@ -521,6 +521,7 @@ def _chunk_layout(path: Path):
     return list(zip(ends, chunks)), meta_ends, summary.chunk_indexes
 
 
+@pytest.mark.slow
 def test_truncated_copies_recover_a_prefix(tmp_path):
     path = _reference_bag(tmp_path)
     data = path.read_bytes()

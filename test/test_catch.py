@@ -150,6 +150,7 @@ def test_across_string_lengths_the_catch_brings_the_rim_to_the_ball(swing_up, le
     assert result.success
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, config", [("shipped", SHIPPED), ("harder", HARDER_PERTURBATION)])
 def test_on_20_perturbed_draws_nothing_is_clipped_and_no_torque_saturates(swing_up, name, config):
     """The correction is planned within the limits: the reference guard behind it never
@@ -262,6 +263,7 @@ def test_learn_with_the_catch_carries_it_in_its_policy_and_none_is_the_dmp_alone
         learn(2, coupling=True, catch="model")
 
 
+@pytest.mark.slow
 def test_a_resumed_catch_run_equals_the_uninterrupted_one_and_another_catch_is_refused(tmp_path):
     whole = learn(6, seed=4, evaluate_final=False, catch={"max_drop": 0.12})
     learn(3, seed=4, evaluate_final=False, catch={"max_drop": 0.12}, record=tmp_path / "part.mcap")

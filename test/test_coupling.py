@@ -122,6 +122,7 @@ def test_exploration_is_scaled_per_parameter_group(nominal):
     assert np.all(coupled_exploration_sigma(policy, 30.0, 300.0, "uniform")[217:] == 300.0)
 
 
+@pytest.mark.slow
 def test_power_learns_weights_and_gains_together():
     """learn(coupling=True): PoWER over the 427 parameters; the final mean policy is a
     CoupledPolicy whose gains moved from 0, and rollout() runs it to the evaluation's return."""
@@ -139,6 +140,7 @@ def test_power_learns_weights_and_gains_together():
         learn(2, coupling=True, credit="time")
 
 
+@pytest.mark.slow
 def test_a_coupled_run_resumes_bit_for_bit(tmp_path):
     """learn(coupling=True, record=...): killed after 3 episodes (a 3-episode run) and resumed
     to 6, it asks the same parameters as the uninterrupted 6-episode run; the expected

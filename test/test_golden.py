@@ -34,6 +34,7 @@ def test_golden_figures_were_recorded_before_the_move():
     assert GOLDEN["recorded_at_commit"].startswith("9208dd5") and not GOLDEN["dirty"]
 
 
+@pytest.mark.slow
 def test_power_30_episodes_seed_3_bit_for_bit():
     history = learn(30, 3, "power", crossing_offset=GOLDEN["crossing_offset"], **GOLDEN["power_options"],
                     **record_golden.NO_CATCH)
@@ -52,6 +53,7 @@ def test_the_golden_set_covers_every_registered_optimizer():
     assert set(available_optimizers()) - {"sarsa"} == set(record_golden.OPTIMIZERS)
 
 
+@pytest.mark.slow
 def test_sarsa_20_episodes_seed_3_bit_for_bit():
     history = learn(20, 3, "sarsa", **GOLDEN["sarsa_options"])
     assert_same(record_golden.summary(history), GOLDEN["learn_sarsa_20_seed3"])

@@ -79,6 +79,7 @@ def test_reset_seed_draws_what_rollout_seed_draws():
     assert np.array_equal(again[7:], starts[0])
 
 
+@pytest.mark.slow
 def test_powers_run_through_the_episodic_env_reproduces_learn():
     """PoWER from this project, driven through the Gymnasium API (absolute weights), returns
     what learn() returns for the same seed."""
@@ -160,6 +161,7 @@ def test_a_random_policy_runs_on_the_step_env_and_the_reference_stays_in_the_lim
     assert info["guarded"] > 0                     # random accelerations at the bounds hit the limits
 
 
+@pytest.mark.slow
 def test_cma_drives_the_episodic_env():
     """An agent that only knows Gymnasium: CMA-ES (the ``cma`` package) on the relative weights."""
     cma = pytest.importorskip("cma")

@@ -409,6 +409,7 @@ def test_retell_ranks_the_memory_by_the_mean_of_each_entrys_evaluations():
         PoWER(np.zeros(2), sigma=1.0).reevaluation_params()
 
 
+@pytest.mark.slow
 def test_learning_with_reevaluation_is_deterministic_and_resumes(tmp_path):
     import numpy as np
     from ballcup_ros.learning.loop import learn

@@ -1,4 +1,4 @@
-"""The suite's tiers hold: a fast-tier test that starts a process or initialises rclpy fails,
+"""The suite's tiers hold: a fast-tier test (a slow one too) that starts a process or initialises rclpy fails,
 naming the marker it needs; with the marker it runs (test/_tiers.py)."""
 import re
 import subprocess
@@ -52,6 +52,10 @@ def test_marked_ros():
 
 def test_pure():
     assert sum(range(4)) == 6
+
+@pytest.mark.slow
+def test_slow_starts_a_process():
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
 '''
 
 
@@ -65,15 +69,16 @@ def test_the_fast_tier_refuses_processes_and_rclpy_and_marked_tests_run(tmp_path
     out = proc.stdout + proc.stderr
     for name, marker in (("test_starts_a_process", "process"), ("test_forks", "process"),
                          ("test_initialises_rclpy", "ros"),
-                         ("test_a_module_fixture_that_starts_a_process", "process")):
+                         ("test_a_module_fixture_that_starts_a_process", "process"),
+                         ("test_slow_starts_a_process", "process")):
         assert f"{name} is in the fast tier" in out, out
         assert re.search(rf"(FAILED|ERROR) test_cases.py::{name} - _tiers\.Fas", out), out
         assert f"{name} is in the fast tier but" in out and f"mark it @pytest.mark.{marker}" in out, out
     for name in ("test_marked_process", "test_marked_ros", "test_pure"):
         assert f"PASSED test_cases.py::{name}" in out, out
-    assert "3 failed, 3 passed, 1 error" in out, out
+    assert "4 failed, 3 passed, 1 error" in out, out
 
 
-def test_the_fast_tier_is_every_test_without_a_tier_marker():
-    assert FAST_TIER == "not ros and not process and not realtime"
+def test_make_test_fast_is_the_fast_tier_without_its_slow_tests():
+    assert FAST_TIER == "not ros and not process and not realtime and not slow"
     assert TIER_MARKERS == ("ros", "process", "realtime")
