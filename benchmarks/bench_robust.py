@@ -42,10 +42,15 @@ LEARN_SIM_SEED0 = 20_000
 #: variant name -> (coupled, rollouts per sample)
 VARIANTS = {"plain": (False, 1), "coupled": (True, 1), "plain/k3": (False, 3), "coupled/k3": (True, 3),
             "plain+gains": (True, 1), "plain+gains/s30": (True, 1), "plain/re2": (False, 1),
-            "plain/re3": (False, 1), "plain+catch": (False, 1), "catch": (False, 1)}
+            "plain/re3": (False, 1), "plain+catch": (False, 1), "catch": (False, 1), "catch/r33": (False, 1)}
 #: variants with the model-based catch (ballcup_ros.task.catch): (catch while learning, catch when
 #: evaluated); the rest learn and run without one (catch "none", the DMP alone)
-CATCH = {"plain+catch": ("none", "model"), "catch": ("model", "model")}
+CATCH = {"plain+catch": ("none", "model"), "catch": ("model", "model"), "catch/r33": ("model", "model")}
+#: the catch's reach while learning, where not its whole workspace: a share of ``catch.max_drop``,
+#: ``catch.max_rise`` and ``catch.max_offset`` (evaluated with the whole catch)
+LEARNING_REACH = {"catch/r33": 0.33}
+#: the catch's settings that bound where it may move the cup
+REACH_KEYS = ("catch.max_drop", "catch.max_rise", "catch.max_offset")
 #: the perturbation draws the catch's parameters were tuned on (config/catch.yaml), with the final
 #: policy of ``learn(100, seed=10, catch="none")``: 10000..10019 of the shipped and the harder set,
 #: the string lengths 0.38..0.43 m, test/test_catch.py's 30000..30019; held-out draws start here
@@ -61,6 +66,19 @@ COUPLING_SIGMA = {"plain+gains/s30": 30.0}
 TWO_STAGE = ("plain+gains", "plain+gains/s30")
 
 
+def learning_catch(variant: str):
+    """The catch ``variant`` learns with: ``"none"``, ``"model"`` or the shipped settings with
+    their reach scaled (:data:`LEARNING_REACH`)."""
+    spec = CATCH.get(variant, ("none", "none"))[0]
+    reach = LEARNING_REACH.get(variant)
+    if reach is None:
+        return spec
+    from ballcup_ros.task.catch.settings import catch_defaults
+    settings = catch_defaults()
+    settings.update({key: settings[key] * reach for key in REACH_KEYS})
+    return settings
+
+
 def one_run(job):
     seed, episodes, perturbed, variant, n_eval = job
     from ballcup_ros.learning.loop import learn
@@ -69,7 +87,7 @@ def one_run(job):
     from ballcup_ros.task.episode import DirectRobot, evaluate
     from ballcup_ros.task.catch.policy import with_catch
     coupled, k = VARIANTS[variant]
-    learn_catch, eval_catch = CATCH.get(variant, ("none", "none"))
+    learn_catch, eval_catch = learning_catch(variant), CATCH.get(variant, ("none", "none"))[1]
     t0 = time.perf_counter()
     sim = (BallCupSim({"perturbation": {"enabled": True}}, rng=np.random.default_rng(LEARN_SIM_SEED0 + seed))
            if perturbed else BallCupSim())
@@ -329,7 +347,9 @@ def _catch_section(results, args) -> list[str]:
     return ["## The model-based catch", "",
             "`plain+catch`: the plain DMP learned without a catch, run with the model-based catch "
             "(`ballcup_ros.task.catch`, `config/catch.yaml`); `catch`: PoWER learns the swing-up with the catch in "
-            "the loop (`learn(catch=\"model\")`, the default), the reward unchanged. The catch's parameters were tuned "
+            "the loop (`learn(catch=\"model\")`, the default), the reward unchanged; `catch/r33`: the same with a third of the "
+            "catch's reach while learning (`catch.max_drop`, `max_rise`, `max_offset` x 0.33), evaluated with the whole "
+            "catch. The catch's parameters were tuned "
             "with the final policy of `learn(100, seed=10, catch=\"none\")` on perturbation draws 10000..10019 of "
             "both sets (the columns `shipped` and `harder` above), string lengths 0.38..0.43 m and the draws "
             f"30000..30019 of test/test_catch.py; the `held-out` columns use draws {HELD_OUT_SEED0}.. of the same sets, "
