@@ -209,8 +209,10 @@ def test_delayed_references_make_the_watchdog_hold_the_posture(spawn, ros_env, f
     holds the arm where it is instead of following stale references."""
     from ballcup_ros.motion.dmp import DMP
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
+    # the dmp node's guard against lost states is tested on its own: on a loaded machine its
+    # subscription drops states it was too busy to take, which is not what this tests
     children = _realtime_graph(
-        spawn, env, dmp_file, dmp_args=["-r", "/dmp/reference:=/raw/dmp/reference"],
+        spawn, env, dmp_file, dmp_args=["-r", "/dmp/reference:=/raw/dmp/reference", "-p", "max_stamp_step:=0.5"],
         relay_args=["-p", "input_topic:=/raw/dmp/reference", "-p", "output_topic:=/dmp/reference",
                     "-p", "message_type:=trajectory_msgs/msg/JointTrajectory", "-p", "delay:=0.5"])
     client = ComposedGraph(factories=[], domain_id=free_domain_id)
