@@ -102,6 +102,12 @@ def test_learner_bag_holds_every_episode_twice_and_decodes_independently(spawn, 
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
     assert counts["/joint_states"] == counts["/ball/pose"] == counts["/cup/pose"] >= 3 * (SWING_TICKS - 1)
     assert counts["/learner/episode"] == 3
+    # the arm's health per movement: one /torque/health per reset and episode; lockstep, never judged
+    assert counts["/torque/health"] >= 3
+    for ep in episodes:
+        health = json.loads(ep["health"])
+        assert health["timing"] == "lockstep" and health["safety_stops"] == [] and health["held_ticks"] == 0
+        assert health["ticks"] == json.loads(ep["last_stamp_ns"]) // 2_000_000 - json.loads(ep["first_stamp_ns"]) // 2_000_000 + 1
 
 
 def test_learner_killed_keeps_every_completed_episode(spawn, tmp_path, dmp_file):

@@ -9,7 +9,7 @@ import pytest
 pytestmark = pytest.mark.ros
 
 PER_ROBOT = ("/joint_states", "/ball/pose", "/cup/pose", "/dmp/reference", "/effort_controller/commands",
-             "/dmp/weights", "/dmp/done", "/robot_description")
+             "/dmp/weights", "/dmp/done", "/torque/health", "/robot_description")
 
 
 def test_two_namespaced_robots_learn_as_learn_with_batch_2_does_and_the_bag_holds_both(spawn, tmp_path):
@@ -46,6 +46,8 @@ def test_two_namespaced_robots_learn_as_learn_with_batch_2_does_and_the_bag_hold
         assert ball.header.frame_id == ns.strip("/") + "/world"          # its frames prefixed
         for e in (e for e in learning if e["robot"] == ns):              # each episode on its own robot's clock
             assert np.count_nonzero((stamps >= e["first_stamp_ns"]) & (stamps <= e["last_stamp_ns"])) >= 1500
+            # its own torque node's health of it (per robot)
+            assert e["health"]["first_stamp_ns"] == e["first_stamp_ns"] and e["health"]["ticks"] >= 1500
 
 
 @pytest.mark.parametrize("args, name", [

@@ -258,6 +258,9 @@ class StateGuard:
         self._v = limits.velocity.tolist()
         self._resume = [resume_fraction * v for v in self._v]
         self.tripped: Optional[str] = None
+        #: the last trip's limits broken: dicts of joint, quantity ("position" rad | "velocity"
+        #: rad/s), value and the limit it went beyond
+        self.violations: list[dict] = []
         self.trips = 0
 
     def __call__(self, q, qd) -> Optional[str]:
@@ -268,10 +271,15 @@ class StateGuard:
         if self.tripped is None:
             if inside and all(-c <= x <= c for c, x in zip(self._v, vl)):
                 return None
-            parts = [f"{n} position {x:.3f} rad beyond [{a:.3f}, {b:.3f}]"
-                     for n, a, x, b in zip(self.names, self._lo, ql, self._hi) if not a <= x <= b]
-            parts += [f"{n} speed {x:.2f} rad/s beyond {c:.2f}" for n, c, x in zip(self.names, self._v, vl)
-                      if abs(x) > c]
+            parts, self.violations = [], []
+            for n, a, x, b in zip(self.names, self._lo, ql, self._hi):
+                if not a <= x <= b:
+                    parts.append(f"{n} position {x:.3f} rad beyond [{a:.3f}, {b:.3f}]")
+                    self.violations.append(dict(joint=n, quantity="position", value=x, limit=a if x < a else b))
+            for n, c, x in zip(self.names, self._v, vl):
+                if abs(x) > c:
+                    parts.append(f"{n} speed {x:.2f} rad/s beyond {c:.2f}")
+                    self.violations.append(dict(joint=n, quantity="velocity", value=x, limit=c if x > 0 else -c))
             self.tripped = "; ".join(parts)
             self.trips += 1
             return self.tripped

@@ -14,7 +14,7 @@ import importlib.util
 import numpy as np
 
 __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COMMANDS",
-           "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
+           "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "TORQUE_HEALTH", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
            "DMP_GOTO_START", "DMP_STOP", "NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "START_NO_CATCH", "catch_hash", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
            "weights_hash", "policy_hash"]
@@ -30,6 +30,7 @@ DMP_WEIGHTS = "/dmp/weights"                      # std_msgs/Float64MultiArray, 
 #: both layouts in ballcup_ros.ros.logic.policy_message
 DMP_EXPECTED_PERCEPTION = "/dmp/expected_perception"
 DMP_DONE = "/dmp/done"                            # std_msgs/String (JSON), movement finished
+TORQUE_HEALTH = "/torque/health"                  # std_msgs/String (JSON), the arm's health per movement
 LEARNER_EPISODE = "/learner/episode"              # std_msgs/String (JSON), one per episode
 # the 3D scene for Foxglove and RViz (sim node; every scene.tf_every ticks, stamped as /joint_states)
 TF = "/tf"                                        # tf2_msgs/TFMessage, world -> each moving link, cup, cup_rim
@@ -64,6 +65,7 @@ TOPIC_TYPES = {
     DMP_WEIGHTS: "std_msgs/msg/Float64MultiArray",
     DMP_EXPECTED_PERCEPTION: "std_msgs/msg/Float64MultiArray",
     DMP_DONE: "std_msgs/msg/String",
+    TORQUE_HEALTH: "std_msgs/msg/String",
     LEARNER_EPISODE: "std_msgs/msg/String",
     TF: "tf2_msgs/msg/TFMessage",
     TF_STATIC: "tf2_msgs/msg/TFMessage",
@@ -82,7 +84,7 @@ def message_available(type_name: str) -> bool:
 #: what the learner records from the graph (/learner/episode it writes itself)
 #: (the scene topics too; /tf and /tf_static only where tf2_msgs is installed)
 RECORDED = tuple(t for t in (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS,
-                             DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION, DMP_DONE, TF, TF_STATIC, ROBOT_DESCRIPTION, SCENE_MARKERS)
+                             DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION, DMP_DONE, TORQUE_HEALTH, TF, TF_STATIC, ROBOT_DESCRIPTION, SCENE_MARKERS)
                  if message_available(TOPIC_TYPES[t]))
 #: the recorded topics published once and latched (QoS reliable, transient local, depth 1)
 LATCHED = tuple(t for t in (DMP_WEIGHTS, DMP_EXPECTED_PERCEPTION, TF_STATIC, ROBOT_DESCRIPTION) if t in RECORDED)

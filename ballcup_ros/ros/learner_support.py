@@ -43,6 +43,7 @@ def episode_summary(log, record, seed: int, algorithm: str) -> dict:
         "clock_skew": info.get("clock_skew"),
         "rejected_samples": info.get("rejected_samples"),
         "episode_params": info.get("reset", {}).get("episode_params"),
+        "health": info.get("health"),
     }
     out.update({k: v for k, v in log.details.items() if k != "summary"})
     catch = info.get("done", {}).get("catch") or info.get("catch")

@@ -7,14 +7,14 @@ from __future__ import annotations
 
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_DONE, DMP_EXPECTED_PERCEPTION, DMP_GOTO_START, DMP_REFERENCE, DMP_START, DMP_STOP,
-    DMP_WEIGHTS, EFFORT_COMMANDS, JOINT_STATES, ROBOT_DESCRIPTION, SCENE_MARKERS, SIM_RESET)
+    DMP_WEIGHTS, EFFORT_COMMANDS, JOINT_STATES, ROBOT_DESCRIPTION, SCENE_MARKERS, SIM_RESET, TORQUE_HEALTH)
 
 __all__ = ["ROBOT_NAMES", "robot_namespace", "frame_prefix", "remap_arguments", "namespaced"]
 
 #: every topic and service of one robot's graph (sim, torque, dmp and the episode client)
 ROBOT_NAMES = (JOINT_STATES, BALL_POSE, CUP_POSE, DMP_REFERENCE, EFFORT_COMMANDS, DMP_WEIGHTS,
                DMP_EXPECTED_PERCEPTION, DMP_DONE, ROBOT_DESCRIPTION, SCENE_MARKERS, "/clock",
-               SIM_RESET, "/sim/status", DMP_START, DMP_GOTO_START, DMP_STOP, "/torque/status")
+               SIM_RESET, "/sim/status", DMP_START, DMP_GOTO_START, DMP_STOP, "/torque/status", TORQUE_HEALTH)
 
 
 def robot_namespace(index: int) -> str:

@@ -18,7 +18,9 @@ are interpolated onto them (or the cup comes from ``cup_from_q``, the kinematics
 measured joints). The record's ``info`` holds per stream ``gaps`` (missing samples),
 ``longest_gap``, ``rates_hz``, and per pose stream ``stale_samples``, ``max_sample_age`` and
 ``clock_skew`` (s between its stamps and the joint states' clock); ``max_gap`` is the longest
-gap of any stream.
+gap of any stream. ``info["health"]`` is the torque node's /torque/health of the movement
+(:mod:`ballcup_ros.ros.logic.tick_health`: late and stale ticks, safety stops, guard
+interventions), None where no torque node reports it (another controller).
 
 Faults: during an episode, no /joint_states for ``data_timeout`` s (wall clock) raises
 :class:`RobotLost` (the sim or driver died; the active motion is stopped with /dmp/stop);
@@ -51,7 +53,7 @@ from ballcup_ros.robot.safety import TrajectoryRejected, Violation
 from ballcup_ros.task.catch.settings import catch_settings
 from ballcup_ros.ros.interfaces import (
     BALL_POSE, CUP_POSE, DMP_EXPECTED_PERCEPTION, DMP_REFERENCE, DMP_WEIGHTS, NO_STATE_YET, JOINT_STATES, START_NO_CATCH,
-    START_NO_EXPECTED_YET, catch_hash,
+    START_NO_EXPECTED_YET, TORQUE_HEALTH, catch_hash,
     START_NO_PERCEPTION,
     policy_hash, weights_hash)
 from ballcup_ros.ros.clients.stream_decoding import KEYS, JointSample, decode_chunk
@@ -75,6 +77,9 @@ class RobotError(RuntimeError):
 STALE_START_NS = 1_000_000_000
 #: s an episode's /dmp/start is asked again while the dmp node has had no /joint_states
 NO_STATE_WAIT = 10.0
+#: s to wait after a movement for the torque node's /torque/health of it (it follows the
+#: movement's last tick; only waited for when a torque node publishes it)
+HEALTH_WAIT = 2.0
 
 
 class StartRefused(RuntimeError):
@@ -153,7 +158,7 @@ class RosRobot:
         self.expected_catch = None
         self.faults = dict(rejected_joint_states=0, rejected_poses=0, rejected_references=0,
                            bad_done=0, robot_lost=0, stopped_motions=0, stale_starts=0, stateless_starts=0, stale_events=0,
-                           foreign_movements=0)
+                           foreign_movements=0, bad_health=0, no_health=0)
         self._faults_at_reset = dict(self.faults)
         self._trigger = Trigger
         self._qos_choice = {JOINT_STATES: "auto", BALL_POSE: "auto", CUP_POSE: "auto", **(qos_choice or {})}
@@ -179,6 +184,8 @@ class RosRobot:
                                                        qos("stream"), raw=True)
         self._cup_choice = cup_source
         node.create_subscription(String, "/dmp/done", self._on_done, qos("state"))
+        self._health: dict[int, dict] = {}      # motion_id -> /torque/health (the last few)
+        node.create_subscription(String, TORQUE_HEALTH, self._on_health, qos("state"))
         self.weights_pub = node.create_publisher(Float64MultiArray, DMP_WEIGHTS, qos("latched"))
         self.expected_pub = node.create_publisher(Float64MultiArray, DMP_EXPECTED_PERCEPTION, qos("latched"))
         self._expected: Optional[np.ndarray] = None     # the expected perception last sent
@@ -188,6 +195,7 @@ class RosRobot:
         self.start_client = node.create_client(Trigger, "/dmp/start")
         self.goto_client = node.create_client(Trigger, "/dmp/goto_start")
         self.stop_client = node.create_client(Trigger, "/dmp/stop")
+        self.torque_status_client = node.create_client(Trigger, "/torque/status")
 
     # -- plumbing ------------------------------------------------------------------------
     def _subscribe(self, topic: str) -> None:
@@ -385,6 +393,28 @@ class RosRobot:
         if self._done_wake is not None and not self._done_wake.done():
             self._done_wake.set_result(True)
 
+    def _on_health(self, msg):
+        try:
+            health = json.loads(msg.data)
+            key = int(health["motion_id"])
+        except (ValueError, KeyError, TypeError):
+            self.faults["bad_health"] += 1
+            return
+        self._health[key] = health
+        while len(self._health) > 8:
+            self._health.pop(next(iter(self._health)))
+
+    def movement_health(self, motion_id: int, timeout: float = HEALTH_WAIT) -> Optional[dict]:
+        """The torque node's /torque/health of motion ``motion_id`` (waited for up to ``timeout``
+        s where a torque node publishes it), or None: no torque node reports it."""
+        if motion_id not in self._health and self.node.count_publishers(
+                self.node.resolve_topic_name(TORQUE_HEALTH)):
+            try:
+                self.spin_until(lambda: motion_id in self._health, timeout, "the torque node's /torque/health")
+            except RobotTimeout:
+                self.faults["no_health"] += 1
+        return self._health.get(motion_id)
+
     def spin_until(self, condition: Callable[[], bool], timeout: float, what: str,
                    wake=None) -> None:
         """Spin the executor until ``condition()``; RobotTimeout naming ``what`` after ``timeout`` s.
@@ -500,6 +530,13 @@ class RosRobot:
             # a lossy link; the buffer was cleared above, and stamps never run backwards)
             self.spin_until(lambda: self.newest_js_ns >= start, timeout, "the state after /sim/reset")
             return info
+        motion = self._goto_start(timeout)
+        if self.confirm_reset is not None:
+            self.confirm_reset()
+        return {"goto_start": motion}
+
+    def _goto_start(self, timeout: float) -> dict:
+        """/dmp/goto_start, waited until done; its reply (JSON: motion_id, duration, ...)."""
         reply = self.call(self.goto_client)
         deadline = time.monotonic() + 5.0
         while not reply.success and reply.message == NO_STATE_YET and time.monotonic() < deadline:
@@ -508,11 +545,30 @@ class RosRobot:
             reply = self.call(self.goto_client)
         if not reply.success:
             raise RobotError(f"/dmp/goto_start failed: {reply.message}")
-        motion = json.loads(reply.message)["motion_id"]
-        self._wait_done(motion, timeout + json.loads(reply.message)["duration"])
-        if self.confirm_reset is not None:
-            self.confirm_reset()
-        return {"goto_start": json.loads(reply.message)}
+        motion = json.loads(reply.message)
+        self._wait_done(motion["motion_id"], timeout + motion["duration"])
+        return motion
+
+    def torque_timing(self, timeout: float = 5.0) -> Optional[str]:
+        """The torque node's timing (``realtime`` or ``lockstep``, its /torque/status), or None
+        where no torque node answers (another controller)."""
+        if not self._wait_service(self.torque_status_client, timeout):
+            return None
+        reply = self.call(self.torque_status_client, timeout)
+        return json.loads(reply.message).get("timing")
+
+    def hold_start(self, seconds: float, timeout: float = 30.0) -> list[dict]:
+        """Go to the movement's start and hold it there (/dmp/goto_start motions, each its
+        minimum duration and settle time once there) until ``seconds`` s of ticks are covered;
+        the motions' /torque/health records ([] where no torque node reports them)."""
+        healths, covered = [], 0.0
+        while covered < seconds:
+            health = self.movement_health(self._goto_start(timeout)["motion_id"])
+            if health is None:
+                return healths
+            healths.append(health)
+            covered += (health["last_stamp_ns"] - health["first_stamp_ns"]) * 1e-9
+        return healths
 
     def _pause(self, seconds: float) -> None:
         """Spin for ``seconds`` (messages keep coming in)."""
@@ -653,6 +709,7 @@ class RosRobot:
             done_last = done["last_stamp_ns"]
             self.spin_until(lambda: self.newest_js_ns > done_last, 5.0, "the final state of the episode")
             last = min(ns for ns, _ in self._js if ns > done_last)
+            health = self.movement_health(start_info["motion_id"])
         except RobotError:
             self._watching = False
             self.stop_motion()
@@ -661,7 +718,8 @@ class RosRobot:
             self._watching = False
         self._decode_raw()
         try:
-            return self._record(done["first_stamp_ns"], last, dict(reset=reset_info, start=start_info, done=done))
+            return self._record(done["first_stamp_ns"], last,
+                                dict(reset=reset_info, start=start_info, done=done, health=health))
         except StreamFault as exc:
             raise RobotError(f"episode data unusable: {exc}") from None
 

@@ -14,22 +14,32 @@ Uses
       subscribed, QoS state (control inputs), and recorded through RosRobot (QoS stream)
   /dmp/reference (trajectory_msgs/JointTrajectory, one point: positions, velocities,
       accelerations; stamp = the answered state's) published, QoS stream
+  /dmp/done (std_msgs/String, JSON) published at the end of each episode's references, as the
+      dmp node ends a motion ({"kind": "sarsa", "motion_id", "first_stamp_ns", "last_stamp_ns"}):
+      the torque node's /torque/health of it goes into the record's ``info["health"]``
   /sim/reset (or /dmp/goto_start on a robot without it)
 """
 from __future__ import annotations
 
+import json
 from typing import Callable, Optional
 
 import numpy as np
+from std_msgs.msg import String
 
 from ballcup_ros.learning.swingup import SwingUpCatch
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.clients.lockstep_io import SENSOR_TOPICS, ReferencePublisher, SameStampSensors, cup_axis
+from ballcup_ros.ros.interfaces import DMP_DONE
+from ballcup_ros.ros.nodes._ros import qos
 from ballcup_ros.task.runner import Observation
 from ballcup_ros.task.timeline import StreamFault
 
 __all__ = ["SarsaRosRobot"]
+
+#: motion ids of SARSA episodes on /dmp/done: far above any dmp node's own count
+MOTION_ID_BASE = 1 << 40
 
 
 class SarsaRosRobot:
@@ -59,6 +69,9 @@ class SarsaRosRobot:
         self.start_ns: Optional[int] = None
         self.done_ns: Optional[int] = None
         self.answered = 0
+        self.last_answered_ns: Optional[int] = None
+        self._motions = 0
+        self.done_pub = node.create_publisher(String, DMP_DONE, qos("state"))
         self.references = ReferencePublisher(node, self.joint_names)
         self.sensors = SameStampSensors(node, on_complete=self._answer, keep=50)
 
@@ -91,6 +104,19 @@ class SarsaRosRobot:
             return
         self.references.publish(ns, self.start_ns, *ref)
         self.answered += 1
+        self.last_answered_ns = ns
+
+    def _announce_done(self, start_ns: int) -> Optional[dict]:
+        """Publish the end of this episode's references on /dmp/done; the torque node's
+        /torque/health of them (None without a torque node reporting it)."""
+        if self.last_answered_ns is None:
+            return None
+        self._motions += 1
+        motion_id = MOTION_ID_BASE + self._motions
+        self.done_pub.publish(String(data=json.dumps(
+            {"kind": "sarsa", "motion_id": motion_id, "first_stamp_ns": start_ns,
+             "last_stamp_ns": self.last_answered_ns})))
+        return self.robot.movement_health(motion_id)
 
     # -- the robot -----------------------------------------------------------------------------------
     def wait_for_robot(self, timeout: float = 10.0) -> None:
@@ -109,7 +135,7 @@ class SarsaRosRobot:
         EpisodeRecord (from the recorded topics, like RosRobot's). ``learn``/``explore``
         default to the episode's :meth:`~SwingUpCatch.configure`."""
         robot = self.robot
-        self.episode, self.start_ns, self.done_ns = None, None, None
+        self.episode, self.start_ns, self.done_ns, self.last_answered_ns = None, None, None, None
         reset_info = robot.reset()
         start = reset_info.get("episode_start_ns", robot.latest_js_ns)
         robot.spin_until(lambda: self.sensors.complete(start), 10.0,
@@ -126,12 +152,14 @@ class SarsaRosRobot:
         for _ in range(5):                  # the recording subscriptions take the last poses
             self.executor.spin_once(timeout_sec=0.002)
         self.episode = None
+        health = self._announce_done(start)
         robot._decode_raw()
         try:
             record = robot._record(start, last, dict(reset=reset_info))
         except StreamFault as exc:
             raise RobotError(f"episode data unusable: {exc}") from None
         record.info["sarsa"] = episode.summary()
+        record.info["health"] = health
         if record.t.size != (last - start) // robot.dt_ns + 1:
             raise RobotError(f"episode record has {record.t.size} samples for "
                              f"{(last - start) // robot.dt_ns + 1} stamps")

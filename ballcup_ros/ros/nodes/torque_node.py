@@ -4,9 +4,13 @@ Subscribes
   /joint_states               sensor_msgs/JointState        matched by joint name, not index (QoS state)
   /dmp/reference              trajectory_msgs/JointTrajectory  one point: positions, velocities,
                                                             accelerations; joint_names optional (QoS state)
+  /dmp/done                   std_msgs/String               the dmp node's end of a motion: its stamps
 Publishes
   /effort_controller/commands std_msgs/Float64MultiArray    one torque per joint, N m, URDF order
                                                             (ros2_control JointGroupEffortController topic)
+  /torque/health              std_msgs/String               JSON, one per movement, once its last tick is
+                                                            answered: the arm's health over the
+                                                            movement's stamps (QoS state; see below)
 Services
   /torque/status              std_srvs/Trigger              message = JSON counters
 Parameters (config/torque.yaml)
@@ -39,18 +43,30 @@ simulator's reset, a re-homed encoder) is held where it is now, and references a
 states from before it are dropped: the arm is never dragged back to where it was (counted as
 "posture_jumps", warning logged).
 
+Health (ballcup_ros.ros.logic.tick_health): every answered state is logged with its arrival
+(when the executor hands it over) and its command's publication on the wall clock, and the age
+of the reference that answered it; per /dmp/done the ticks of that motion's stamps are summed
+into /torque/health: {"motion_id", "kind", "first_stamp_ns", "last_stamp_ns", "timing", "ticks",
+"period_ms", "late_ticks", "late_share" (answered over one period after arrival, or arriving over
+two periods after the previous state though the driver stamped them closer), "late_answers", "long_gaps", "worst_answer_ms",
+"worst_gap_ms", "stale_ticks", "stale_share" (answered with a reference older than the state
+two states before), 
+"worst_reference_age_ms", "held_ticks", "braked_ticks", "safety_stops" ([{"stamp_ns",
+"violations": [{"joint", "quantity", "value", "limit"}]}]), "guarded"}.
+
 usage: ros2 run ballcup_ros torque [--ros-args ...]   |   python -m ballcup_ros torque
 """
 from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -59,8 +75,9 @@ from ballcup_ros.robot.description import robot_from_file
 from ballcup_ros.robot.dynamics import TORQUE_SCHEMA, InverseDynamics, load_torque_config
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.robot.safety import PostureJump, ReferenceGuard, SafetyLimits, StateGuard
-from ballcup_ros.ros.interfaces import DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES
+from ballcup_ros.ros.interfaces import DMP_DONE, DMP_REFERENCE, EFFORT_COMMANDS, JOINT_STATES, TORQUE_HEALTH
 from ballcup_ros.ros.logic.stamp_join import StampJoin
+from ballcup_ros.ros.logic.tick_health import ANSWERED, BRAKED, HELD, TickHealth
 from ballcup_ros.ros.nodes._ros import Throttle, declare_and_validate, float64_field, qos, run, stamp_to_ns
 
 SCHEMA = TORQUE_SCHEMA
@@ -86,7 +103,9 @@ class TorqueNode(Node):
         self._jump_ns = -1          # stamp of the last state that jumped (realtime)
         self.stats = dict(commands=0, rejected_states=0, rejected_references=0,
                           clipped=0, no_state_for_reference=0, watchdog_holds=0,
-                          guarded=0, safety_stops=0, posture_jumps=0)
+                          guarded=0, safety_stops=0, posture_jumps=0, health_reports=0)
+        self.health = TickHealth()
+        self._done_pending: list[dict] = []     # /dmp/done records whose last tick is not answered yet
         self.join = StampJoin(depth=50)     # stamp -> (q, qd) and stamp -> reference
         self._ref = None            # (stamp_ns, q, qd, qdd) latest valid reference
         self._hold = None           # posture held by the watchdog
@@ -100,6 +119,8 @@ class TorqueNode(Node):
                                  qos("state") if p["qos.joint_states"] == "reliable" else qos("sensor"))
         self.create_subscription(JointTrajectory, DMP_REFERENCE, self._on_reference,
                                  qos("state"))
+        self.create_subscription(String, DMP_DONE, self._on_done, qos("state"))
+        self.health_pub = self.create_publisher(String, TORQUE_HEALTH, qos("state"))
         self.create_service(Trigger, "/torque/status", self._on_status)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"inverse dynamics ready: mode={self.mode}, timing={self.timing}")
@@ -128,6 +149,9 @@ class TorqueNode(Node):
 
     # -- inputs ---------------------------------------------------------------------
     def _on_state(self, msg):
+        # wall ns when the executor hands the state over (the EventsExecutor passes no
+        # reception time): a stalled loop shows as a long gap, then a burst
+        arrival = time.time_ns()
         try:
             q, qd = self.mapper(msg.name, msg.position, msg.velocity)
         except ValueError as exc:
@@ -139,13 +163,14 @@ class TorqueNode(Node):
         stamp = stamp_to_ns(msg.header.stamp)
         if self.mode == "gravity_comp":
             self._publish(self.ctrl.gravity(q))
+            self._tick(stamp, arrival, -1, ANSWERED)
             return
         if self.timing == "realtime":
-            self._realtime(stamp, q, qd)
+            self._realtime(stamp, arrival, q, qd)
             return
-        ref = self.join.add_state(stamp, (q, qd))   # a reference that came first
+        ref = self.join.add_state(stamp, (q, qd, arrival))   # a reference that came first
         if ref is not None:
-            self._answer(ref, (q, qd))
+            self._answer(ref, (q, qd, arrival))
 
     def _on_reference(self, msg):
         ref = self._parse_reference(msg)
@@ -165,6 +190,33 @@ class TorqueNode(Node):
 
     def _answer(self, ref, state):
         self._publish(self.ctrl.computed_torque(state[0], state[1], *ref[1:], saturate=False))
+        self._tick(ref[0], state[2], 0, ANSWERED)
+
+    # -- health ---------------------------------------------------------------------------
+    def _tick(self, stamp: int, arrival: int, age: int, kind: int) -> None:
+        self.health.tick(stamp, arrival, time.time_ns(), age, kind)
+        if self._done_pending and stamp >= self._done_pending[0]["last_stamp_ns"]:
+            self._report_health()
+
+    def _on_done(self, msg):
+        try:
+            done = json.loads(msg.data)
+            first, last = int(done["first_stamp_ns"]), int(done["last_stamp_ns"])
+        except (ValueError, KeyError, TypeError):
+            return                          # not a motion's end (the dmp node's aborts carry stamps too)
+        self._done_pending.append(dict(motion_id=done.get("motion_id"), kind=done.get("kind"),
+                                       first_stamp_ns=first, last_stamp_ns=last))
+        if self.health.latest_stamp_ns >= last:
+            self._report_health()
+
+    def _report_health(self) -> None:
+        """Publish /torque/health for every pending motion whose last tick is answered."""
+        while self._done_pending and self.health.latest_stamp_ns >= self._done_pending[0]["last_stamp_ns"]:
+            done = self._done_pending.pop(0)
+            report = dict(done, timing=self.timing,
+                          **self.health.movement(done["first_stamp_ns"], done["last_stamp_ns"]))
+            self.stats["health_reports"] += 1
+            self.health_pub.publish(String(data=json.dumps(report)))
 
     def _parse_reference(self, msg):
         fault = None
@@ -194,13 +246,14 @@ class TorqueNode(Node):
         q, qd, qdd, changed = self.guard(*arrs)
         if changed is not None:
             self.stats["guarded"] += 1
+            self.health.guarded(stamp_to_ns(msg.header.stamp))
             if self._warn["guard"]():
                 self.get_logger().warn(f"/dmp/reference beyond the limits: {changed} "
                                        f"({self.stats['guarded']} guarded so far)")
         return (stamp_to_ns(msg.header.stamp), q, qd, qdd)
 
     # -- realtime: zero-order hold + watchdog --------------------------------------
-    def _realtime(self, stamp, q, qd):
+    def _realtime(self, stamp, arrival, q, qd):
         if self.jump(stamp, q):
             self.stats["posture_jumps"] += 1
             self._jump_ns, self._ref, self._hold = stamp, None, None
@@ -213,10 +266,12 @@ class TorqueNode(Node):
             # the arm is slow and inside its limits again
             if tripped is None:
                 self.stats["safety_stops"] += 1
+                self.health.safety_stop(stamp, self.state_guard.violations)
                 if self._warn["stop"]():
                     self.get_logger().error(f"safety stop: {reason}; braking until the arm is at rest")
             self._hold = None
             self._publish(self.ctrl.gravity(q) - self.ctrl.kd * qd)
+            self._tick(stamp, arrival, -1, BRAKED)
             return
         ref = self._ref
         if ref is None or stamp - ref[0] > self.timeout_ns:
@@ -227,9 +282,11 @@ class TorqueNode(Node):
                     self.get_logger().warn("no fresh /dmp/reference: holding the current posture")
             zero = np.zeros(self.ctrl.n_joints)
             self._publish(self.ctrl.computed_torque(q, qd, self._hold, zero, zero, saturate=False))
+            self._tick(stamp, arrival, -1, HELD)
             return
         self._hold = None
         self._publish(self.ctrl.computed_torque(q, qd, *ref[1:], saturate=False))
+        self._tick(stamp, arrival, stamp - ref[0], ANSWERED)
 
     def _publish(self, tau):
         tau, n = self.ctrl.saturate(tau)
