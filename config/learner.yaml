@@ -31,6 +31,11 @@ learner:
     max_sample_age:             # s: a tick whose pose is further (stamp time) from any sample is stale: the episode is aborted
       ball: 0.05
       cup: 0.05
+    health:                     # the arm's health per movement (the torque node's /torque/health), realtime runs only
+      max_late_share: 0.05      # a movement with more of its ticks late or stale, or with a safety stop, is a tracking fault: aborted, retried, not learned from
+      max_faults: 3             # tracking faults in a row that stop the run (exit 1; resume_from continues it)
+    host_check:
+      duration: 3.0             # s the arm holds its start posture before the first realtime episode, the late share measured (> health.max_late_share: exit 1); 0 = off
     qos:                        # subscription reliability: reliable | best_effort | auto (the publishers' found at start-up)
       joint_states: auto
       ball: auto                # motion capture drivers (vrpn_mocap, mocap4ros2) often publish best effort

@@ -112,6 +112,9 @@ def parse_args(argv):
       "stale command, which a real arm's real-time driver never does; the stall is counted and logged")
     a("--stats-file", default=None, help="JSON counters, written every second and on exit")
     a("--seed", type=int, default=0, help="seed of jitter, loss and the shuffled order")
+    a("--niceness", type=int, default=None,
+      help="the driver's scheduling niceness (a real arm's driver runs at a real-time priority, ahead of "
+           "the host's other work; raising it needs the right to, else a warning)")
     args = p.parse_args(argv)
     if args.rate <= 0 or args.mocap_rate <= 0:
         p.error("--rate and --mocap-rate must be > 0")
@@ -424,6 +427,11 @@ class ArmDriver(Node):
 def main(argv=None):
     argv = sys.argv if argv is None else argv
     args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    if args.niceness is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, args.niceness)
+        except OSError as exc:
+            print(f"arm_driver: warning: niceness {args.niceness} not set: {exc}", file=sys.stderr)
     # Our own SIGINT/SIGTERM handlers only set a flag; the loop below then stops spinning and
     # shuts down in order. (rclpy's handlers shut the context down under a spinning executor,
     # which can end in an RCLError from a wait set made on a dead context.) The control timer

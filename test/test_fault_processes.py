@@ -186,6 +186,7 @@ def test_lost_joint_states_are_flagged_not_fatal(spawn, ros_env, free_domain_id,
                                            "-p", "evaluate_final:=false", "-p", f"output_dir:={out}",
                                            "-p", "data_timeout:=2.0", "-p", "gap_limit:=0.5",
                                            "-p", "max_clock_skew:=0.5",   # the relay lags on a slow machine
+                                           "-p", "host_check.duration:=0",
                                            "-p", f"dmp_file:={dmp_file}"], env=env, timeout=120)
     assert learner.returncode == 0, learner.output()
     run = _run_dir(out)

@@ -327,3 +327,28 @@ def test_the_step_env_draws_what_rollout_draws_under_a_seed():
         expected = rollout(default_dmp(), seed=k).record
         assert info["episode_params"] == expected.info["episode_params"]
         assert np.array_equal(obs[14:17], expected.ball_pos[0])
+
+
+def test_a_tracking_fault_truncates_the_step_with_reward_0_and_names_it():
+    """A movement the arm did not track is not the policy's outcome: reward 0, truncated, the
+    reason and the health in info (the ROS env judges the torque node's /torque/health)."""
+    from types import SimpleNamespace
+
+    from ballcup_ros.ros.gym_env import BallInCupRosEnv
+    env = BallInCupEnv(catch="none")
+    zero = np.zeros(env.action_space.shape)
+    env.reset(seed=0)
+    _, reward, terminated, truncated, info = env.step(zero)
+    assert terminated and not truncated and reward > 0 and info["tracking_fault"] is None and info["health"] is None
+    env._tracking_fault = lambda record: "tracking fault: safety stop (wam_j4 velocity 4.02 beyond 4)"
+    env.reset(seed=0)
+    _, reward, terminated, truncated, info = env.step(zero)
+    assert reward == 0.0 and not terminated and truncated and info["record"] is not None
+    assert info["tracking_fault"].startswith("tracking fault: safety stop")
+    stop = {"stamp_ns": 1, "violations": [dict(joint="wam_j4", quantity="velocity", value=4.02, limit=4.0)]}
+    judge = BallInCupRosEnv._tracking_fault
+    ros_env = SimpleNamespace(max_late_share=0.05)
+    health = dict(timing="realtime", late_share=0.01, stale_share=0.0, safety_stops=[stop])
+    assert "wam_j4 velocity 4.02 beyond 4" in judge(ros_env, SimpleNamespace(info={"health": health}))
+    assert judge(ros_env, SimpleNamespace(info={"health": dict(health, safety_stops=[])})) is None
+    assert judge(ros_env, SimpleNamespace(info={"health": dict(health, timing="lockstep")})) is None

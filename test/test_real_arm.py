@@ -89,8 +89,9 @@ def _controllers(spawn, env, *dmp_params, dmp_remaps=()):
 
 
 def _learner(spawn, env, out, *params, remaps=()):
+    # the start-up check of the host is test_arm_health.py's
     args = ["-p", "use_sim:=false", "-p", "evaluate_final:=false", "-p", f"output_dir:={out}",
-            "-p", "robot_timeout:=20.0"]
+            "-p", "robot_timeout:=20.0", "-p", "host_check.duration:=0"]
     for p in params:
         args += ["-p", p]
     for r in remaps:
@@ -312,7 +313,7 @@ def test_a_closed_stdin_is_refused_unless_unattended(spawn, ros_env, free_domain
     env = dict(ros_env, ROS_DOMAIN_ID=str(free_domain_id))
     _, stats = _arm(spawn, env, tmp_path)
     _controllers(spawn, env, *short_dmp[0])
-    dmp_file = ["-p", short_dmp[1][0]]
+    dmp_file = ["-p", short_dmp[1][0], "-p", "host_check.duration:=0"]
     refused = spawn.run(_exe("learner") + ["--ros-args", "-p", "use_sim:=false", "-p", "episodes:=1", *dmp_file,
                                            "-p", f"output_dir:={tmp_path / 'a'}"], env=env, timeout=90)
     assert refused.returncode == 1, refused.output()
@@ -396,7 +397,8 @@ def test_the_gymnasium_env_runs_an_episode_on_the_independent_arm(spawn, ros_env
         "_, r_bad, *_, info_bad = env.step(bad)\n"
         "env.close()\n"
         "print('RESULT ' + json.dumps({'obs': obs.tolist(), 'r': r, 'term': term, 'n': len(rec.t),\n"
-        "      'rates': rec.info['rates_hz'], 'r_bad': r_bad, 'refused': info_bad['refused']}))\n")
+        "      'rates': rec.info['rates_hz'], 'r_bad': r_bad, 'refused': info_bad['refused'],\n"
+        "      'trunc': trunc, 'fault': info['tracking_fault'], 'timing': info['health']['timing']}))\n")
     child = spawn.run([sys.executable, "-c", code], env=env, timeout=240)
     _skip_unless_real_time(stats, "an episode through the environment")
     assert child.returncode == 0, child.output()
@@ -404,6 +406,11 @@ def test_the_gymnasium_env_runs_an_episode_on_the_independent_arm(spawn, ros_env
     from ballcup_ros.task.episode import default_dmp
     assert np.abs(np.array(got["obs"][:7]) - default_dmp().start).max() < 0.05   # goto_start reached
     assert np.isfinite(got["obs"][7:]).all() and 0.0 < got["obs"][9] < 2.0     # the mocap ball (z, m)
-    assert got["term"] and 0.0 <= got["r"] <= 1.0 and got["n"] > 3.9 * ARM_HZ      # 3 s movement + 1 s settle
+    assert got["timing"] == "realtime"                        # the torque node's health of it, judged
+    if got["trunc"]:
+        assert not got["term"] and got["r"] == 0.0 and got["fault"].startswith("tracking fault"), got
+        pytest.skip(f"the movement was a tracking fault on this host: {got['fault']}")
+    assert got["term"] and got["fault"] is None
+    assert 0.0 <= got["r"] <= 1.0 and got["n"] > 3.9 * ARM_HZ      # 3 s movement + 1 s settle
     assert 100 < got["rates"]["ball"] < 140 and got["rates"]["joint_states"] > 0.8 * ARM_HZ   # mocap at 120 Hz
     assert got["r_bad"] == 0.0 and "wam_j4" in got["refused"]

@@ -1,6 +1,7 @@
 """``teach_in`` against the simulated arm: it switches the torque node to gravity compensation,
 records /joint_states, /ball/pose and /cup/pose to an MCAP bag that ``fit`` reads, and
 restores the mode; without a robot it fails cleanly and writes nothing."""
+import json
 import sys
 import time
 
@@ -30,6 +31,9 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         assert r.topics() == TOPICS
         assert r.metadata("bag")[0][1]["tool"] == "teach_in"
         assert int(r.metadata("teach_in")[0][1]["messages/joint_states"]) > 50
+        # the torque node's health of the recording (lockstep here: recorded, not judged)
+        health = json.loads(r.metadata("teach_in")[0][1]["health"])
+        assert health["kind"] == "teach_in" and health["timing"] == "lockstep" and health["ticks"] > 50
         q = np.array([m.position for _, _, _, m in r.messages(["/joint_states"])])
         # gravity compensation with nobody pushing: the arm holds its posture
         assert np.abs(q - q[0]).max() < 0.01
@@ -38,6 +42,24 @@ def test_in_process_teach_in_records_in_gravity_compensation(tmp_path):
         from ballcup_ros.ros.nodes import fit
         with pytest.raises(fit.DemonstrationError, match="no movement"):
             fit.fit_bag(path)
+    finally:
+        g.close()
+
+
+def test_a_recording_the_torque_node_reports_as_a_tracking_fault_writes_nothing(tmp_path, monkeypatch):
+    """A realtime recording whose gravity compensation ran late (its /torque/health, faked here:
+    a starved host is test_arm_health.py's) is refused, naming why; no bag is left."""
+    from ballcup_ros.ros.nodes import sim_node, teach_in, torque_node
+    late = dict(timing="realtime", kind="teach_in", ticks=500, period_ms=2.0, late_share=0.2, stale_share=0.0,
+                worst_answer_ms=9.0, worst_gap_ms=14.0, worst_reference_age_ms=None, safety_stops=[])
+    monkeypatch.setattr(teach_in.RecordingHealth, "__call__", lambda self, executor, got: late)
+    g = ComposedGraph(factories=[sim_node.make_node, torque_node.make_node])
+    try:
+        params = dict(teach_in.DEFAULTS, output=str(tmp_path / "late.mcap"), duration=0.3, timeout=10.0)
+        with pytest.raises(teach_in.TeachInError, match="tracking fault: 20% of the ticks late"):
+            teach_in.record(g.client, g.executor, params, lambda: False, out=sys.stderr)
+        assert g.node("torque").mode == "computed"                      # restored all the same
+        assert not list(tmp_path.glob("late.mcap*"))
     finally:
         g.close()
 

@@ -14,12 +14,16 @@ Action          ``Box((n_joints * n_basis,), float64)``, the DMP's weights flatt
 Reward          The rim reward ``exp(-alpha d^2)`` (alpha = 100 /m^2) at the first downward rim
                 crossing, 0 without one or for a refused movement.
 Terminated      Always True after the one step.
-Truncated       Always False.
+Truncated       False, except over ROS on a realtime graph when the arm did not track the
+                movement (a safety stop, a late or starved control loop: ``tracking_fault``).
 Info            ``t_c`` (s or None), ``miss_distance`` (m or None), ``success`` (bool: the ball in
                 the cup for the last 0.5 s), ``refused`` (None, or why the limits check refused the
                 movement), ``episode_params`` (the perturbations drawn), ``record`` (the
                 EpisodeRecord: every tick's joints, ball and cup; None when refused; with the
-                catch, ``record.info["catch"]``: its hand-off, plans and corrections).
+                catch, ``record.info["catch"]``: its hand-off, plans and corrections),
+                ``tracking_fault`` (None, or why the movement is not the policy's outcome: then
+                the reward is 0, truncated True) and ``health`` (the torque node's record of the
+                movement over ROS, else None).
 ==============  ==============================================================================
 
 With ``catch="model"`` (default) the model-based catch (:mod:`ballcup_ros.task.catch`) follows
@@ -158,15 +162,19 @@ class BallInCupEnv(gym.Env):
             record = self._run(weights)
         except TrajectoryRejected as exc:
             info = {"t_c": None, "miss_distance": None, "success": False, "refused": str(exc),
-                    "episode_params": dict(self.sim.episode_params), "record": None}
+                    "episode_params": dict(self.sim.episode_params), "record": None,
+                    "tracking_fault": None, "health": None}
             return self._obs.copy(), 0.0, True, False, info
         result = evaluate(record, self._cup(), self.crossing_offset)
         crossing = result.score.crossing
         self._last_record = record
         self._last_tick = crossing.index if crossing.index is not None else len(record.t) - 1
+        fault = self._tracking_fault(record)
         info = {"t_c": result.t_c, "miss_distance": result.miss_distance, "success": result.success,
                 "refused": None, "episode_params": dict(record.info.get("episode_params", {})),
-                "record": record}
+                "record": record, "tracking_fault": fault, "health": record.info.get("health")}
+        if fault is not None:       # the host's fault, not the policy's outcome
+            return self._obs.copy(), 0.0, False, True, info
         return self._obs.copy(), float(result.reward), True, False, info
 
     def render(self):
@@ -191,3 +199,7 @@ class BallInCupEnv(gym.Env):
 
     def _cup(self):
         return self.robot.cup_geometry
+
+    def _tracking_fault(self, record) -> Optional[str]:
+        """Why the arm did not do what the movement asked, or None (the direct path: never)."""
+        return None

@@ -34,7 +34,7 @@ from ballcup_ros.task.episode import (
 from ballcup_ros.task.metrics import CatchIndices, first_catch_index, regular_success_index
 
 __all__ = ["DEFAULT_SIGMA", "DEFAULT_SIGMA_SCALING", "exploration_sigma", "optimizer_options",
-           "EpisodeAborted", "EpisodeLog", "History", "LearningLoop", "learn",
+           "EpisodeAborted", "TrackingFault", "EpisodeLog", "History", "LearningLoop", "learn",
            "regular_success_index", "first_catch_index", "default_options", "reward_credit",
            "initial_coupled_policy"]
 
@@ -75,6 +75,21 @@ def _dmp_of(policy) -> DMP:
 
 class EpisodeAborted(RuntimeError):
     """The episode's data is unusable (a gap, a lost robot): retry it, do not learn from it."""
+
+
+class TrackingFault(EpisodeAborted):
+    """The arm did not do what it was asked (a safety stop, a loop late or fed stale references)
+    though the references were within the limits: the host's fault, not the policy's - retried,
+    never learned from. ``health``: the movement's health record (JSON-ready dict)."""
+
+    def __init__(self, reason: str, health: Optional[dict] = None):
+        super().__init__(reason)
+        self.health = health
+
+    def __reduce__(self):            # pickles with its health (worker processes)
+        return type(self), (str(self), self.health)
+
+
 def _rejected_result(exc) -> EpisodeResult:
     """The score of a movement the robot refused to run (a limit): return 0, no catch."""
     return EpisodeResult(reward=0.0, success=False, t_c=None, miss_distance=None,

@@ -44,6 +44,7 @@ from ballcup_ros.ros.clients.dmp_episode_client import RobotTimeout, RosRobot
 from ballcup_ros.ros.clients.step_client import RosStepper
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.learner_support import operator_confirmation
+from ballcup_ros.ros.logic.tick_health import is_tracking_fault
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.task.catch.settings import catch_settings
 
@@ -131,16 +132,24 @@ class BallInCupRosEnv(BallInCupEnv):
     unattended, unattended_wait :
         A real arm without an operator: wait ``unattended_wait`` s after the return to the start
         instead of asking for Enter on stdin (the learner's parameters of the same names).
+    max_late_share : float
+        A realtime movement with more of its ticks late or stale than this share, or with a
+        safety stop (its /torque/health), is a tracking fault: reward 0, ``truncated`` True,
+        ``info["tracking_fault"]`` says why (the learner's ``health.max_late_share``).
     """
 
     def __init__(self, *, use_sim: bool = True, relative: bool = True,
                  weight_bound: float = DEFAULT_WEIGHT_BOUND, dmp: Optional[DMP] = None,
                  crossing_offset: Optional[float] = None, render_mode: Optional[str] = None,
                  robot_timeout: float = 30.0, episode_timeout: float = 60.0,
-                 unattended: bool = False, unattended_wait: float = 10.0, catch="model"):
+                 unattended: bool = False, unattended_wait: float = 10.0, catch="model",
+                 max_late_share: float = 0.05):
         super().__init__(relative=relative, weight_bound=weight_bound, dmp=dmp,
                          crossing_offset=crossing_offset, render_mode=render_mode, catch=catch)
         self.episode_timeout = float(episode_timeout)
+        if not 0.0 <= max_late_share <= 1.0:
+            raise ValueError(f"max_late_share must be in [0, 1], got {max_late_share!r}")
+        self.max_late_share = float(max_late_share)
         self.robot_model = robot_description()
         self.check = LimitCheck(self.dmp, self.robot_model)
         self.catch = catch_settings(catch)
@@ -177,6 +186,9 @@ class BallInCupRosEnv(BallInCupEnv):
 
     def _cup(self):
         return self.robot_model.cup
+
+    def _tracking_fault(self, record) -> Optional[str]:
+        return is_tracking_fault(record.info.get("health"), self.max_late_share)
 
     def close(self):
         super().close()

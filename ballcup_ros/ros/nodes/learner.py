@@ -23,15 +23,26 @@ optimizer - it is the deterministic outcome of the explored weights, not a fault
 with non-finite numbers are kept out of the episode and the bag (counted in
 ``rejected_samples``).
 
+The arm's health: the torque node reports each movement on /torque/health (late and stale
+ticks, safety stops, guard interventions; ballcup_ros.ros.logic.tick_health); each episode
+record holds it (``health``) and the progress line shows a realtime movement's late share. On a
+realtime graph a movement whose references were within the limits but which met a safety stop,
+or had more than health.max_late_share of its ticks late or stale, is a *tracking fault*: the
+host's or the controller's, not the policy's - aborted (``aborted`` record with
+``tracking_fault`` and the health), retried, never fed to the optimizer; health.max_faults in a
+row stop the run (exit 1) saying what to check. Before the first episode of a realtime graph the
+arm holds its start posture for host_check.duration s and the run is refused (exit 1) when that
+hold is a tracking fault. Lockstep runs record the health and are never judged.
+
 Publishes
   /dmp/weights        std_msgs/Float64MultiArray   explored weights, joints x basis (QoS latched)
   /learner/episode    std_msgs/String              JSON record of each finished episode (QoS state)
 Subscribes
-  /joint_states, /ball/pose, /cup/pose, /dmp/reference, /dmp/done (see ros_robot.py) and, for
-  the bag, /effort_controller/commands
+  /joint_states, /ball/pose, /cup/pose, /dmp/reference, /dmp/done, /torque/health (see
+  dmp_episode_client.py) and, for the bag, /effort_controller/commands
 Calls
-  /sim/reset (when it exists), /dmp/goto_start (otherwise), /dmp/start, /dmp/stop (when an
-  episode is aborted)
+  /sim/reset (when it exists), /dmp/goto_start (otherwise, and for the start-up check),
+  /dmp/start, /dmp/stop (when an episode is aborted), /torque/status (the torque node's timing)
 Parameters (config/learner.yaml)
   episodes, seed, output_dir, use_sim, dmp_file, algorithm (power, reinforce, enac, erwr, fd,
   cmaes), sigma, sigma_scaling (phase | uniform), power.n_best, power.exploration, power.credit, power.decay,
@@ -40,7 +51,8 @@ Parameters (config/learner.yaml)
   episode may have and still count), max_sample_age.ball / .cup (s: a tick whose pose is
   further than this from any sample is stale: counted in the record, the episode aborted),
   max_clock_skew (s: poses stamped further than this from the joint states' clock - median
-  arrival minus stamp - abort the episode), qos.joint_states / .ball / .cup (reliable,
+  arrival minus stamp - abort the episode), health.max_late_share, health.max_faults,
+  host_check.duration (the arm's health, below), qos.joint_states / .ball / .cup (reliable,
   best_effort or auto: the publishers' QoS found at start-up), cup_source (mocap, kinematics:
   the cup from the measured joints, auto: mocap when /cup/pose has a publisher), unattended
   and unattended_wait (a real arm without an operator), batch (see below), record, resume_from (a bag of an
@@ -100,8 +112,9 @@ seed, algorithm and options are taken from the parent (the command line's are ig
 DMP file too when ``dmp_file`` is ''. The history covers all episodes.
 
 Exit status: 0 when the run ends or is stopped by SIGINT/SIGTERM (the bag and plots are
-written), 1 when the robot is absent at start-up or lost for longer than robot_timeout, or
-one episode was aborted 5 times (the bag and plots are still written), 2 for a bad parameter.
+written), 1 when the robot is absent at start-up or lost for longer than robot_timeout, the
+start-up check refuses the host, one episode was aborted 5 times or health.max_faults movements
+in a row were tracking faults (the bag and plots are still written), 2 for a bad parameter.
 
 usage: ros2 run ballcup_ros learner [--ros-args -p episodes:=100 -p seed:=0 ...]
 """
@@ -128,7 +141,7 @@ from ballcup_ros.common.params import (
     Param, ParameterError, in_range, json_object, load_defaults, non_negative, one_of, positive)
 from ballcup_ros.io.bag import BagError, BagWriter
 from ballcup_ros.io.reporting import Progress, plot_episode_paths, plot_learning_curve, summary_text
-from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop
+from ballcup_ros.learning.loop import EpisodeAborted, LearningLoop, TrackingFault
 from ballcup_ros.learning.policy_search import episodic_optimizers, optimizer_class
 from ballcup_ros.learning.resume import (
     CATCH_RECORD, COUPLING_RECORD, RESUMED_RECORD, ResumeError, catch_record, coupling_record,
@@ -140,13 +153,15 @@ from ballcup_ros.robot.safety import LimitCheck, SafetyLimits, TrajectoryRejecte
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout, RosRobot, StartRefused
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import (
-    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, RECORDED, STREAMED, TF, TF_STATIC, policy_hash, weights_hash)
+    BALL_POSE, CUP_POSE, JOINT_STATES, LEARNER_EPISODE, RECORDED, STREAMED, TF, TF_STATIC, TORQUE_HEALTH, policy_hash,
+    weights_hash)
 from ballcup_ros.ros.learner_support import drain, episode_summary, operator_confirmation, publish_record
 from ballcup_ros.ros.learner_support import run_dir as make_run_dir
 from ballcup_ros.ros.learner_support import SharedWriter, start_recording, take_episode_tail
 from ballcup_ros.ros.clients.robot_batch import RobotBatch
 from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.logic.operator import OperatorAbsent
+from ballcup_ros.ros.logic.tick_health import combined, is_tracking_fault
 from ballcup_ros.ros.namespacing import frame_prefix, remap_arguments, robot_namespace
 from ballcup_ros.ros.nodes import dmp_node, sim_node, torque_node
 from ballcup_ros.task.catch.policy import CatchingPolicy
@@ -187,6 +202,12 @@ SCHEMA = [
           in_range(0.001, 1.0)),
     Param("max_clock_skew", float, "s: pose stamps further than this from the joint states' clock abort "
           "the episode (streams not on one time base)", in_range(0.001, 10.0)),
+    Param("health.max_late_share", float, "share of a realtime movement's ticks late or stale (the torque "
+          "node's /torque/health) beyond which it is a tracking fault: aborted, retried, never learned from; "
+          "also the start-up check's limit", in_range(0.0, 1.0)),
+    Param("health.max_faults", int, "tracking faults in a row that stop the run", in_range(1, 1000)),
+    Param("host_check.duration", float, "s the arm holds its start posture before the first episode of a "
+          "realtime run while the late share is measured; 0 = no check", in_range(0.0, 60.0)),
     Param("qos.joint_states", str, "subscription reliability of /joint_states", one_of(*QOS_CHOICES)),
     Param("qos.ball", str, "subscription reliability of /ball/pose", one_of(*QOS_CHOICES)),
     Param("qos.cup", str, "subscription reliability of /cup/pose", one_of(*QOS_CHOICES)),
@@ -232,16 +253,31 @@ class _StopFlag:
         return self.watch.stop
 
 
+class TrackingFaults(RuntimeError):
+    """Movements in a row that the arm did not track (:class:`TrackingFault`): the run stops."""
+
+
 class _Robot:
     """RosRobot as the learning loop needs it: every explored trajectory checked against the
     limits before ``/dmp/start`` (``check(weights)`` raises TrajectoryRejected); gaps and lost
     robots become EpisodeAborted after waiting for the robot to come back (RobotTimeout, fatal,
-    when it does not)."""
+    when it does not); a movement the arm did not track (its /torque/health: a safety stop, more
+    than ``max_late_share`` of its ticks late or stale) a TrackingFault, and ``max_faults`` of
+    them in a row TrackingFaults."""
 
-    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf"), check=None):
+    def __init__(self, robot, timeout: float, log, gap_limit: float = float("inf"), check=None,
+                 max_late_share: float = 1.0, max_faults: int = 1 << 30):
         self.robot, self.timeout, self.log, self.gap_limit, self.check = robot, timeout, log, gap_limit, check
+        self.max_late_share, self.max_faults = max_late_share, max_faults
+        self.faults_in_a_row, self.last_fault = 0, None
 
     def run(self, weights):
+        if self.faults_in_a_row >= self.max_faults:    # each of them recorded as an aborted try
+            raise TrackingFaults(
+                f"{self.faults_in_a_row} movements in a row were tracking faults, the last: {self.last_fault}. "
+                "The references were within the limits: check the host's load (a compile, a second "
+                "experiment: the control loop needs its CPU), the torque node's gains and the limits; "
+                "resume_from:=<this run's bag> continues the run")
         if self.check is not None:
             self.check(weights)
         try:
@@ -250,6 +286,12 @@ class _Robot:
             self.log(f"episode aborted: {exc}; waiting up to {self.timeout:.0f} s for the robot")
             self.robot.wait_for_robot(self.timeout)
             raise EpisodeAborted(str(exc)) from None
+        health = record.info.get("health")
+        fault = is_tracking_fault(health, self.max_late_share)
+        if fault is not None:
+            self.faults_in_a_row, self.last_fault = self.faults_in_a_row + 1, fault
+            raise TrackingFault(fault, health)
+        self.faults_in_a_row, self.last_fault = 0, None
         longest = record.info.get("longest_gap") or {}
         over = {k: round(v, 4) for k, v in longest.items() if v > self.gap_limit}
         if over:
@@ -483,6 +525,14 @@ class LearnerRun:
             for topic, why in client.sensor_qos_names().items():
                 self.log.info(f"{client.node.resolve_topic_name(topic)}: {why}")
         freeze_startup()                    # the start-up objects are never scanned again
+        try:
+            refused = self._check_host()
+        except (RobotTimeout, RobotError) as exc:
+            print(f"[learner] error: the start-up check of the host could not run: {exc}", file=sys.stderr)
+            return 1
+        if refused is not None:
+            print(f"[learner] error: {refused}", file=sys.stderr)
+            return 1
         self.log.info(f"cup pose from {self.client.cup_source}")
         if self.params["coupling.enabled"]:
             try:
@@ -506,7 +556,9 @@ class LearnerRun:
             self._open_bag()
         self.progress = Progress(self.params["episodes"])
         checked = [_Robot(c, self.params["robot_timeout"], self.log.error, self.params["gap_limit"],
-                          check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model)) for c in self.clients]
+                          check=LimitCheck(getattr(self.dmp, "dmp", self.dmp), self.robot_model),
+                          max_late_share=self.params["health.max_late_share"],
+                          max_faults=self.params["health.max_faults"]) for c in self.clients]
         self.robot_batch = RobotBatch(checked, [s.namespace for s in self.slots]) if self.slots else None
         self.loop = LearningLoop(checked[0], self.dmp, optimizer, self.robot_model.cup,
                                  on_episode=self._on_episode, on_abort=self._on_abort, weights_only=True,
@@ -527,6 +579,33 @@ class LearnerRun:
             recorder.writer = None           # the outputs close the bag
         _write_outputs(self.run_dir, history, self.records.get("best"), time.monotonic() - t0, writer)
         return status
+
+    def _check_host(self):
+        """Before the first episode of a realtime graph: hold the start posture for
+        host_check.duration s and measure the loop; why the run must not start, or None."""
+        seconds, limit = self.params["host_check.duration"], self.params["health.max_late_share"]
+        if seconds <= 0:
+            return None
+        for client in self.clients:
+            name = client.node.resolve_topic_name(TORQUE_HEALTH)
+            timing = client.torque_timing()
+            if timing != "realtime":
+                if timing is None:
+                    self.log.warn(f"no torque node answers /torque/status: no start-up check, no {name}")
+                continue
+            health = combined(client.hold_start(seconds))
+            if health is None:
+                self.log.warn(f"no {name}: the start-up check could not measure the control loop")
+                continue
+            fault = is_tracking_fault(health, limit)
+            print(f"[learner] host check: the start posture held {health['ticks']} ticks at "
+                  f"{health['period_ms']:g} ms, {health['late_share']:.1%} late, {health['stale_share']:.1%} "
+                  f"stale, {len(health['safety_stops'])} safety stops", flush=True)
+            if fault is not None:
+                return (f"the host cannot keep the control loop's rate: holding the start posture was a "
+                        f"{fault}. Check the host's load (a compile, a second experiment) and run again; "
+                        "host_check.duration:=0 skips the check")
+        return None
 
     def _coupled_policy(self) -> CoupledPolicy:
         """The coupled policy to learn from: the initial DMP, gains 0, and the expected
@@ -578,6 +657,9 @@ class LearnerRun:
         except EpisodeAborted as exc:
             print(f"[learner] error: giving up after {self.loop.max_attempts} aborted tries of one "
                   f"episode: {exc}", file=sys.stderr)
+            return 1, evaluation
+        except TrackingFaults as exc:
+            print(f"[learner] error: {exc}", file=sys.stderr)
             return 1, evaluation
         except Exception as exc:  # noqa: BLE001 - finish the bag and outputs, then report
             traceback.print_exc()
@@ -647,6 +729,9 @@ class LearnerRun:
             line += "  REJECTED (limits: not run)"
         elif _gappy(record.info):
             line += "  (data gaps: " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in _gappy(record.info).items()) + ")"
+        health = record.info.get("health") if record is not None else None
+        if health and health.get("timing") == "realtime":
+            line += f"  late {health['late_share']:.1%}"
         print(line, flush=True)
         best = self.records.get("best")
         if record is not None and (best is None or ep.reward > best[0].reward):
@@ -662,6 +747,8 @@ class LearnerRun:
             digest = weights_hash(policy.weights)
         data = {"index": len(self.loop.logs), "kind": "aborted", "attempt": attempt, "reason": str(exc),
                 "weights_hash": digest, "seed": self.seed, "algorithm": self.algorithm}
+        if isinstance(exc, TrackingFault):
+            data["tracking_fault"], data["health"] = True, exc.health
         publish_record(self.episode_pub, self.writer, "aborted", data, self.client.latest_js_ns or 0)
 
 

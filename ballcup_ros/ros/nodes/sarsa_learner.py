@@ -67,6 +67,7 @@ from ballcup_ros.learning.swingup import (
     SARSA_SCHEMA, TASK_KEYS, SarsaSwingUp, build_episode, load_sarsa_config, sarsa_defaults)
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.clients.dmp_episode_client import Interrupted, RobotError, RobotTimeout
+from ballcup_ros.ros.logic.tick_health import is_tracking_fault
 from ballcup_ros.ros.clients.sarsa_episode_client import SarsaRosRobot
 from ballcup_ros.ros.dds import apply_dds_defaults, argv_parameter
 from ballcup_ros.ros.interfaces import LEARNER_EPISODE
@@ -83,9 +84,15 @@ SCHEMA = SARSA_SCHEMA
 
 
 
+#: a realtime episode with more of its ticks late or stale (or a safety stop) is tried again
+#: (the learner's health.max_late_share; SARSA over topics runs in lockstep, never judged)
+MAX_LATE_SHARE = 0.05
+
+
 class _RetryingRobot:
     """The SARSA episode client as the learning loop drives it: a lost robot is waited for and
-    the episode tried again (three tries); an episode whose data has gaps is tried again too."""
+    the episode tried again (three tries); an episode whose data has gaps, or that the arm did
+    not track (:func:`ballcup_ros.ros.logic.tick_health.is_tracking_fault`), is tried again too."""
 
     TRIES = 3
 
@@ -102,9 +109,10 @@ class _RetryingRobot:
                 self.log.warn(f"episode aborted (try {attempt}): {exc}; waiting for the robot")
                 self.robot.wait_for_robot(self.timeout)
                 continue
-            if not any(record.info.get("gaps", {}).values()):
+            fault = is_tracking_fault(record.info.get("health"), MAX_LATE_SHARE)
+            if fault is None and not any(record.info.get("gaps", {}).values()):
                 return record
-            self.log.warn(f"episode data has gaps {record.info['gaps']} (try {attempt})")
+            self.log.warn(f"{fault or 'episode data has gaps ' + str(record.info['gaps'])} (try {attempt})")
         return record
 
 

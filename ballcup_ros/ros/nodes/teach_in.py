@@ -24,7 +24,14 @@ Parameters (``--ros-args -p name:=value``)
   timeout       float  s to wait for /joint_states and for the parameter service (default 10)
 
 The bag: profile ros2, zstd chunks, a ``"bag"`` metadata record (tool, parameters, joint
-names) and a ``"teach_in"`` record at the end (message counts, start and stop stamps).
+names) and a ``"teach_in"`` record at the end (message counts, start and stop stamps, and the
+torque node's health of the recording: ``health``, JSON).
+
+Health: at the end the recording's joint-state stamps are announced on /dmp/done (kind
+``teach_in``) and the torque node's /torque/health of them is awaited (where a torque node
+publishes it). A recording whose gravity compensation ran late or on stale states on more than
+5 % of its ticks (realtime; ballcup_ros.ros.logic.tick_health) is a tracking fault: nothing
+written, exit 1, the reason named.
 Read it with ``ros2 run ballcup_ros fit --ros-args -p bag:=<output>``.
 
 Exit status: 0 recorded; 1 no /joint_states, no parameter service, mode refused; 2 bad
@@ -34,7 +41,9 @@ usage: ros2 run ballcup_ros teach_in [--ros-args -p output:=demo.mcap -p duratio
 """
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -47,17 +56,24 @@ from rcl_interfaces.msg import Parameter, ParameterDescriptor, ParameterType, Pa
 from rcl_interfaces.srv import SetParameters
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ballcup_ros.common.params import Param, ParameterError, in_range, non_negative, validate
 from ballcup_ros.io.bag import BagWriter
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.interfaces import JOINT_STATES, message_class
+from ballcup_ros.ros.interfaces import DMP_DONE, JOINT_STATES, TORQUE_HEALTH, message_class
+from ballcup_ros.ros.logic.tick_health import is_tracking_fault
 from ballcup_ros.ros.nodes._ros import _wants_help, qos, stray_arguments
 from ballcup_ros.ros.recording import TopicRecorder
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
+#: share of late or stale ticks of a realtime recording beyond which it is a tracking fault
+MAX_LATE_SHARE = 0.05
+#: the recording's motion id on /dmp/done (no dmp node counts this far)
+TEACH_IN_MOTION_ID = (1 << 41) + os.getpid()
 #: message types of the topics recorded by default
 KNOWN_TYPES = {"/joint_states": "sensor_msgs/msg/JointState",
                "/ball/pose": "geometry_msgs/msg/PoseStamped",
@@ -152,11 +168,11 @@ class BagRecorder(TopicRecorder):
             keep = False
             raise
         finally:
-            if not keep:
-                try:
-                    self._path.unlink()
-                except OSError:
-                    pass
+            if not keep:            # the writer's bag folder (metadata.yaml + its .mcap), or a file
+                if self._path.is_dir():
+                    shutil.rmtree(self._path, ignore_errors=True)
+                else:
+                    self._path.unlink(missing_ok=True)
         return None
 
 
@@ -296,6 +312,39 @@ def _record_until_done(node, executor, console, duration: float, stop, kick) -> 
             return
 
 
+class RecordingHealth:
+    """The torque node's /torque/health of the recording: its joint-state stamps announced on
+    /dmp/done at the end (the endpoints made at the start, so they have matched by then)."""
+
+    def __init__(self, node):
+        self.node, self.reports = node, []
+        node.create_subscription(String, TORQUE_HEALTH, self._keep, qos("state"))
+        self.pub = node.create_publisher(String, DMP_DONE, qos("state"))
+
+    def _keep(self, msg):
+        try:
+            h = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(h, dict) and h.get("motion_id") == TEACH_IN_MOTION_ID:
+            self.reports.append(h)
+
+    def __call__(self, executor, got: dict, timeout: float = 2.0):
+        """The health of the recording's first to last joint state (raw CDR in ``got``), or None
+        (no torque node reports it)."""
+        if "first" not in got or not self.node.count_publishers(self.node.resolve_topic_name(TORQUE_HEALTH)):
+            return None
+        cls = message_class(KNOWN_TYPES[JOINT_STATES])
+        first, last = (deserialize_message(got[k], cls).header.stamp for k in ("first", "last"))
+        self.pub.publish(String(data=json.dumps({
+            "kind": "teach_in", "motion_id": TEACH_IN_MOTION_ID,
+            "first_stamp_ns": first.sec * 10**9 + first.nanosec, "last_stamp_ns": last.sec * 10**9 + last.nanosec})))
+        deadline = time.monotonic() + timeout
+        while not self.reports and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        return self.reports[0] if self.reports else None
+
+
 def record(node, executor, params: dict, stop: Callable[[], bool],
            out=sys.stdout) -> Path:
     """The teach-in proper on an existing node and executor; returns the bag's path.
@@ -308,10 +357,14 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
         raise ParameterError("topics", params["topics"], "a list that includes /joint_states")
 
     kick = LockstepKick(node)
+    recording_health = RecordingHealth(node)
 
-    def count_js(_data):
+    def count_js(data):
         got["js"] += 1
         kick.saw_state()
+        if recorder.recording:       # the recording's first and last joint states, for its health
+            got.setdefault("first", data)
+            got["last"] = data
     node.create_subscription(message_class(KNOWN_TYPES[JOINT_STATES]), JOINT_STATES, count_js,
                              qos("stream"), raw=True)
     torque, timeout = params["torque_node"], params["timeout"]
@@ -336,7 +389,12 @@ def record(node, executor, params: dict, stop: Callable[[], bool],
         counts = dict(recorder.counts)
         if counts.get(JOINT_STATES, 0) == 0:
             raise TeachInError("no /joint_states were received while recording: nothing written")
-        path = recorder.stop({"start_ns": str(t0), "stop_ns": str(t1),
+        health = recording_health(executor, got)
+        fault = is_tracking_fault(health, MAX_LATE_SHARE)
+        if fault is not None:
+            raise TeachInError(f"the recording is a {fault}: the arm's gravity compensation did not keep up; "
+                               "nothing written - check the host's load and record again")
+        path = recorder.stop({"start_ns": str(t0), "stop_ns": str(t1), "health": json.dumps(health),
                               **{f"messages{t}": str(n) for t, n in counts.items()}})
         missing = [t for t, n in counts.items() if n == 0]
         print(f"[teach_in] wrote {path}: " + ", ".join(f"{t} {n}" for t, n in counts.items())
