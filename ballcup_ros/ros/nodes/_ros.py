@@ -338,20 +338,61 @@ def init_rclpy(prog: str, argv: Sequence[str]) -> None:
         raise ParameterError("--ros-args", " ".join(argv), f"valid ROS arguments ({detail})") from None
 
 
+#: rcl's arguments that take a value, and those that stand alone
+_ROS_VALUED = ("-p", "--param", "-r", "--remap", "--params-file", "--log-level", "-e", "--enclave",
+               "--log-config-file", "--log-file-name")
+_ROS_FLAGS = ("--enable-rosout-logs", "--disable-rosout-logs", "--enable-stdout-logs", "--disable-stdout-logs",
+              "--enable-external-lib-logs", "--disable-external-lib-logs")
+
+
 def stray_arguments(prog: str, argv: Sequence[str]) -> str | None:
-    """The error for arguments before ``--ros-args`` (other than -h/--help), with the command
-    as it was meant; None when there are none. ``learner episodes:=5`` would otherwise run the
-    defaults: rcl ignores what is not a ROS argument."""
+    """The error for arguments rcl would not take - anything before ``--ros-args`` (other than
+    -h/--help), and a bare word among the ROS arguments (rcl would fail on it) - with the
+    command as it was probably meant; None when there are none. ``learner episodes:=5`` would
+    otherwise run the defaults: rcl ignores what is not a ROS argument."""
     args = list(argv)
-    head = args[: args.index("--ros-args")] if "--ros-args" in args else args
-    stray = [a for a in head if a not in ("-h", "--help")]
-    if not stray:
+    cut = args.index("--ros-args") if "--ros-args" in args else len(args)
+    head = [a for a in args[:cut] if a not in ("-h", "--help")]
+    tail, meant, unknown, i = [], [], [], 0
+    rest = args[cut + 1:]
+    while i < len(rest):                      # the ROS arguments: keep what rcl takes
+        a = rest[i]
+        if a in _ROS_VALUED and i + 1 < len(rest):
+            tail += rest[i:i + 2]
+            i += 2
+            continue
+        if a in _ROS_FLAGS or (a.startswith("--") and "=" in a):
+            tail.append(a)
+        else:
+            unknown.append(a)
+        i += 1
+    misplaced, i = [], 0
+    while i < len(head):                      # before --ros-args: what was meant
+        a = head[i]
+        if a in ("-p", "--param", "-r", "--remap") and i + 1 < len(head) and ":=" in head[i + 1]:
+            meant += ["-p" if a in ("-p", "--param") else "-r", head[i + 1]]
+            misplaced += head[i:i + 2]
+            i += 2
+            continue
+        if ":=" in a:
+            meant += ["-p", a]
+            misplaced.append(a)
+        else:
+            unknown.append(a)
+        i += 1
+    if not misplaced and not unknown:
         return None
-    tail = args[args.index("--ros-args") + 1:] if "--ros-args" in args else []
-    fixed = [x for a in stray for x in (("-p", a) if ":=" in a else (a,))]
-    return (f"[{prog}] error: {' '.join(repr(a) for a in stray)}: not a ROS argument (parameters go after "
-            f"--ros-args, as -p name:=value); did you mean\n  python -m ballcup_ros {prog} --ros-args "
-            + " ".join([*tail, *fixed]))
+    parts = []
+    if misplaced:
+        parts.append(f"{' '.join(repr(a) for a in misplaced)}: not a ROS argument (parameters go after "
+                     "--ros-args, as -p name:=value)")
+    if unknown:
+        parts.append(f"{', '.join(repr(a) for a in unknown)}: not an argument of {prog} (python -m "
+                     f"ballcup_ros {prog} --help lists its parameters)")
+    msg = f"[{prog}] error: " + "; ".join(parts)
+    if meant:
+        msg += f"; did you mean\n  python -m ballcup_ros {prog} --ros-args " + " ".join([*tail, *meant])
+    return msg
 
 
 def _wants_help(argv: Sequence[str]) -> bool:
