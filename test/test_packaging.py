@@ -318,6 +318,45 @@ def test_package_xml_exec_depends(manifest):
     assert not missing, f"package.xml lacks <exec_depend> for {missing}"
 
 
+#: rosdep keys (python.yaml) and Jazzy packages (jazzy/distribution.yaml) package.xml may name,
+#: verified in ros/rosdistro at 8468e88ccd523427f9131e39d2af0938f1c298b2 (a key that does not
+#: exist makes ``rosdep install`` fail on a system ROS)
+ROSDEP_KEYS = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-mujoco-pip",
+               "python3-gymnasium-pip", "python3-pytest", "python3-pytest-xdist", "python3-rosbags-pip",
+               "python3-websockets", "pinocchio"}
+JAZZY_PACKAGES = {"rclpy", "ament_index_python", "std_msgs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
+                  "std_srvs", "visualization_msgs", "rosgraph_msgs", "builtin_interfaces", "tf2_msgs"}
+
+
+def _dependency_table() -> dict[str, tuple[list[str], str]]:
+    """docs/install.md's table: requirement name -> (package.xml keys or [] for pip only, kind)."""
+    text = (REPO / "docs" / "install.md").read_text()
+    body = text.split("<!-- dependencies:begin -->")[1].split("<!-- dependencies:end -->")[0]
+    table = {}
+    for line in body.strip().splitlines()[2:]:
+        req, keys, kind = (c.strip() for c in line.strip().strip("|").split("|"))
+        names = re.findall(r"`([^`]+)`", req)
+        mapped = [] if keys == "pip only" else re.findall(r"`([^`]+)`", keys)
+        for name in names:
+            table[name.lower()] = (mapped, kind.split()[0])
+    return table
+
+
+def test_requirements_package_xml_and_the_install_table_agree_both_ways(manifest):
+    reqs = {re.split(r"[\[=<> ]", line.strip())[0].lower() for line in
+            (REPO / "requirements.txt").read_text().splitlines() if line.strip() and not line.startswith("#")}
+    table = _dependency_table()
+    assert set(table) == reqs, (sorted(reqs - set(table)), sorted(set(table) - reqs))   # each line, once
+    exec_keys = {e.text.strip() for e in manifest.findall("exec_depend")}
+    test_keys = {e.text.strip() for e in manifest.findall("test_depend")}
+    named = {k for keys, _ in table.values() for k in keys}
+    assert named == exec_keys | test_keys, (sorted(named - exec_keys - test_keys), sorted(exec_keys | test_keys - named))
+    for name, (keys, kind) in table.items():
+        where = test_keys if kind == "test" else exec_keys
+        assert set(keys) <= where, (name, keys, kind)            # an exec dependency as exec_depend, ...
+    assert exec_keys | test_keys <= ROSDEP_KEYS | JAZZY_PACKAGES, sorted((exec_keys | test_keys) - ROSDEP_KEYS - JAZZY_PACKAGES)
+
+
 def test_setup_cfg_installs_scripts_to_lib_pkg():
     cp = configparser.ConfigParser(interpolation=None)
     cp.read(REPO / "setup.cfg")
