@@ -280,3 +280,20 @@ def test_the_learner_exits_2_on_a_port_in_use(spawn, tmp_path):
 def spawn_argv_of(executable: str = "learner"):
     import sys
     return [sys.executable, "-m", "ballcup_ros", executable]
+
+
+def test_the_live_view_speaks_foxglove_sdk_v1_and_refuses_a_client_offering_only_the_old_name():
+    """What the README says of the protocol: ``foxglove.sdk.v1`` accepted, a client offering only
+    ``foxglove.websocket.v1`` (older Lichtblick or Foxglove Studio) refused with HTTP 400."""
+    with LiveView(port=0, speed=20.0, run={"seed": 0}, warn=lambda m: None, info=lambda m: None) as view:
+        async def client():
+            ws = await websockets.connect(view.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+            chosen = ws.subprotocol
+            await ws.close()
+            try:
+                await websockets.connect(view.url, subprotocols=["foxglove.websocket.v1"], open_timeout=10)
+            except websockets.exceptions.InvalidStatus as exc:
+                return chosen, exc.response.status_code
+            return chosen, None
+        chosen, status = _run(client())
+    assert chosen == "foxglove.sdk.v1" and status == 400
