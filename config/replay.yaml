@@ -6,6 +6,7 @@ replay:
     rate: 1.0                   # playback speed; 1.0 = recorded timing
     loop: false                 # play the selection again and again
     list: false                 # print the episodes (return, success, t_c, miss) and exit
+    info: false                 # print what ros2 bag info prints, then the episodes, and exit
     resimulate: false           # re-run the recorded weights on the simulated arm, print the ball path's departure
     video: ""                   # folder: render the selected episodes (GIF/MP4 + key-frame PNG) and exit
     topics: ""                  # comma-separated topics to play; "" = every recorded topic

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import re
 import subprocess
 import sys
 import textwrap
@@ -450,3 +451,69 @@ def test_learner_refuses_a_bag_it_cannot_resume_from(other_world, tmp_path):
         assert child.returncode == 2 and "parameter 'resume_from'" in child.stderr
         assert why in child.stderr, child.stderr
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.ros
+def test_play_reads_an_indexed_bags_episodes_by_seeking_and_gets_what_the_scan_gets(learned):
+    """A complete bag is read by its summary's chunk and metadata indexes: only the chosen
+    episodes' chunks, the same messages in the same order as reading every chunk."""
+    from ballcup_ros.io.bag import BagReader
+    _, bag = learned
+    fast, scanned = BagReader(bag), BagReader(bag, verify=True)
+    assert fast.indexed and not scanned.indexed and scanned.complete
+    eps_fast, eps_scan = replay.list_episodes(fast), replay.list_episodes(scanned)
+    for chosen in ([1], [0, 2], [0, 1, 2]):
+        got = [(i.ordinal, t, log, bytes(d)) for i, t, _, log, d in
+               replay.episode_messages(fast, [eps_fast[k] for k in chosen])]
+        ref = [(i.ordinal, t, log, bytes(d)) for i, t, _, log, d in
+               replay.episode_messages(scanned, [eps_scan[k] for k in chosen])]
+        assert got == ref and {o for o, *_ in got} == set(chosen), chosen
+    assert replay.read_episode_record(fast, eps_fast[1]).t.size == replay.read_episode_record(scanned, eps_scan[1]).t.size
+
+
+@pytest.mark.ros
+def test_a_damaged_chunk_in_an_indexed_bag_is_skipped_and_named_the_other_episodes_play(learned, tmp_path):
+    from mcap.reader import make_reader
+
+    from ballcup_ros.io.bag import BagError, BagReader, bag_file
+    _, bag = learned
+    path = bag_file(bag)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    reader = BagReader(path)
+    bounds = reader.metadata_offsets("episode")
+    victim = next(c for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+                  if bounds[0] < c.chunk_start_offset < bounds[1])          # a chunk of episode 2
+    data = bytearray(path.read_bytes())
+    data[victim.chunk_start_offset + victim.chunk_length - 5] ^= 0xFF          # inside its data
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    reader = BagReader(bad)
+    assert reader.complete and reader.indexed                                  # the summary is intact
+    eps = replay.list_episodes(reader)
+    named = []
+    first = list(replay.episode_messages(reader, [eps[0]], on_damage=named.append))
+    assert first and not named                                                 # episode 1 untouched
+    second = list(replay.episode_messages(reader, [eps[1]], on_damage=named.append))
+    (what,) = named                                                            # named, with its place
+    assert what.startswith(f"damaged at byte {victim.chunk_start_offset}: ") and what.endswith(
+        ": its messages skipped"), what
+    ref = [m for m in replay.episode_messages(BagReader(path), [replay.list_episodes(BagReader(path))[1]])]
+    assert 0 < len(second) < len(ref)                                          # the rest of it plays
+    with pytest.raises(BagError, match="damaged"):
+        list(replay.episode_messages(reader, [eps[1]]))
+
+
+@pytest.mark.ros
+def test_info_prints_what_ros2_bag_info_prints_and_the_episodes(learned):
+    _, bag = learned
+    child = subprocess.run(_exe("replay", "--ros-args", "-p", f"bag:={bag}", "-p", "info:=true"),
+                           capture_output=True, text=True, timeout=60)
+    assert child.returncode == 0, child.stderr
+    out = child.stdout
+    for field in ("Files:", "Bag size:", "Storage id:", "ROS Distro:", "Duration:", "Start:", "End:",
+                  "Messages:", "Topic information:"):
+        assert re.search(rf"^{re.escape(field)}", out, re.M), out
+    assert re.search(r"Topic: /joint_states \| Type: sensor_msgs/msg/JointState \| Count: \d+ \| "
+                     r"Serialization Format: cdr \| QoS: reliable, volatile, keep_last 1000", out), out
+    assert "Episodes:          3 complete (2 explore, 1 evaluate)" in out, out

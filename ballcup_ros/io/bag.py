@@ -70,7 +70,7 @@ import zlib
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, NamedTuple
+from typing import Any, Callable, Iterable, Iterator, Mapping, NamedTuple
 
 import yaml
 
@@ -1207,6 +1207,10 @@ class BagReader:
         self._channels: dict[int, _Topic] = {}
         self._counts: dict[int, int] = {}
         self._metadata: list[tuple[str, dict[str, str]]] = []
+        #: a complete file's metadata index (name, offset, length) in file order: its records are
+        #: read when asked for, by name (a learner's bag holds a large optimizer state per episode)
+        self._metadata_index: list[tuple[str, int, int]] | None = None
+        self._metadata_read: dict[str | None, list[tuple[str, dict[str, str]]]] = {}
         self._start_ns: int | None = None
         self._end_ns: int | None = None
         self._chunk_count = 0
@@ -1214,6 +1218,10 @@ class BagReader:
         self._data_end = 0
         self._decoders: dict[int, Any] = {}
         self._factory = _DecoderFactory()
+        #: a complete file's chunk index (start offset, length) and metadata index ((name,
+        #: offset) in file order), from its summary; empty when it was scanned
+        self._chunk_index: list[tuple[int, int]] = []
+        self._metadata_offsets: list[tuple[str, int]] = []
         with open(self.path, "rb") as f:
             self._size = os.fstat(f.fileno()).st_size
             self._open(f, verify)
@@ -1256,6 +1264,8 @@ class BagReader:
         self._scan(f, note)
 
     def _reset(self) -> None:
+        self._chunk_index, self._metadata_offsets = [], []
+        self._metadata_index, self._metadata_read = None, {}
         self._schemas.clear()
         self._channels.clear()
         self._counts.clear()
@@ -1314,12 +1324,15 @@ class BagReader:
             self._start_ns, self._end_ns = stats.message_start_time, stats.message_end_time
         self._data_end = footer.summary_start
         if len(summary.metadata_indexes) == stats.metadata_count:
-            # the metadata records through their index (chunks are not read)
-            try:
-                for m in reader.iter_metadata():
-                    self._metadata.append((m.name, dict(m.metadata)))
-            except (_Cut, *_READ_ERRORS) as exc:
-                raise _Damage(footer.summary_start, f"metadata index unusable ({exc})") from None
+            # the metadata records through their index, read when asked for (chunks are not read)
+            index = sorted(((m.name, m.offset, m.length) for m in summary.metadata_indexes), key=lambda x: x[1])
+            if any(not (self._data_start <= off and off + length <= footer.summary_start) for _, off, length in index):
+                raise _Damage(footer.summary_start, "metadata index points outside the data section")
+            self._metadata_index = index
+            if len(summary.chunk_indexes) == stats.chunk_count:
+                self._chunk_index = sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+                self._metadata_offsets = sorted(((m.name, m.offset) for m in summary.metadata_indexes),
+                                                key=lambda x: x[1])
             return True
         # no (complete) metadata index: walk the data section's top-level records
         view, records = _records(f, self._data_start, footer.summary_start, skip_magic=True)
@@ -1463,8 +1476,26 @@ class BagReader:
 
     def metadata(self, name: str | None = None) -> list[tuple[str, dict[str, str]]]:
         """Metadata records in file order, ``[(name, {key: value}), ...]``, optionally only
-        those called ``name``."""
-        return [(n, dict(v)) for n, v in self._metadata if name is None or n == name]
+        those called ``name`` (on a complete file only those are read, by the metadata index)."""
+        if self._metadata_index is None:
+            return [(n, dict(v)) for n, v in self._metadata if name is None or n == name]
+        if name not in self._metadata_read:
+            wanted = [(off, length) for n, off, length in self._metadata_index if name is None or n == name]
+            out = []
+            with open(self.path, "rb") as f:
+                for off, length in wanted:
+                    try:
+                        _, records = _records(f, off, off + length, skip_magic=True)
+                        rec = next(records)
+                    except (_Cut, StopIteration, *_READ_ERRORS) as exc:
+                        raise BagError(f"{self.path}: damaged at byte {off}: the metadata record there is "
+                                       f"unreadable ({exc}); BagReader(path, verify=True) reads around it") from None
+                    if not isinstance(rec, _McapMetadata):
+                        raise BagError(f"{self.path}: damaged at byte {off}: the metadata index points at a "
+                                       f"{type(rec).__name__}")
+                    out.append((rec.name, dict(rec.metadata)))
+            self._metadata_read[name] = out
+        return [(n, dict(v)) for n, v in self._metadata_read[name]]
 
     @property
     def start_ns(self) -> int | None:
@@ -1642,6 +1673,63 @@ class BagReader:
         """
         for ev in self._iterate(topics, start_ns, end_ns, decode=decode, metadata=True):
             yield ev
+
+    # -- by the summary's indexes --------------------------------------------------------------
+    @property
+    def indexed(self) -> bool:
+        """A complete file whose summary indexes every chunk and metadata record: parts of it
+        are read by seeking (:meth:`between_metadata`), nothing else decompressed."""
+        return self.complete and bool(self._chunk_index) and bool(self._metadata_offsets)
+
+    def metadata_offsets(self, name: str | None = None) -> list[int]:
+        """File offsets of the metadata records (named ``name``), in file order ([] unless
+        :attr:`indexed`)."""
+        return [off for n, off in self._metadata_offsets if name is None or n == name]
+
+    def between_metadata(self, lo_offset: int, hi_offset: int, *, topics: Iterable[str] | str | None = None,
+                         decode: bool = False, on_damage: Callable[[str], None] | None = None) -> Iterator[tuple]:
+        """The messages of the chunks that lie between two file offsets (e.g. two metadata
+        records: one episode of a learner's bag), in file order, as ``("message", topic,
+        msg_type, log_time_ns, publish_time_ns, data)`` - read by seeking to each chunk, which
+        is decompressed and CRC-checked as it is read. A damaged chunk is skipped and named to
+        ``on_damage(text)`` (default: BagError). Needs :attr:`indexed`."""
+        if not self.indexed:
+            raise BagError(f"{self.path}: no chunk index to read by (use entries())")
+        if isinstance(topics, str):
+            topics = [topics]
+        names = None if topics is None else set(topics)
+        types = {cid: self._type_of(ch) for cid, ch in self._channels.items()}
+        with open(self.path, "rb") as f:
+            for start, length in self._chunk_index:
+                if not lo_offset < start < hi_offset:
+                    continue
+                try:
+                    view, records = _records(f, start, start + length, skip_magic=True)
+                    try:
+                        chunk = next(records)
+                    except (_Cut, StopIteration):
+                        raise _Damage(start, "the chunk is cut short") from None
+                    except _READ_ERRORS as exc:
+                        raise _Damage(start, _why(exc)) from None
+                    if not isinstance(chunk, _McapChunk):
+                        raise _Damage(start, f"the chunk index points at a {type(chunk).__name__}")
+                    found = []
+                    for m in _chunk_records(chunk, start):
+                        if not isinstance(m, _McapMessage):
+                            continue
+                        ch = self._channels.get(m.channel_id)
+                        if ch is None:
+                            raise _Damage(start, f"message on unknown channel {m.channel_id}")
+                        if names is None or ch.topic in names:
+                            found.append((ch, m))
+                except _Damage as exc:
+                    if on_damage is None:
+                        raise BagError(f"{self.path}: damaged {exc}") from None
+                    on_damage(f"damaged {exc}: its messages skipped")
+                    continue
+                for ch, m in found:
+                    yield ("message", ch.topic, types[m.channel_id], m.log_time, m.publish_time,
+                           self._decoder(m.channel_id)(m.data) if decode else m.data)
 
     # -- misc ----------------------------------------------------------------------------------
     def close(self) -> None:

@@ -29,23 +29,24 @@ Example
 """
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Mapping, Optional, Sequence
 
 import numpy as np
 
 from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.motion.dmp import DMP
 from ballcup_ros.robot.description import robot_description
-from ballcup_ros.sim.simulator import BallCupSim
-from ballcup_ros.task.catch.policy import with_catch
-from ballcup_ros.task.catch.settings import CATCH_RECORD, settings_from_record
-from ballcup_ros.task.episode import DirectRobot, EpisodeRecord, EpisodeResult, default_dmp, evaluate
 from ballcup_ros.task.timeline import Stream, StreamFault, assemble_record, pose_rows
+
+if TYPE_CHECKING:    # the simulator and the catch (MuJoCo, Pinocchio) load only where used:
+    # list, info and play start without them
+    from ballcup_ros.task.episode import EpisodeRecord, EpisodeResult
 
 __all__ = ["EpisodeInfo", "Departure", "ReplayError", "list_episodes", "listing",
            "parse_selection", "select", "episode_messages", "playback", "read_episode_record",
@@ -213,6 +214,59 @@ def listing(episodes: Sequence[EpisodeInfo], reader: BagReader | None = None) ->
     return "\n".join(lines)
 
 
+def _stamp_text(ns: int) -> str:
+    t = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
+    return f"{t.strftime('%b %d %Y %H:%M:%S')}.{ns % 1_000_000_000 // 1_000_000:03d} ({ns / 1e9:.9f})"
+
+
+def _size_text(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"
+        n /= 1024
+    return f"{n} B"
+
+
+def info_text(reader: BagReader, episodes: Sequence[EpisodeInfo]) -> str:
+    """What ``ros2 bag info`` prints of the bag (files, size, storage, duration, start, end,
+    messages, per topic its type, count, serialization format and offered QoS), then its
+    episodes: how many of each kind, catches, the best return, the first catch."""
+    meta = (reader.bag_info or {})
+    topics = reader.topics()
+    start, end = reader.start_ns, reader.end_ns
+    lines = [f"{'Files:':<19}{reader.path.name}",
+             f"{'Bag size:':<19}{_size_text(reader.path.stat().st_size)}",
+             f"{'Storage id:':<19}{meta.get('storage_identifier', 'mcap')}",
+             f"{'ROS Distro:':<19}{meta.get('ros_distro', 'jazzy')}"]
+    if start is not None and end is not None:
+        lines += [f"{'Duration:':<19}{(end - start) / 1e9:.9f}s",
+                  f"{'Start:':<19}{_stamp_text(start)}", f"{'End:':<19}{_stamp_text(end)}"]
+    lines.append(f"{'Messages:':<19}{reader.message_count()}")
+    for k, topic in enumerate(sorted(topics)):
+        qos = reader.qos_profiles(topic)
+        q = (f" | QoS: {qos[0].get('reliability')}, {qos[0].get('durability')}, "
+             f"{qos[0].get('history')} {qos[0].get('depth')}" if qos else "")
+        lines.append(f"{'Topic information:' if k == 0 else '':<19}Topic: {topic} | Type: {topics[topic]} | "
+                     f"Count: {reader.message_count(topic)} | Serialization Format: cdr{q}")
+    if not topics:
+        lines.append(f"{'Topic information:':<19}")
+    kinds: dict[str, int] = {}
+    for e in episodes:
+        kinds[e.kind] = kinds.get(e.kind, 0) + 1
+    learned = [e for e in episodes if e.kind == "explore"]
+    catches = [e for e in learned if e.success]
+    rets = [e.ret for e in learned if e.ret is not None]
+    lines.append(f"{'Episodes:':<19}{len(episodes)} complete ("
+                 + ", ".join(f"{n} {k}" for k, n in kinds.items()) + ")" if episodes else f"{'Episodes:':<19}0")
+    if learned:
+        lines.append(f"{'':<19}catches {len(catches)} of {len(learned)}, best return "
+                     f"{max(rets) if rets else float('nan'):.4f}, first catch "
+                     + (f"episode {catches[0].label}" if catches else "none"))
+    if reader.damage:
+        lines.append(f"{'DAMAGED:':<19}{reader.damage}")
+    return "\n".join(lines)
+
+
 _RANGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
 
 
@@ -272,9 +326,10 @@ def select(episodes: Sequence[EpisodeInfo], selection: str | None) -> list[Episo
 # Messages of episodes, and their timing
 # --------------------------------------------------------------------------------------------
 def episode_messages(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
-                     topics: Iterable[str] | None = None,
-                     decode: bool = False) -> Iterator[tuple[EpisodeInfo, str, str, int, Any]]:
-    """The recorded messages of ``episodes``, in file order (= recorded order).
+                     topics: Iterable[str] | None = None, decode: bool = False,
+                     on_damage=None) -> Iterator[tuple[EpisodeInfo, str, str, int, Any]]:
+    """The recorded messages of ``episodes``, in file order (= recorded order): an episode is
+    what lies between the ``episode`` record before it and its own.
 
     Parameters
     ----------
@@ -285,6 +340,10 @@ def episode_messages(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
         Only these topics.
     decode : bool
         Decoded messages (mcap_ros2) instead of CDR bytes.
+    on_damage : callable, optional
+        On a complete, indexed bag only the episodes' own chunks are read (by the summary's
+        chunk and metadata indexes, each CRC-checked as it is read); a damaged one is skipped
+        and named to ``on_damage(text)`` - without it, BagError.
 
     Yields
     ------
@@ -292,11 +351,20 @@ def episode_messages(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
     """
     if not episodes:
         return
-    wanted = {e.ordinal: e for e in episodes}
-    last_wanted = max(wanted)
     recorded = episodes[0].kind == "recorded"
     lows = [e.start_after_ns for e in episodes]
     start = None if recorded or any(lo is None for lo in lows) else min(lows)
+    bounds = reader.metadata_offsets("episode")
+    if reader.indexed and not recorded and len(bounds) == len(reader.metadata("episode")):
+        for info in sorted(episodes, key=lambda e: e.ordinal):
+            lo = bounds[info.ordinal - 1] if info.ordinal else 0
+            for ev in reader.between_metadata(lo, bounds[info.ordinal], topics=topics, decode=decode,
+                                              on_damage=on_damage):
+                if start is None or ev[3] >= start:
+                    yield info, ev[1], ev[2], ev[3], ev[5]
+        return
+    wanted = {e.ordinal: e for e in episodes}
+    last_wanted = max(wanted)
     ordinal = 0
     for ev in reader.entries(decode=decode, topics=topics, start_ns=start):
         if ev[0] == "metadata":
@@ -491,6 +559,7 @@ def recompute_result(record: EpisodeRecord, cup=None) -> EpisodeResult:
     """
     if cup is None:
         cup = robot_description().cup
+    from ballcup_ros.task.episode import evaluate
     return evaluate(record, cup)
 
 
@@ -559,6 +628,7 @@ def episode_dmp(info: EpisodeInfo, dmp_file: str | None = None):
         raise ReplayError(f"episode {info.label} has no recorded weights (not a learner "
                           "episode): it cannot be re-simulated")
     path = dmp_file or info.dmp.get("dmp_file")
+    from ballcup_ros.task.episode import default_dmp
     dmp = DMP.load(path) if path and Path(path).is_file() else default_dmp()
     if dmp_file and not Path(dmp_file).is_file():
         raise ReplayError(f"dmp_file {dmp_file!r} does not exist")
@@ -608,6 +678,10 @@ def resimulate(reader: BagReader, episodes: Sequence[EpisodeInfo], *,
     The episodes run with the catch their run learned with (the bag's ``catch`` record; a bag
     without one: none, the DMP alone).
     """
+    from ballcup_ros.sim.simulator import BallCupSim
+    from ballcup_ros.task.catch.policy import with_catch
+    from ballcup_ros.task.catch.settings import CATCH_RECORD, settings_from_record
+    from ballcup_ros.task.episode import DirectRobot, evaluate
     sim = BallCupSim(sim_config)
     robot = DirectRobot(sim)
     names = list(joint_names) if joint_names is not None else sim.joint_names

@@ -6,6 +6,9 @@ Modes (one per start; the core is ballcup_ros.io.replay / ballcup_ros.io.render,
                    timing (log times) scaled by ``rate``, publishing /clock with the recorded
                    time, so that nodes with use_sim_time follow it; episodes back to back
   list:=true       prints the bag's episodes: number, kind, return, success, t_c, miss
+  info:=true       prints what ``ros2 bag info`` prints (files, size, storage, duration, start,
+                   end, messages; per topic type, count, serialization format, offered QoS)
+                   and the episodes: how many of each kind, catches, best return, first catch
   resimulate:=true runs the recorded weights again on the simulated arm (direct path) and
                    prints how far the ball path departs from the recording (max, RMS)
   video:=DIR       renders the selected episodes from the recorded joint states and ball
@@ -23,13 +26,16 @@ Publishes (play)
                                  all; use_sim_time's best-effort subscriptions match it)
 Parameters (config/replay.yaml)
   bag          the bag: its folder (runs/<run>/episodes/, as ros2 bag takes it) or its .mcap
-               file (required); a damaged bag (writer killed, file cut, a corrupt
-               chunk: every chunk is checked at open, except in list mode) is read up to the
-               damage, which is reported, and its complete episodes are used
+               file (required). A complete bag is opened by its summary (list, info and play
+               read nothing else at open); play then reads only the chosen episodes' chunks by
+               the summary's indexes, each CRC-checked as it is read: a damaged one is skipped
+               and named. A bag without a usable summary (writer killed, file cut) and the
+               resimulate and video modes read every chunk at open, checked, up to the damage,
+               which is reported; its complete episodes are used
   episode      "all" | "4" | "3-7" | "1,3-5,final" (numbers as the learner prints them)
   rate         playback speed, 1.0 = as recorded
   loop         play the selection again and again (the clock jumps back at each start)
-  list, resimulate, video   the modes above
+  list, info, resimulate, video   the modes above
   topics       comma-separated topics to play, "" = all recorded
   clock        publish /clock
   wait_for     comma-separated topics: start playing once each has a subscriber (<= 30 s)
@@ -67,18 +73,15 @@ from ballcup_ros.common.params import Param
 from ballcup_ros.common.params import ParameterError
 from ballcup_ros.common.params import ParameterError as PE
 from ballcup_ros.common.params import in_range, json_object, one_of
-from ballcup_ros.io import render, replay
+from ballcup_ros.io import replay
 from ballcup_ros.io.bag import BagError, BagReader
 from ballcup_ros.io.replay import parse_selection
-from ballcup_ros.learning.loop import EpisodeLog
-from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
 from ballcup_ros.ros.interfaces import message_class
 from ballcup_ros.ros.live_view import PARAMETERS as live_view_parameters
 from ballcup_ros.ros.live_view import from_parameters
 from ballcup_ros.ros.nodes._ros import (
     _wants_help, declare_and_validate, ns_to_stamp, qos, stray_arguments, teardown)
-from ballcup_ros.task.episode import evaluate
 
 
 def _selection(text: str):
@@ -111,6 +114,7 @@ SCHEMA = [
     Param("rate", float, "playback speed, 1.0 = recorded", in_range(1e-3, 1000.0)),
     Param("loop", bool, "play again and again"),
     Param("list", bool, "print the episodes and exit"),
+    Param("info", bool, "print what ros2 bag info prints and the episodes, and exit"),
     Param("resimulate", bool, "re-run the recorded weights on the simulated arm"),
     Param("video", str, "folder for videos of the episodes, '' = no video"),
     Param("topics", str, "comma-separated topics to play, '' = all"),
@@ -200,9 +204,9 @@ def main(argv=None) -> int:
 def _main(node, params: dict, stop: dict) -> int:
     path = params["bag"]
     try:
-        # every chunk checked at open (a corrupt one ends the readable part there) - except
-        # for the listing, which needs only the metadata records
-        reader = BagReader(path, verify=not params["list"])
+        # resimulate and video: every chunk checked at open (a corrupt one ends the readable
+        # part there); list and info need only the summary, play reads its episodes' chunks
+        reader = BagReader(path, verify=params["resimulate"] or bool(params["video"]))
     except FileNotFoundError:
         print(f"[replay] error: parameter 'bag' = {path!r}: no such file or folder",
               file=sys.stderr)
@@ -216,6 +220,9 @@ def _main(node, params: dict, stop: dict) -> int:
               f"{len(episodes)} complete episode(s)", file=sys.stderr)
     if params["list"]:
         print(replay.listing(episodes, reader), flush=True)
+        return 0
+    if params["info"]:
+        print(replay.info_text(reader, episodes), flush=True)
         return 0
     try:
         chosen = replay.select(episodes, params["episode"])
@@ -258,6 +265,7 @@ def _resimulate(reader, chosen, params, stop) -> int:
 
 
 def _video(reader, chosen, params, stop) -> int:
+    from ballcup_ros.io import render     # MuJoCo's renderer: loaded for this mode only
     try:
         backend = render.check_offscreen()
     except render.RenderError as exc:
@@ -293,6 +301,8 @@ class EpisodeShow:
     def show(self, info) -> None:
         """Serve episode ``info`` (an :class:`~ballcup_ros.io.replay.EpisodeInfo`); a record that
         cannot be assembled is only summarised."""
+        from ballcup_ros.learning.loop import EpisodeLog
+        from ballcup_ros.task.episode import evaluate
         try:
             record = replay.read_episode_record(self.reader, info)
             result = evaluate(record, self.cup)
@@ -314,6 +324,7 @@ class EpisodeShow:
 def _live_view(reader, params):
     if not params["live_view"]:
         return None
+    from ballcup_ros.robot.description import robot_description
     robot = robot_description()
     view = from_parameters(params, robot=robot, run={"bag": str(reader.path)}, speed=params["rate"],
                            name="ballcup_ros replay", info=lambda m: print(f"[replay] {m}", flush=True))
@@ -372,7 +383,9 @@ def _play_topics(node, reader, chosen, params, stop, show) -> int:
               flush=True)
         count, current, last_clock = 0, None, None
         t0 = time.monotonic()
-        messages = replay.episode_messages(reader, chosen, topics=topics)
+        messages = replay.episode_messages(
+            reader, chosen, topics=topics,
+            on_damage=lambda what: print(f"[replay] warning: {reader.path}: {what}", file=sys.stderr, flush=True))
         for offset, (info, topic, _type, log, data) in replay.playback(messages, rate):
             if stop["flag"]:
                 break
