@@ -430,6 +430,9 @@ def main(argv=None):
     if args.niceness is not None:
         try:
             os.setpriority(os.PRIO_PROCESS, 0, args.niceness)
+            if os.path.exists("/proc/self/autogroup"):    # the scheduler weighs sessions' groups
+                with open("/proc/self/autogroup", "w") as f:
+                    f.write(str(args.niceness))
         except OSError as exc:
             print(f"arm_driver: warning: niceness {args.niceness} not set: {exc}", file=sys.stderr)
     # Our own SIGINT/SIGTERM handlers only set a flag; the loop below then stops spinning and

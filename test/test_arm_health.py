@@ -19,9 +19,9 @@ from test_real_arm import _arm, _controllers, _exe, _records, _run_dir, _skip_un
 
 pytestmark = [pytest.mark.ros, pytest.mark.realtime]
 
-#: CPU-bound processes that starve the control loop on this 2-core machine (two were enough for
-#: late ticks on every movement); each ends by itself after HOG_S s
-HOGS, HOG_S = 4, 120
+#: CPU-bound processes, each in a session of its own, that starve the project's controllers on this
+#: 2-core machine; each ends by itself after HOG_S s
+HOGS, HOG_S = 6, 120
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +69,10 @@ class _Hogs:
 
     def __enter__(self):
         code = f"import time\nend = time.monotonic() + {HOG_S}\nwhile time.monotonic() < end:\n    pass\n"
-        self.procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(HOGS)]
+        # each in a session of its own, as programs started elsewhere are: the kernel's
+        # autogroup scheduling shares the CPU between sessions, so hogs in pytest's session
+        # would share one share
+        self.procs = [subprocess.Popen([sys.executable, "-c", code], start_new_session=True) for _ in range(HOGS)]
         time.sleep(0.5)
         return self
 
@@ -108,10 +111,14 @@ def test_on_an_idle_host_the_check_passes_and_no_movement_is_aborted(graph, figu
 
 def test_a_starved_host_is_refused_at_start_up(graph, figures):
     with _Hogs():
-        learner, out = _learner(graph, "refused", "episodes:=2", "host_check.duration:=1.0", timeout=90)
+        # a 1 s hold of the start posture measured 5.5-15.5 % late next to the hogs, the idle host
+        # 0.0-0.6 %: the refusal is tested at 2 % (the 5 % default's verdict: test_tick_health.py)
+        learner, out = _learner(graph, "refused", "episodes:=2", "host_check.duration:=1.0",
+                                "health.max_late_share:=0.02", timeout=90)
     assert learner.returncode == 1, learner.output()
     err = learner.stderr()
     assert "the host cannot keep the control loop's rate" in err and "Check the host's load" in err, err
+    assert "(> 2%" in err, err
     assert "episode 1/" not in learner.stdout()                # nothing ran
     figures["arm health, starved host: the start-up check"] = next(
         line for line in learner.stdout().splitlines() if "host check" in line)
