@@ -17,7 +17,7 @@ __all__ = ["JOINT_STATES", "BALL_POSE", "CUP_POSE", "DMP_REFERENCE", "EFFORT_COM
            "DMP_WEIGHTS", "DMP_EXPECTED_PERCEPTION", "DMP_DONE", "TORQUE_HEALTH", "LEARNER_EPISODE", "SIM_RESET", "DMP_START",
            "DMP_GOTO_START", "DMP_STOP", "NO_STATE_YET", "START_NO_EXPECTED_YET", "START_NO_PERCEPTION", "START_NO_CATCH", "catch_hash", "TF", "TF_STATIC", "ROBOT_DESCRIPTION", "SCENE_MARKERS",
            "TOPIC_TYPES", "RECORDED", "STREAMED", "LATCHED", "message_available", "message_class",
-           "weights_hash", "policy_hash"]
+           "weights_hash", "policy_hash", "motion_done"]
 
 # -- topics ----------------------------------------------------------------------------------
 JOINT_STATES = "/joint_states"                    # sensor_msgs/JointState, the arm's state
@@ -103,6 +103,13 @@ def message_class(type_name: str):
     else:
         raise ValueError(f"not a message type name: {type_name!r} (expected pkg/msg/Type)")
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def motion_done(kind: str, motion_id: int, first_stamp_ns: int, last_stamp_ns: int) -> str:
+    """The JSON of a /dmp/done record for a motion's stamps, as the dmp node ends its motions
+    (the torque node reports /torque/health for it): also the SARSA client's and teach-in's."""
+    return json.dumps({"kind": kind, "motion_id": int(motion_id), "first_stamp_ns": int(first_stamp_ns),
+                       "last_stamp_ns": int(last_stamp_ns)})
 
 
 def weights_hash(weights: np.ndarray) -> str:

@@ -21,7 +21,6 @@ Uses
 """
 from __future__ import annotations
 
-import json
 from typing import Callable, Optional
 
 import numpy as np
@@ -31,7 +30,7 @@ from ballcup_ros.learning.swingup import SwingUpCatch
 from ballcup_ros.robot.joint_map import JointStateMapper
 from ballcup_ros.ros.clients.dmp_episode_client import RobotError, RobotTimeout, RosRobot
 from ballcup_ros.ros.clients.lockstep_io import SENSOR_TOPICS, ReferencePublisher, SameStampSensors, cup_axis
-from ballcup_ros.ros.interfaces import DMP_DONE
+from ballcup_ros.ros.interfaces import DMP_DONE, motion_done
 from ballcup_ros.ros.nodes._ros import qos
 from ballcup_ros.task.runner import Observation
 from ballcup_ros.task.timeline import StreamFault
@@ -113,9 +112,7 @@ class SarsaRosRobot:
             return None
         self._motions += 1
         motion_id = MOTION_ID_BASE + self._motions
-        self.done_pub.publish(String(data=json.dumps(
-            {"kind": "sarsa", "motion_id": motion_id, "first_stamp_ns": start_ns,
-             "last_stamp_ns": self.last_answered_ns})))
+        self.done_pub.publish(String(data=motion_done("sarsa", motion_id, start_ns, self.last_answered_ns)))
         return self.robot.movement_health(motion_id)
 
     # -- the robot -----------------------------------------------------------------------------------

@@ -64,9 +64,9 @@ from ballcup_ros.common.params import Param, ParameterError, in_range, non_negat
 from ballcup_ros.io.bag import BagWriter
 from ballcup_ros.robot.description import robot_description
 from ballcup_ros.ros.dds import apply_dds_defaults
-from ballcup_ros.ros.interfaces import DMP_DONE, JOINT_STATES, TORQUE_HEALTH, message_class
+from ballcup_ros.ros.interfaces import DMP_DONE, JOINT_STATES, TORQUE_HEALTH, message_class, motion_done
 from ballcup_ros.ros.logic.tick_health import is_tracking_fault
-from ballcup_ros.ros.nodes._ros import _wants_help, qos, stray_arguments
+from ballcup_ros.ros.nodes._ros import _wants_help, qos, stamp_to_ns, stray_arguments
 from ballcup_ros.ros.recording import TopicRecorder
 
 DEFAULT_TOPICS = ["/joint_states", "/ball/pose", "/cup/pose"]
@@ -336,9 +336,7 @@ class RecordingHealth:
             return None
         cls = message_class(KNOWN_TYPES[JOINT_STATES])
         first, last = (deserialize_message(got[k], cls).header.stamp for k in ("first", "last"))
-        self.pub.publish(String(data=json.dumps({
-            "kind": "teach_in", "motion_id": TEACH_IN_MOTION_ID,
-            "first_stamp_ns": first.sec * 10**9 + first.nanosec, "last_stamp_ns": last.sec * 10**9 + last.nanosec})))
+        self.pub.publish(String(data=motion_done("teach_in", TEACH_IN_MOTION_ID, stamp_to_ns(first), stamp_to_ns(last))))
         deadline = time.monotonic() + timeout
         while not self.reports and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
