@@ -153,3 +153,19 @@ def test_starved_movements_are_aborted_as_tracking_faults_and_never_told(graph, 
         len(faults), len(told), sum(len(a["health"]["safety_stops"]) for a in faults))
     figures["arm health, starved host: late share of the aborted movements"] = [
         a["health"]["late_share"] for a in faults]
+
+
+def test_a_teach_in_on_the_stand_in_records_the_torque_nodes_health_of_it(graph):
+    """The teach-in on a real-arm path (the stand-in's clock, the realtime torque node in
+    gravity compensation): the recording's joint-state stamps announced, its health recorded."""
+    from ballcup_ros.io.bag import BagReader
+    spawner, env, stats, _, tmp = graph
+    out = tmp / "taught.mcap"
+    child = spawner.run([sys.executable, "-m", "ballcup_ros", "teach_in", "--ros-args", "-p", f"output:={out}",
+                         "-p", "duration:=1.0", "-p", "timeout:=30.0"], env=env, timeout=90)
+    _skip_unless_real_time(stats, "the teach-in's health")
+    assert child.returncode == 0, child.output()
+    (_, record), = BagReader(out).metadata("teach_in")
+    health = json.loads(record["health"])
+    assert health["kind"] == "teach_in" and health["timing"] == "realtime", health
+    assert 3.5 < health["period_ms"] < 4.5 and health["ticks"] > 0.8 * 250 and health["late_share"] <= 0.05
